@@ -1,0 +1,94 @@
+cmake_minimum_required(VERSION 3.25)
+project(badet VERSION 0.1.0 LANGUAGES CXX
+        DESCRIPTION "Geometry and optimisation for 3D video object detection (BA-Det)")
+
+include(CMakeDependentOption)
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
+# Everything beyond the library itself defaults on only when badet is the top-level project.
+option(BADET_BUILD_TESTS "Build the doctest suite" ${PROJECT_IS_TOP_LEVEL})
+option(BADET_BUILD_BENCHMARKS "Build the Google Benchmark suite" ${PROJECT_IS_TOP_LEVEL})
+option(BADET_BUILD_EXAMPLES "Build the examples" ${PROJECT_IS_TOP_LEVEL})
+option(BADET_BUILD_PYTHON "Build the Python module badet._core" ${PROJECT_IS_TOP_LEVEL})
+option(BADET_INSTALL "Generate the install and package-config rules" ${PROJECT_IS_TOP_LEVEL})
+option(BADET_WARNINGS_AS_ERRORS "Treat warnings on badet's own targets as errors" OFF)
+option(BADET_SANITIZE "Build badet's own targets with AddressSanitizer and UBSan" OFF)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+
+add_library(badet INTERFACE)
+add_library(badet::badet ALIAS badet)
+target_compile_features(badet INTERFACE cxx_std_20)
+target_include_directories(badet INTERFACE
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(badet INTERFACE Eigen3::Eigen)
+
+# Optional backends: opt-in INTERFACE targets, created only when their dependency is found.
+find_package(Ceres 2.1 QUIET)
+if(Ceres_FOUND)
+  add_library(badet_ceres INTERFACE)
+  add_library(badet::ceres ALIAS badet_ceres)
+  set_target_properties(badet_ceres PROPERTIES EXPORT_NAME ceres)
+  target_link_libraries(badet_ceres INTERFACE badet Ceres::ceres)
+endif()
+
+find_package(NLopt 2.7 QUIET)
+if(TARGET NLopt::nlopt_cxx)
+  set(BADET_NLOPT_TARGET NLopt::nlopt_cxx)
+elseif(TARGET NLopt::nlopt)
+  set(BADET_NLOPT_TARGET NLopt::nlopt)
+endif()
+if(BADET_NLOPT_TARGET)
+  add_library(badet_nlopt INTERFACE)
+  add_library(badet::nlopt ALIAS badet_nlopt)
+  set_target_properties(badet_nlopt PROPERTIES EXPORT_NAME nlopt)
+  target_link_libraries(badet_nlopt INTERFACE badet ${BADET_NLOPT_TARGET})
+endif()
+message(STATUS "badet: Ceres backend ${Ceres_FOUND}, NLopt backend ${NLopt_FOUND}")
+
+# Warnings and sanitizers for badet's own executables only; consumers' flags are never touched.
+add_library(badet_dev_flags INTERFACE)
+target_compile_options(badet_dev_flags INTERFACE
+  $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion>
+  $<$<AND:$<BOOL:${BADET_WARNINGS_AS_ERRORS}>,$<CXX_COMPILER_ID:GNU,Clang>>:-Werror>)
+if(BADET_SANITIZE)
+  target_compile_options(badet_dev_flags INTERFACE
+    -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  target_link_options(badet_dev_flags INTERFACE -fsanitize=address,undefined)
+endif()
+
+if(BADET_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(BADET_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()
+if(BADET_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+if(BADET_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
+
+if(BADET_INSTALL)
+  install(DIRECTORY include/badet TYPE INCLUDE)
+  set(BADET_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/badet)
+  install(TARGETS badet EXPORT badetTargets)
+  install(EXPORT badetTargets NAMESPACE badet:: DESTINATION ${BADET_CMAKE_DIR})
+  # Each backend in its own export set, loaded by the config file only when asked for.
+  foreach(backend IN ITEMS ceres nlopt)
+    if(TARGET badet_${backend})
+      install(TARGETS badet_${backend} EXPORT badet-${backend}-targets)
+      install(EXPORT badet-${backend}-targets NAMESPACE badet:: DESTINATION ${BADET_CMAKE_DIR})
+    endif()
+  endforeach()
+  configure_package_config_file(cmake/badetConfig.cmake.in
+    ${PROJECT_BINARY_DIR}/badetConfig.cmake INSTALL_DESTINATION ${BADET_CMAKE_DIR})
+  write_basic_package_version_file(${PROJECT_BINARY_DIR}/badetConfigVersion.cmake
+    COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+  install(FILES ${PROJECT_BINARY_DIR}/badetConfig.cmake ${PROJECT_BINARY_DIR}/badetConfigVersion.cmake
+    DESTINATION ${BADET_CMAKE_DIR})
+endif()

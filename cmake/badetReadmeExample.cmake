@@ -1,0 +1,16 @@
+# badet_readme_example(<readme> <language> <out>): writes the first ```<language> block of the
+# README to <out>, so that the README's examples are compiled and run exactly as printed.
+function(badet_readme_example readme language out)
+  file(READ ${readme} text)
+  string(FIND "${text}" "```${language}\n" start)
+  if(start EQUAL -1)
+    message(FATAL_ERROR "no ```${language} block in ${readme}")
+  endif()
+  string(LENGTH "```${language}\n" fence)
+  math(EXPR start "${start} + ${fence}")
+  string(SUBSTRING "${text}" ${start} -1 rest)
+  string(FIND "${rest}" "```" stop)
+  string(SUBSTRING "${rest}" 0 ${stop} code)
+  file(CONFIGURE OUTPUT ${out} CONTENT "${code}" @ONLY)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${readme})
+endfunction()

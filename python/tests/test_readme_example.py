@@ -1,0 +1,17 @@
+"""The README's Python example, run verbatim (it is extracted from README.md)."""
+
+import pathlib
+import re
+
+README = pathlib.Path(__file__).resolve().parents[2] / "README.md"
+
+
+def test_readme_python_example_runs():
+    text = README.read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "README.md has no python example"
+    code = blocks[0]
+    assert len(code.strip().splitlines()) <= 5
+    namespace = {}
+    exec(compile(code, str(README), "exec"), namespace)
+    assert 0.0 < namespace["iou"] <= 1.0

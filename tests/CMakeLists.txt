@@ -1,0 +1,31 @@
+find_package(doctest REQUIRED)
+
+# Real data lives outside the repository; tests that need it skip when it is absent.
+set(BADET_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Reference data folder")
+
+add_library(badet_test_main OBJECT test_main.cpp)
+target_link_libraries(badet_test_main PUBLIC badet::badet doctest::doctest badet_dev_flags)
+
+function(badet_add_test name)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE badet_test_main badet::badet doctest::doctest badet_dev_flags ${ARGN})
+  add_test(NAME ${name} COMMAND ${name})
+  set_tests_properties(${name} PROPERTIES ENVIRONMENT "BADET_DATA_DIR_DEFAULT=${BADET_DATA_DIR}")
+endfunction()
+
+badet_add_test(test_jet)
+badet_add_test(test_so3)
+badet_add_test(test_se3)
+badet_add_test(test_yaw_pose)
+badet_add_test(test_camera)
+badet_add_test(test_box3d)
+badet_add_test(test_iou)
+badet_add_test(test_kitti_geometry)
+include(${PROJECT_SOURCE_DIR}/cmake/badetReadmeExample.cmake)
+badet_readme_example(${PROJECT_SOURCE_DIR}/README.md cpp ${CMAKE_CURRENT_BINARY_DIR}/readme_example.cpp)
+add_executable(readme_example ${CMAKE_CURRENT_BINARY_DIR}/readme_example.cpp)
+target_link_libraries(readme_example PRIVATE badet::badet badet_dev_flags)
+add_test(NAME readme_example COMMAND readme_example)
+if(TARGET badet::ceres)
+  badet_add_test(test_ceres_manifold badet::ceres)
+endif()

@@ -1,0 +1,69 @@
+// Real-data check of the box, camera and calibration conventions: KITTI's 3D labels, projected
+// through P2, must land on KITTI's independently annotated 2D boxes.
+#include <algorithm>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <doctest/doctest.h>
+
+#include "badet/eval/kitti_io.hpp"
+#include "badet/geometry/iou.hpp"
+#include "test_util.hpp"
+
+namespace fs = std::filesystem;
+
+TEST_CASE("KITTI 3D labels projected through P2 match the annotated 2D boxes") {
+  const auto data = badet::test::data_dir();
+  if (!data || !fs::is_directory(*data / "kitti-tracking" / "label_02")) {
+    MESSAGE("skipped: KITTI tracking data not found (set BADET_DATA_DIR to the shared data folder)");
+    return;
+  }
+  const fs::path root = *data / "kitti-tracking";
+  std::vector<double> ious;
+  int sequences = 0;
+  for (const auto& entry : fs::directory_iterator(root / "label_02")) {
+    const std::string seq = entry.path().stem().string();
+    const auto P2 = badet::read_kitti_p2(root / "calib" / (seq + ".txt"));
+    CHECK(P2.camera.fx > 500.0);
+    for (const auto& label : badet::read_kitti_labels(entry.path())) {
+      // Fully visible, untruncated vehicles: their 2D box is the tight box of the projection.
+      if (label.type != "Car" || label.truncated != 0 || label.occluded != 0) continue;
+      const auto projected = badet::project_box(P2, label.box3d);
+      REQUIRE(projected.has_value());
+      ious.push_back(badet::iou_2d(*projected, label.box2d));
+    }
+    ++sequences;
+  }
+  REQUIRE(sequences >= 1);
+  REQUIRE(ious.size() >= 1000);
+  std::sort(ious.begin(), ious.end());
+  const double median = ious[ious.size() / 2];
+  const double p10 = ious[ious.size() / 10];
+  MESSAGE("KITTI projection check: " << ious.size() << " cars in " << sequences << " sequences, median 2D IoU "
+                                     << median << ", 10th percentile " << p10);
+  CHECK(median > 0.95);
+  CHECK(p10 > 0.9);
+}
+
+TEST_CASE("KITTI readers reject malformed files with the file and line in the message") {
+  const fs::path dir = fs::temp_directory_path() / "badet_kitti_io_test";
+  fs::create_directories(dir);
+  {
+    std::ofstream(dir / "bad.txt") << "0 1 Car 0 0 -1.5 10 20 30 40 1.5 1.6 3.9 1.0 1.7 20.0 0.1\n"
+                                   << "1 1 Car 0 0 -1.5 10 20 30\n";
+  }
+  CHECK_THROWS_WITH_AS(badet::read_kitti_labels(dir / "bad.txt"), doctest::Contains("bad.txt:2"),
+                       std::invalid_argument);
+  {
+    std::ofstream(dir / "neg.txt") << "0 1 Car 0 0 -1.5 10 20 30 40 1.5 -1.6 3.9 1.0 1.7 20.0 0.1\n";
+  }
+  CHECK_THROWS_WITH_AS(badet::read_kitti_labels(dir / "neg.txt"), doctest::Contains("w must be"),
+                       std::invalid_argument);
+  {
+    std::ofstream(dir / "calib.txt") << "P0: 1 0 0 0 0 1 0 0 0 0 1 0\n";
+  }
+  CHECK_THROWS_WITH_AS(badet::read_kitti_p2(dir / "calib.txt"), doctest::Contains("no P2"), std::invalid_argument);
+  CHECK_THROWS_AS(badet::read_kitti_labels(dir / "missing.txt"), std::invalid_argument);
+  fs::remove_all(dir);
+}

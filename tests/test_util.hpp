@@ -1,0 +1,39 @@
+// Helpers shared by the tests: seeded random elements, numeric differentiation, data location.
+#pragma once
+
+#include <cstdlib>
+#include <filesystem>
+#include <optional>
+#include <random>
+
+#include <Eigen/Core>
+
+namespace badet::test {
+
+/// The reference data folder: $BADET_DATA_DIR, else the one CMake saw at configure time.
+inline std::optional<std::filesystem::path> data_dir() {
+  for (const char* var : {"BADET_DATA_DIR", "BADET_DATA_DIR_DEFAULT"}) {
+    if (const char* p = std::getenv(var); p != nullptr && std::filesystem::is_directory(p)) {
+      return std::filesystem::path(p);
+    }
+  }
+  return std::nullopt;
+}
+
+/// Number of random cases: `base`, times 10 when BADET_STRESS is set.
+inline int num_cases(int base) { return std::getenv("BADET_STRESS") != nullptr ? 10 * base : base; }
+
+/// Central-difference Jacobian of f: R^N -> R^M at x, with step h.
+template <int M, int N, class F>
+Eigen::Matrix<double, M, N> numeric_jacobian(F&& f, const Eigen::Matrix<double, N, 1>& x, double h = 1e-6) {
+  Eigen::Matrix<double, M, N> J;
+  for (int i = 0; i < N; ++i) {
+    Eigen::Matrix<double, N, 1> xp = x, xm = x;
+    xp[i] += h;
+    xm[i] -= h;
+    J.col(i) = (f(xp) - f(xm)) / (2 * h);
+  }
+  return J;
+}
+
+}  // namespace badet::test
