@@ -15,6 +15,9 @@ option(BADET_INSTALL "Generate the install and package-config rules" ${PROJECT_I
 option(BADET_WARNINGS_AS_ERRORS "Treat warnings on badet's own targets as errors" OFF)
 option(BADET_SANITIZE "Build badet's own targets with AddressSanitizer and UBSan" OFF)
 
+# Real data lives outside the repository; tests and examples that need it skip when it is absent.
+set(BADET_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Reference data folder (tests and examples)")
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 
 add_library(badet INTERFACE)

@@ -1,12 +1,55 @@
 find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json 3 CONFIG REQUIRED)
 
-add_executable(kitti_geometry kitti_geometry.cpp)
-target_link_libraries(kitti_geometry PRIVATE badet::badet CLI11::CLI11 nlohmann_json::nlohmann_json badet_dev_flags)
+# One program per examples/*.cpp, with CLI11 for options and nlohmann-json for --json output.
+# A name containing "_ceres" or "_nlopt" links that backend. Subfolders with their own
+# CMakeLists.txt (examples with other dependencies) are added too; consumer/ is a separate
+# project built against the installed package.
+file(GLOB badet_example_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+foreach(src IN LISTS badet_example_sources)
+  get_filename_component(name ${src} NAME_WE)
+  set(extra "")
+  set(available TRUE)
+  foreach(backend IN ITEMS ceres nlopt)
+    if(name MATCHES "_${backend}")
+      list(APPEND extra badet::${backend})
+      if(NOT TARGET badet::${backend})
+        set(available FALSE)
+      endif()
+    endif()
+  endforeach()
+  if(NOT available)
+    message(STATUS "badet: example ${name} skipped (needs ${extra})")
+    list(REMOVE_ITEM badet_example_sources ${src})
+    continue()
+  endif()
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE badet::badet CLI11::CLI11 nlohmann_json::nlohmann_json badet_dev_flags
+                                        ${extra})
+endforeach()
 
+file(GLOB badet_example_dirs LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(dir IN LISTS badet_example_dirs)
+  get_filename_component(name ${dir} NAME)
+  if(IS_DIRECTORY ${dir} AND EXISTS ${dir}/CMakeLists.txt AND NOT name STREQUAL "consumer")
+    add_subdirectory(${dir})
+  endif()
+endforeach()
+
+# Example runs as tests: each examples/*.cpp may have a line `// ctest: <args>`; exit code 2
+# means "data not found" and counts as skipped.
 if(BADET_BUILD_TESTS)
-  add_test(NAME example_kitti_geometry COMMAND kitti_geometry --json --seqs 0000,0002
-           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
-  set_tests_properties(example_kitti_geometry PROPERTIES ENVIRONMENT "BADET_DATA_DIR=${BADET_DATA_DIR}"
-                       SKIP_RETURN_CODE 2)
+  foreach(src IN LISTS badet_example_sources)
+    get_filename_component(name ${src} NAME_WE)
+    file(STRINGS ${src} ctest_lines REGEX "^// ctest: ")
+    set(i 0)
+    foreach(line IN LISTS ctest_lines)
+      string(REGEX REPLACE "^// ctest: " "" args "${line}")
+      separate_arguments(args UNIX_COMMAND "${args}")
+      add_test(NAME example_${name}_${i} COMMAND ${name} ${args} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+      set_tests_properties(example_${name}_${i} PROPERTIES ENVIRONMENT "BADET_DATA_DIR=${BADET_DATA_DIR}"
+                           SKIP_RETURN_CODE 2)
+      math(EXPR i "${i} + 1")
+    endforeach()
+  endforeach()
 endif()

@@ -4,6 +4,7 @@
 //  2. association by overlap: between consecutive frames, is the same-track box the best match by
 //     3D IoU, and by 3D GIoU (which still ranks boxes that no longer overlap)?
 // Prints a table, or one JSON object with --json, and the pairwise-IoU throughput.
+// ctest: --json --seqs 0000,0002
 #include <algorithm>
 #include <chrono>
 #include <cstdio>

@@ -17,7 +17,9 @@ if(NOT Python_FOUND OR NOT pybind11_FOUND)
   return()
 endif()
 
-pybind11_add_module(_core MODULE src/module.cpp)
+# Every python/src/*.cpp is part of the one extension module.
+file(GLOB badet_binding_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+pybind11_add_module(_core MODULE ${badet_binding_sources})
 target_link_libraries(_core PRIVATE badet::badet badet_dev_flags)
 
 if(SKBUILD)

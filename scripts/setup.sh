@@ -44,7 +44,7 @@ export PYTHON
 
 if ! "$PYTHON" -c 'import numpy, pytest, scikit_build_core, pybind11' 2>/dev/null; then
   say "installing Python packages: numpy pytest scikit-build-core pybind11"
-  "$PYTHON" -m pip install -q --disable-pip-version-check numpy pytest scikit-build-core pybind11
+  "$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore numpy pytest scikit-build-core pybind11
 else
   say "Python packages already installed"
 fi

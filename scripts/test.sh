@@ -16,7 +16,7 @@ echo "badet test: running ctest"
 ctest --test-dir "$build" --output-on-failure -j "$JOBS"
 
 echo "badet test: pip install . (the package users get)"
-"$PYTHON" -m pip install -q --disable-pip-version-check --no-build-isolation .
+"$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore --no-build-isolation .
 echo "badet test: pytest against the installed package"
 (cd /tmp && "$PYTHON" -c 'import badet, sys; sys.stdout.write("badet " + badet.__version__ + " from " + badet.__file__ + "\n")')
 "$PYTHON" -m pytest -q -p no:cacheprovider "$BADET_ROOT/python/tests"

@@ -1,9 +1,6 @@
 find_package(doctest REQUIRED)
 
-# Real data lives outside the repository; tests that need it skip when it is absent.
-set(BADET_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Reference data folder")
-
-add_library(badet_test_main OBJECT test_main.cpp)
+add_library(badet_test_main OBJECT doctest_main.cpp)
 target_link_libraries(badet_test_main PUBLIC badet::badet doctest::doctest badet_dev_flags)
 
 function(badet_add_test name)
@@ -13,19 +10,31 @@ function(badet_add_test name)
   set_tests_properties(${name} PROPERTIES ENVIRONMENT "BADET_DATA_DIR_DEFAULT=${BADET_DATA_DIR}")
 endfunction()
 
-badet_add_test(test_jet)
-badet_add_test(test_so3)
-badet_add_test(test_se3)
-badet_add_test(test_yaw_pose)
-badet_add_test(test_camera)
-badet_add_test(test_box3d)
-badet_add_test(test_iou)
-badet_add_test(test_kitti_geometry)
+# One executable per tests/test_*.cpp. A name containing "_ceres" or "_nlopt" links that
+# backend and is skipped when the backend is not available.
+file(GLOB badet_test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+foreach(src IN LISTS badet_test_sources)
+  get_filename_component(name ${src} NAME_WE)
+  set(extra "")
+  set(available TRUE)
+  foreach(backend IN ITEMS ceres nlopt)
+    if(name MATCHES "_${backend}")
+      list(APPEND extra badet::${backend})
+      if(NOT TARGET badet::${backend})
+        set(available FALSE)
+      endif()
+    endif()
+  endforeach()
+  if(available)
+    badet_add_test(${name} ${extra})
+  else()
+    message(STATUS "badet: ${name} skipped (needs ${extra})")
+  endif()
+endforeach()
+
+# The README's C++ example, compiled and run exactly as printed.
 include(${PROJECT_SOURCE_DIR}/cmake/badetReadmeExample.cmake)
 badet_readme_example(${PROJECT_SOURCE_DIR}/README.md cpp ${CMAKE_CURRENT_BINARY_DIR}/readme_example.cpp)
 add_executable(readme_example ${CMAKE_CURRENT_BINARY_DIR}/readme_example.cpp)
 target_link_libraries(readme_example PRIVATE badet::badet badet_dev_flags)
 add_test(NAME readme_example COMMAND readme_example)
-if(TARGET badet::ceres)
-  badet_add_test(test_ceres_manifold badet::ceres)
-endif()

@@ -15,3 +15,8 @@ def test_readme_python_example_runs():
     namespace = {}
     exec(compile(code, str(README), "exec"), namespace)
     assert 0.0 < namespace["iou"] <= 1.0
+
+
+def test_readme_cpp_example_is_ten_lines():
+    blocks = re.findall(r"```cpp\n(.*?)```", README.read_text(), flags=re.S)
+    assert blocks and len(blocks[0].strip().splitlines()) <= 10
