@@ -58,6 +58,9 @@ TEST_CASE("Jet elementary functions match central differences") {
   check_unary([](const J2& x) { return atan(x); }, -1.3);
   check_unary([](const J2& x) { return abs(x); }, -1.3);
   check_unary([](const J2& x) { return pow(x, 2.5); }, 1.7);
+  check_unary([](const J2& x) { return pow(x, J2(-0.4)); }, 1.7);
+  check_unary([](const J2& x) { return pow(J2(1.3), x); }, 0.6);
+  check_unary([](const J2& x) { return pow(2.0, x); }, 0.6);
   check_unary([](const J2& x) { return atan2(x, J2(0.5)); }, -0.8);
   check_unary([](const J2& x) { return atan2(J2(0.5), x); }, -0.8);
   check_unary([](const J2& x) { return hypot(x, J2(0.5)); }, 1.1);

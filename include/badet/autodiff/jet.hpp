@@ -141,6 +141,20 @@ template <class T, int N> Jet<T, N> pow(const Jet<T, N>& x, const T& p) {
   using std::pow;
   return {pow(x.a, p), x.v * (p * pow(x.a, p - T(1)))};
 }
+/// x^y for a Jet exponent: d = y x^(y-1) dx + x^y log(x) dy (x > 0).
+template <class T, int N> Jet<T, N> pow(const Jet<T, N>& x, const Jet<T, N>& y) {
+  using std::log;
+  using std::pow;
+  const T v = pow(x.a, y.a);
+  return {v, x.v * (y.a * pow(x.a, y.a - T(1))) + y.v * (v * log(x.a))};
+}
+/// s^y for a constant base s > 0.
+template <class T, int N> Jet<T, N> pow(const T& s, const Jet<T, N>& y) {
+  using std::log;
+  using std::pow;
+  const T v = pow(s, y.a);
+  return {v, y.v * (v * log(s))};
+}
 template <class T, int N> Jet<T, N> floor(const Jet<T, N>& x) {
   using std::floor;
   return Jet<T, N>(floor(x.a));

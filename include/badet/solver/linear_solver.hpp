@@ -1,0 +1,600 @@
+// Linear solvers for the damped normal equations of one LM iteration,
+//   (J^T J + diag(D) / mu) d = -g,  g = J^T r,
+// on the block-sparse Jacobian laid out by JacobianLayout. All buffers are sized in setup(); build()
+// and solve() allocate nothing (except Eigen's sparse LDLT for very large reduced systems, whose
+// scratch exceeds Eigen's stack limit).
+//
+// The Schur variants order the step as [c-blocks (cameras, poses); e-blocks (3D points)] and use
+//   S = H_cc - H_ce H_ee^-1 H_ec,   S d_c = -g_c + H_ce H_ee^-1 g_e,   d_e = H_ee^-1 (-g_e - H_ec d_c),
+// (Triggs et al. 2000, section 6.1), which needs every residual block to touch at most one e-block.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <unordered_map>
+#include <vector>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/OrderingMethods>
+#include <Eigen/QR>
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+
+#include "badet/solver/options.hpp"
+#include "badet/solver/problem.hpp"
+
+namespace badet::solver {
+
+/// Where each Jacobian block lives: one entry per (residual block, free parameter block).
+struct JacobianLayout {
+  struct Entry {
+    int param{0};  ///< parameter block index
+    int col{0};    ///< first column (tangent offset in the step)
+    int cols{0};
+    int value{0};  ///< offset of the row-major rows x cols block in the value buffer
+  };
+  std::vector<int> row;          ///< per residual block: first row
+  std::vector<int> rows;         ///< per residual block: number of rows
+  std::vector<int> entry_begin;  ///< per residual block (+1): its entries
+  std::vector<Entry> entries;
+  int num_rows{0};
+  int num_cols{0};
+  int num_values{0};
+  int num_cols_c{0};             ///< columns of non-eliminated blocks; e-block columns follow
+
+  int num_residual_blocks() const { return static_cast<int>(row.size()); }
+};
+
+class LinearSolver {
+ public:
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using ConstBlock = Eigen::Map<const RowMat>;
+
+  /// Sizes every buffer. `e_index[p]` is the e-block number of parameter block p or -1.
+  void setup(LinearSolverType type, const JacobianLayout& layout, const std::vector<int>& e_index,
+             const Options& options) {
+    type_ = type;
+    L_ = &layout;
+    options_ = &options;
+    const int n = layout.num_cols;
+    if (type == LinearSolverType::dense_normal) {
+      H_.setZero(n, n);
+      A_.setZero(n, n);
+      ldlt_ = Eigen::LDLT<Eigen::MatrixXd>(n);
+      return;
+    }
+    if (type == LinearSolverType::dense_qr) {
+      Aqr_.setZero(layout.num_rows + n, n);
+      bqr_.setZero(layout.num_rows + n);
+      rqr_.setZero(layout.num_rows);
+      qr_ = Eigen::ColPivHouseholderQR<Eigen::MatrixXd>(layout.num_rows + n, n);
+      workspace_.setZero(n);
+      return;
+    }
+    setup_schur(layout, e_index);
+  }
+
+  /// The mu-independent part: J^T J (dense) or its Schur blocks, from the scaled Jacobian J
+  /// (value buffer), residuals r and gradient g.
+  void build(const double* J, const double* r, const Eigen::VectorXd& g) {
+    const JacobianLayout& L = *L_;
+    g_ = &g;
+    if (type_ == LinearSolverType::dense_normal) {
+      H_.setZero();
+      for (int b = 0; b < L.num_residual_blocks(); ++b) {
+        const int rows = L.rows[static_cast<std::size_t>(b)];
+        for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
+          const auto& ei = L.entries[static_cast<std::size_t>(i)];
+          const ConstBlock Ji(J + ei.value, rows, ei.cols);
+          for (int j = L.entry_begin[static_cast<std::size_t>(b)]; j <= i; ++j) {
+            const auto& ej = L.entries[static_cast<std::size_t>(j)];
+            const ConstBlock Jj(J + ej.value, rows, ej.cols);
+            H_.block(ei.col, ej.col, ei.cols, ej.cols).noalias() += Ji.transpose() * Jj;
+          }
+        }
+      }
+      return;
+    }
+    if (type_ == LinearSolverType::dense_qr) {
+      Aqr_.topRows(L.num_rows).setZero();
+      for (int b = 0; b < L.num_residual_blocks(); ++b) {
+        const int rows = L.rows[static_cast<std::size_t>(b)];
+        const int row = L.row[static_cast<std::size_t>(b)];
+        for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
+          const auto& e = L.entries[static_cast<std::size_t>(i)];
+          Aqr_.block(row, e.col, rows, e.cols) = ConstBlock(J + e.value, rows, e.cols);
+        }
+      }
+      rqr_ = -Eigen::Map<const Eigen::VectorXd>(r, L.num_rows);
+      return;
+    }
+    build_schur(J, r);
+  }
+
+  /// Solves for the step d with damping diag(D) / mu. Returns false when the factorisation
+  /// fails or the step is not finite.
+  bool solve(const Eigen::VectorXd& D, double mu, Eigen::VectorXd& d, int& iterations) {
+    iterations = 0;
+    const double inv_mu = 1.0 / mu;
+    switch (type_) {
+      case LinearSolverType::dense_normal: {
+        A_ = H_;
+        A_.diagonal() += D * inv_mu;
+        ldlt_.compute(A_);
+        if (ldlt_.info() != Eigen::Success || !ldlt_.isPositive()) return false;
+        d = -*g_;
+        ldlt_.solveInPlace(d);
+        return d.allFinite();
+      }
+      case LinearSolverType::dense_qr: {
+        const int m = L_->num_rows;
+        const int n = L_->num_cols;
+        Aqr_.bottomRows(n).setZero();
+        Aqr_.bottomRows(n).diagonal() = (D * inv_mu).cwiseSqrt();
+        bqr_.head(m) = rqr_;
+        bqr_.tail(n).setZero();
+        qr_.compute(Aqr_);
+        if (qr_.info() != Eigen::Success) return false;
+        // d = P R^-1 (Q^T b)_n, applied in place so that nothing is allocated.
+        qr_.householderQ().adjoint().applyThisOnTheLeft(bqr_, workspace_);
+        qr_.matrixQR().topLeftCorner(n, n).triangularView<Eigen::Upper>().solveInPlace(bqr_.head(n));
+        for (int i = 0; i < n; ++i) d[qr_.colsPermutation().indices()[i]] = bqr_[i];
+        return d.allFinite();
+      }
+      default:
+        return solve_schur(D, inv_mu, d, iterations);
+    }
+  }
+
+ private:
+  struct Slot {
+    int row_block{0}, col_block{0};  ///< c-block indices, row_block >= col_block
+    int value{0};                    ///< offset of the dense rows x cols block in slot_values_
+  };
+
+  void setup_schur(const JacobianLayout& L, const std::vector<int>& e_index) {
+    const int nb = L.num_residual_blocks();
+    int num_e = 0;
+    for (int e : e_index) num_e = std::max(num_e, e + 1);
+    num_e_ = num_e;
+    nc_ = L.num_cols_c;
+    // c-blocks, identified by their first column.
+    std::unordered_map<int, int> c_of_col;
+    std::vector<std::pair<int, int>> cblocks;  // (col, cols)
+    for (const auto& e : L.entries) {
+      if (e_index[static_cast<std::size_t>(e.param)] < 0) cblocks.emplace_back(e.col, e.cols);
+    }
+    std::sort(cblocks.begin(), cblocks.end());
+    cblocks.erase(std::unique(cblocks.begin(), cblocks.end()), cblocks.end());
+    c_col_.clear();
+    c_cols_.clear();
+    for (std::size_t i = 0; i < cblocks.size(); ++i) {
+      c_of_col[cblocks[i].first] = static_cast<int>(i);
+      c_col_.push_back(cblocks[i].first);
+      c_cols_.push_back(cblocks[i].second);
+    }
+    const int num_c = static_cast<int>(cblocks.size());
+
+    // Per residual block: its e-block entry (or -1) and its c entries.
+    entry_e_.assign(static_cast<std::size_t>(nb), -1);
+    entry_cblock_.assign(L.entries.size(), -1);
+    e_col_.assign(static_cast<std::size_t>(num_e), 0);
+    std::vector<std::vector<int>> e_cblocks(static_cast<std::size_t>(num_e));
+    for (int b = 0; b < nb; ++b) {
+      for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
+        const auto& e = L.entries[static_cast<std::size_t>(i)];
+        const int ei = e_index[static_cast<std::size_t>(e.param)];
+        if (ei >= 0) {
+          entry_e_[static_cast<std::size_t>(b)] = i;
+          e_col_[static_cast<std::size_t>(ei)] = e.col;
+        } else {
+          entry_cblock_[static_cast<std::size_t>(i)] = c_of_col[e.col];
+        }
+      }
+      const int ee = entry_e_[static_cast<std::size_t>(b)];
+      if (ee >= 0) {
+        const int ei = e_index[static_cast<std::size_t>(L.entries[static_cast<std::size_t>(ee)].param)];
+        for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
+          const int c = entry_cblock_[static_cast<std::size_t>(i)];
+          if (c >= 0) e_cblocks[static_cast<std::size_t>(ei)].push_back(c);
+        }
+      }
+    }
+    // F blocks (3 x cols) per (e-block, c-block), in CSR.
+    f_begin_.assign(static_cast<std::size_t>(num_e) + 1, 0);
+    f_cblock_.clear();
+    f_value_.clear();
+    int fv = 0;
+    std::vector<std::unordered_map<int, int>> f_slot(static_cast<std::size_t>(num_e));
+    for (int k = 0; k < num_e; ++k) {
+      auto& list = e_cblocks[static_cast<std::size_t>(k)];
+      std::sort(list.begin(), list.end());
+      list.erase(std::unique(list.begin(), list.end()), list.end());
+      f_begin_[static_cast<std::size_t>(k)] = static_cast<int>(f_cblock_.size());
+      for (int c : list) {
+        f_slot[static_cast<std::size_t>(k)][c] = static_cast<int>(f_cblock_.size());
+        f_cblock_.push_back(c);
+        f_value_.push_back(fv);
+        fv += 3 * c_cols_[static_cast<std::size_t>(c)];
+      }
+    }
+    f_begin_[static_cast<std::size_t>(num_e)] = static_cast<int>(f_cblock_.size());
+    f_values_.setZero(fv);
+    // Which F each c entry of a residual block feeds.
+    entry_f_.assign(L.entries.size(), -1);
+    for (int b = 0; b < nb; ++b) {
+      const int ee = entry_e_[static_cast<std::size_t>(b)];
+      if (ee < 0) continue;
+      const int ei = e_index[static_cast<std::size_t>(L.entries[static_cast<std::size_t>(ee)].param)];
+      for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
+        const int c = entry_cblock_[static_cast<std::size_t>(i)];
+        if (c >= 0) entry_f_[static_cast<std::size_t>(i)] = f_slot[static_cast<std::size_t>(ei)][c];
+      }
+    }
+
+    // Reduced-system slots (lower block triangle): diagonals, c pairs within a residual block,
+    // and c pairs sharing an e-block.
+    std::unordered_map<std::uint64_t, int> slot_of;
+    slots_.clear();
+    int sv = 0;
+    auto slot = [&](int i, int j) {
+      if (i < j) std::swap(i, j);
+      const std::uint64_t key = (static_cast<std::uint64_t>(i) << 32) | static_cast<std::uint32_t>(j);
+      auto it = slot_of.find(key);
+      if (it != slot_of.end()) return it->second;
+      slots_.push_back({i, j, sv});
+      sv += c_cols_[static_cast<std::size_t>(i)] * c_cols_[static_cast<std::size_t>(j)];
+      slot_of.emplace(key, static_cast<int>(slots_.size()) - 1);
+      return static_cast<int>(slots_.size()) - 1;
+    };
+    diag_slot_.assign(static_cast<std::size_t>(num_c), 0);
+    for (int c = 0; c < num_c; ++c) diag_slot_[static_cast<std::size_t>(c)] = slot(c, c);
+    entry_pair_begin_.assign(static_cast<std::size_t>(nb) + 1, 0);
+    entry_pair_slot_.clear();
+    for (int b = 0; b < nb; ++b) {
+      entry_pair_begin_[static_cast<std::size_t>(b)] = static_cast<int>(entry_pair_slot_.size());
+      for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
+        const int ci = entry_cblock_[static_cast<std::size_t>(i)];
+        if (ci < 0) continue;
+        for (int j = L.entry_begin[static_cast<std::size_t>(b)]; j <= i; ++j) {
+          const int cj = entry_cblock_[static_cast<std::size_t>(j)];
+          if (cj >= 0) entry_pair_slot_.push_back(slot(ci, cj));
+        }
+      }
+    }
+    entry_pair_begin_[static_cast<std::size_t>(nb)] = static_cast<int>(entry_pair_slot_.size());
+    e_pair_begin_.assign(static_cast<std::size_t>(num_e) + 1, 0);
+    e_pair_slot_.clear();
+    for (int k = 0; k < num_e; ++k) {
+      e_pair_begin_[static_cast<std::size_t>(k)] = static_cast<int>(e_pair_slot_.size());
+      for (int s = f_begin_[static_cast<std::size_t>(k)]; s < f_begin_[static_cast<std::size_t>(k) + 1]; ++s) {
+        for (int t = f_begin_[static_cast<std::size_t>(k)]; t <= s; ++t) {
+          e_pair_slot_.push_back(slot(f_cblock_[static_cast<std::size_t>(s)], f_cblock_[static_cast<std::size_t>(t)]));
+        }
+      }
+    }
+    e_pair_begin_[static_cast<std::size_t>(num_e)] = static_cast<int>(e_pair_slot_.size());
+    hcc_values_.setZero(sv);
+    s_values_.setZero(sv);
+    Hee_.assign(static_cast<std::size_t>(num_e), Eigen::Matrix3d::Zero());
+    Hee_inv_.assign(static_cast<std::size_t>(num_e), Eigen::Matrix3d::Zero());
+    ge_.assign(static_cast<std::size_t>(num_e), Eigen::Vector3d::Zero());
+    rhs_.setZero(nc_);
+    dc_.setZero(nc_);
+
+    if (type_ == LinearSolverType::schur_dense) {
+      S_dense_.setZero(nc_, nc_);
+      ldlt_ = Eigen::LDLT<Eigen::MatrixXd>(nc_);
+      return;
+    }
+    // Sparse pattern of the reduced system (lower triangle), in AMD order for the LDLT.
+    std::vector<Eigen::Triplet<double>> pattern;
+    for (const auto& sl : slots_) {
+      for (int r = 0; r < c_cols_[static_cast<std::size_t>(sl.row_block)]; ++r) {
+        for (int c = 0; c < c_cols_[static_cast<std::size_t>(sl.col_block)]; ++c) {
+          const int gr = c_col_[static_cast<std::size_t>(sl.row_block)] + r;
+          const int gc = c_col_[static_cast<std::size_t>(sl.col_block)] + c;
+          if (gr >= gc) pattern.emplace_back(gr, gc, 1.0);
+        }
+      }
+    }
+    Eigen::SparseMatrix<double> natural(nc_, nc_);
+    natural.setFromTriplets(pattern.begin(), pattern.end());
+    perm_.setIdentity(nc_);
+    if (type_ == LinearSolverType::schur_sparse) {
+      Eigen::AMDOrdering<int> amd;
+      Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> p;
+      amd(natural.selfadjointView<Eigen::Lower>(), p);
+      perm_ = p.inverse();  // perm_.indices()[old] = new
+    }
+    std::vector<Eigen::Triplet<double>> permuted;
+    permuted.reserve(pattern.size());
+    for (const auto& t : pattern) {
+      int r = perm_.indices()[t.row()];
+      int c = perm_.indices()[t.col()];
+      if (r < c) std::swap(r, c);
+      permuted.emplace_back(r, c, 1.0);
+    }
+    S_sparse_.resize(nc_, nc_);
+    S_sparse_.setFromTriplets(permuted.begin(), permuted.end());
+    S_sparse_.makeCompressed();
+    // Where each slot element lands in the compressed value array.
+    scatter_.assign(static_cast<std::size_t>(sv), -1);
+    for (const auto& sl : slots_) {
+      const int rows = c_cols_[static_cast<std::size_t>(sl.row_block)];
+      const int cols = c_cols_[static_cast<std::size_t>(sl.col_block)];
+      for (int r = 0; r < rows; ++r) {
+        for (int c = 0; c < cols; ++c) {
+          const int gr = c_col_[static_cast<std::size_t>(sl.row_block)] + r;
+          const int gc = c_col_[static_cast<std::size_t>(sl.col_block)] + c;
+          if (gr < gc) continue;  // upper part of a diagonal block
+          int pr = perm_.indices()[gr];
+          int pc = perm_.indices()[gc];
+          if (pr < pc) std::swap(pr, pc);
+          const int* inner = S_sparse_.innerIndexPtr();
+          const int begin = S_sparse_.outerIndexPtr()[pc];
+          const int end = S_sparse_.outerIndexPtr()[pc + 1];
+          const int* it = std::lower_bound(inner + begin, inner + end, pr);
+          scatter_[static_cast<std::size_t>(sl.value + r * cols + c)] = static_cast<int>(it - inner);
+        }
+      }
+    }
+    if (type_ == LinearSolverType::schur_sparse) {
+      sparse_ldlt_.analyzePattern(S_sparse_);
+      rhs_perm_.setZero(nc_);
+      sol_perm_.setZero(nc_);
+    } else {
+      // Conjugate gradients: block-Jacobi factors and work vectors.
+      int pv = 0;
+      precond_offset_.assign(static_cast<std::size_t>(num_c), 0);
+      for (int c = 0; c < num_c; ++c) {
+        precond_offset_[static_cast<std::size_t>(c)] = pv;
+        pv += c_cols_[static_cast<std::size_t>(c)] * c_cols_[static_cast<std::size_t>(c)];
+      }
+      precond_.setZero(pv);
+      cg_r_.setZero(nc_);
+      cg_z_.setZero(nc_);
+      cg_p_.setZero(nc_);
+      cg_q_.setZero(nc_);
+    }
+  }
+
+  void build_schur(const double* J, const double* r) {
+    const JacobianLayout& L = *L_;
+    hcc_values_.setZero();
+    f_values_.setZero();
+    for (auto& H : Hee_) H.setZero();
+    for (auto& g : ge_) g.setZero();
+    for (int b = 0; b < L.num_residual_blocks(); ++b) {
+      const auto ub = static_cast<std::size_t>(b);
+      const int rows = L.rows[ub];
+      const Eigen::Map<const Eigen::VectorXd> rb(r + L.row[ub], rows);
+      const int ee = entry_e_[ub];
+      if (ee >= 0) {
+        const auto& e = L.entries[static_cast<std::size_t>(ee)];
+        const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> Je(J + e.value, rows, 3);
+        const int k = (e.col - nc_) / 3;
+        Hee_[static_cast<std::size_t>(k)].noalias() += Je.transpose() * Je;
+        ge_[static_cast<std::size_t>(k)].noalias() += Je.transpose() * rb;
+        for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
+          const int f = entry_f_[static_cast<std::size_t>(i)];
+          if (f < 0) continue;
+          const auto& ec = L.entries[static_cast<std::size_t>(i)];
+          Eigen::Map<Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> F(
+              f_values_.data() + f_value_[static_cast<std::size_t>(f)], 3, ec.cols);
+          F.noalias() += Je.transpose() * ConstBlock(J + ec.value, rows, ec.cols);
+        }
+      }
+      int p = entry_pair_begin_[ub];
+      for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
+        if (entry_cblock_[static_cast<std::size_t>(i)] < 0) continue;
+        const auto& ei = L.entries[static_cast<std::size_t>(i)];
+        for (int j = L.entry_begin[ub]; j <= i; ++j) {
+          if (entry_cblock_[static_cast<std::size_t>(j)] < 0) continue;
+          const auto& ej = L.entries[static_cast<std::size_t>(j)];
+          const Slot& sl = slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(p++)])];
+          // The slot is (max block, min block); entries i >= j within the block may be either way.
+          if (entry_cblock_[static_cast<std::size_t>(i)] >= entry_cblock_[static_cast<std::size_t>(j)]) {
+            slot_map(hcc_values_, sl).noalias() += ConstBlock(J + ei.value, rows, ei.cols).transpose() *
+                                                   ConstBlock(J + ej.value, rows, ej.cols);
+          } else {
+            slot_map(hcc_values_, sl).noalias() += ConstBlock(J + ej.value, rows, ej.cols).transpose() *
+                                                   ConstBlock(J + ei.value, rows, ei.cols);
+          }
+        }
+      }
+    }
+  }
+
+  Eigen::Map<RowMat> slot_map(Eigen::VectorXd& values, const Slot& sl) {
+    return Eigen::Map<RowMat>(values.data() + sl.value, c_cols_[static_cast<std::size_t>(sl.row_block)],
+                              c_cols_[static_cast<std::size_t>(sl.col_block)]);
+  }
+
+  bool solve_schur(const Eigen::VectorXd& D, double inv_mu, Eigen::VectorXd& d, int& iterations) {
+    const Eigen::VectorXd& g = *g_;
+    s_values_ = hcc_values_;
+    const int num_c = static_cast<int>(c_col_.size());
+    for (int c = 0; c < num_c; ++c) {
+      auto S = slot_map(s_values_, slots_[static_cast<std::size_t>(diag_slot_[static_cast<std::size_t>(c)])]);
+      S.diagonal() += D.segment(c_col_[static_cast<std::size_t>(c)], c_cols_[static_cast<std::size_t>(c)]) * inv_mu;
+    }
+    rhs_ = -g.head(nc_);
+    for (int k = 0; k < num_e_; ++k) {
+      const auto uk = static_cast<std::size_t>(k);
+      Eigen::Matrix3d H = Hee_[uk];
+      H.diagonal() += D.segment<3>(e_col_[uk]) * inv_mu;
+      Eigen::Matrix3d Hinv;
+      bool invertible = false;
+      H.computeInverseWithCheck(Hinv, invertible);
+      if (!invertible) return false;
+      Hee_inv_[uk] = Hinv;
+      const Eigen::Vector3d Hg = Hinv * ge_[uk];
+      int p = e_pair_begin_[uk];
+      for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
+        const int cs = f_cblock_[static_cast<std::size_t>(s)];
+        const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Fs(
+            f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
+        rhs_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]).noalias() +=
+            Fs.transpose() * Hg;
+        for (int t = f_begin_[uk]; t <= s; ++t) {
+          const int ct = f_cblock_[static_cast<std::size_t>(t)];
+          const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Ft(
+              f_values_.data() + f_value_[static_cast<std::size_t>(t)], 3, c_cols_[static_cast<std::size_t>(ct)]);
+          const Slot& sl = slots_[static_cast<std::size_t>(e_pair_slot_[static_cast<std::size_t>(p++)])];
+          if (cs >= ct) {
+            slot_map(s_values_, sl).noalias() -= Fs.transpose() * (Hinv * Ft);
+          } else {
+            slot_map(s_values_, sl).noalias() -= Ft.transpose() * (Hinv * Fs);
+          }
+        }
+      }
+    }
+    if (!solve_reduced(iterations)) return false;
+    d.head(nc_) = dc_;
+    for (int k = 0; k < num_e_; ++k) {
+      const auto uk = static_cast<std::size_t>(k);
+      Eigen::Vector3d v = -ge_[uk];
+      for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
+        const int cs = f_cblock_[static_cast<std::size_t>(s)];
+        const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Fs(
+            f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
+        v.noalias() -= Fs * dc_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]);
+      }
+      d.segment<3>(e_col_[uk]).noalias() = Hee_inv_[uk] * v;
+    }
+    return d.allFinite();
+  }
+
+  bool solve_reduced(int& iterations) {
+    if (nc_ == 0) return true;
+    if (type_ == LinearSolverType::schur_dense) {
+      for (const auto& sl : slots_) {
+        S_dense_.block(c_col_[static_cast<std::size_t>(sl.row_block)], c_col_[static_cast<std::size_t>(sl.col_block)],
+                       c_cols_[static_cast<std::size_t>(sl.row_block)], c_cols_[static_cast<std::size_t>(sl.col_block)]) =
+            slot_map(s_values_, sl);
+      }
+      ldlt_.compute(S_dense_);
+      if (ldlt_.info() != Eigen::Success || !ldlt_.isPositive()) return false;
+      dc_ = rhs_;
+      ldlt_.solveInPlace(dc_);
+      return dc_.allFinite();
+    }
+    double* values = S_sparse_.valuePtr();
+    for (Eigen::Index i = 0; i < s_values_.size(); ++i) {
+      const int at = scatter_[static_cast<std::size_t>(i)];
+      if (at >= 0) values[at] = s_values_[i];
+    }
+    if (type_ == LinearSolverType::schur_sparse) {
+      sparse_ldlt_.factorize(S_sparse_);
+      if (sparse_ldlt_.info() != Eigen::Success) return false;
+      for (int i = 0; i < nc_; ++i) rhs_perm_[perm_.indices()[i]] = rhs_[i];
+      sparse_ldlt_._solve_impl(rhs_perm_, sol_perm_);
+      for (int i = 0; i < nc_; ++i) dc_[i] = sol_perm_[perm_.indices()[i]];
+      return dc_.allFinite();
+    }
+    return conjugate_gradients(iterations);
+  }
+
+  // y = S x with S stored as its lower triangle (natural order).
+  void symmetric_product(const Eigen::VectorXd& x, Eigen::VectorXd& y) const {
+    y.setZero();
+    const int* outer = S_sparse_.outerIndexPtr();
+    const int* inner = S_sparse_.innerIndexPtr();
+    const double* v = S_sparse_.valuePtr();
+    for (int c = 0; c < nc_; ++c) {
+      for (int k = outer[c]; k < outer[c + 1]; ++k) {
+        const int r = inner[k];
+        y[r] += v[k] * x[c];
+        if (r != c) y[c] += v[k] * x[r];
+      }
+    }
+  }
+
+  void apply_preconditioner(const Eigen::VectorXd& r, Eigen::VectorXd& z) {
+    const int num_c = static_cast<int>(c_col_.size());
+    for (int c = 0; c < num_c; ++c) {
+      const auto uc = static_cast<std::size_t>(c);
+      const int n = c_cols_[uc];
+      Eigen::Map<Eigen::MatrixXd> Lc(precond_.data() + precond_offset_[uc], n, n);
+      auto zc = z.segment(c_col_[uc], n);
+      zc = r.segment(c_col_[uc], n);
+      Lc.triangularView<Eigen::Lower>().solveInPlace(zc);
+      Lc.triangularView<Eigen::Lower>().transpose().solveInPlace(zc);
+    }
+  }
+
+  // Preconditioned conjugate gradients on S dc = rhs with block-Jacobi preconditioning.
+  bool conjugate_gradients(int& iterations) {
+    const int num_c = static_cast<int>(c_col_.size());
+    for (int c = 0; c < num_c; ++c) {
+      const auto uc = static_cast<std::size_t>(c);
+      const int n = c_cols_[uc];
+      Eigen::Map<Eigen::MatrixXd> Lc(precond_.data() + precond_offset_[uc], n, n);
+      Lc = slot_map(s_values_, slots_[static_cast<std::size_t>(diag_slot_[uc])]);
+      Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(Lc);
+      if (llt.info() != Eigen::Success) return false;
+    }
+    dc_.setZero();
+    cg_r_ = rhs_;
+    const double rhs_norm = rhs_.norm();
+    if (rhs_norm == 0.0) return true;
+    apply_preconditioner(cg_r_, cg_z_);
+    cg_p_ = cg_z_;
+    double rz = cg_r_.dot(cg_z_);
+    for (iterations = 0; iterations < options_->max_linear_iterations; ++iterations) {
+      symmetric_product(cg_p_, cg_q_);
+      const double pq = cg_p_.dot(cg_q_);
+      if (!(pq > 0)) return iterations > 0 && dc_.allFinite();
+      const double alpha = rz / pq;
+      dc_ += alpha * cg_p_;
+      cg_r_ -= alpha * cg_q_;
+      if (cg_r_.norm() <= options_->linear_tolerance * rhs_norm) {
+        ++iterations;
+        break;
+      }
+      apply_preconditioner(cg_r_, cg_z_);
+      const double rz_new = cg_r_.dot(cg_z_);
+      cg_p_ = cg_z_ + (rz_new / rz) * cg_p_;
+      rz = rz_new;
+    }
+    return dc_.allFinite();
+  }
+
+  LinearSolverType type_{LinearSolverType::dense_normal};
+  const JacobianLayout* L_{nullptr};
+  const Options* options_{nullptr};
+  const Eigen::VectorXd* g_{nullptr};
+
+  // dense_normal
+  Eigen::MatrixXd H_, A_;
+  Eigen::LDLT<Eigen::MatrixXd> ldlt_;
+  // dense_qr
+  Eigen::MatrixXd Aqr_;
+  Eigen::VectorXd bqr_, rqr_, workspace_;
+  Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr_;
+  // Schur
+  int num_e_{0}, nc_{0};
+  std::vector<int> c_col_, c_cols_, e_col_;
+  std::vector<int> entry_e_, entry_cblock_, entry_f_;
+  std::vector<int> f_begin_, f_cblock_, f_value_;
+  Eigen::VectorXd f_values_;
+  std::vector<Slot> slots_;
+  std::vector<int> diag_slot_, entry_pair_begin_, entry_pair_slot_, e_pair_begin_, e_pair_slot_;
+  Eigen::VectorXd hcc_values_, s_values_;
+  std::vector<Eigen::Matrix3d> Hee_, Hee_inv_;
+  std::vector<Eigen::Vector3d> ge_;
+  Eigen::VectorXd rhs_, dc_;
+  Eigen::MatrixXd S_dense_;
+  Eigen::SparseMatrix<double> S_sparse_;
+  std::vector<int> scatter_;
+  Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> perm_;
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::NaturalOrdering<int>> sparse_ldlt_;
+  Eigen::VectorXd rhs_perm_, sol_perm_;
+  std::vector<int> precond_offset_;
+  Eigen::VectorXd precond_, cg_r_, cg_z_, cg_p_, cg_q_;
+};
+
+}  // namespace badet::solver

@@ -1,0 +1,165 @@
+// Options, per-iteration and final summaries, and termination status of the
+// Levenberg-Marquardt solver, in the spirit of Ceres's Solver::Options / Summary.
+#pragma once
+
+#include <functional>
+#include <limits>
+#include <optional>
+#include <string>
+#include <string_view>
+
+namespace badet::solver {
+
+/// How the damped normal equations (J^T J + D / mu) d = -J^T r are solved each iteration.
+enum class LinearSolverType {
+  dense_normal,  ///< dense J^T J, LDLT
+  dense_qr,      ///< dense J augmented with sqrt(D / mu), column-pivoting QR (ill-conditioned, small)
+  schur_dense,   ///< eliminate point blocks (Schur complement), dense LDLT on the reduced system
+  schur_sparse,  ///< eliminate point blocks, sparse LDLT (AMD ordering) on the reduced system
+  schur_pcg,     ///< eliminate point blocks, conjugate gradients with a block-Jacobi preconditioner
+};
+
+inline std::optional<LinearSolverType> parse_linear_solver(std::string_view name) {
+  if (name == "dense_normal") return LinearSolverType::dense_normal;
+  if (name == "dense_qr") return LinearSolverType::dense_qr;
+  if (name == "schur_dense") return LinearSolverType::schur_dense;
+  if (name == "schur_sparse") return LinearSolverType::schur_sparse;
+  if (name == "schur_pcg") return LinearSolverType::schur_pcg;
+  return std::nullopt;
+}
+
+inline const char* to_string(LinearSolverType t) {
+  switch (t) {
+    case LinearSolverType::dense_normal: return "dense_normal";
+    case LinearSolverType::dense_qr: return "dense_qr";
+    case LinearSolverType::schur_dense: return "schur_dense";
+    case LinearSolverType::schur_sparse: return "schur_sparse";
+    case LinearSolverType::schur_pcg: return "schur_pcg";
+  }
+  return "unknown";
+}
+
+/// Why the solver stopped.
+enum class Status {
+  not_run,                 ///< solve() has not run
+  converged_function,      ///< |F_old - F_new| <= function_tolerance * F_old on an accepted step
+  converged_gradient,      ///< max_i |x (-) P(x (+) -g)|_i <= gradient_tolerance
+  converged_parameter,     ///< |d| <= parameter_tolerance * (|x| + parameter_tolerance)
+  trust_region_too_small,  ///< the radius mu fell below min_trust_region_radius (no progress possible)
+  max_iterations,          ///< max_iterations reached
+  user_failure,            ///< a functor failed at the starting point
+  numerical_failure,       ///< non-finite cost at the start, or too many invalid steps in a row
+  user_abort,              ///< the iteration callback returned false
+  invalid_problem,         ///< the problem or options cannot be solved as given (see message)
+};
+
+inline const char* to_string(Status s) {
+  switch (s) {
+    case Status::not_run: return "not_run";
+    case Status::converged_function: return "converged_function";
+    case Status::converged_gradient: return "converged_gradient";
+    case Status::converged_parameter: return "converged_parameter";
+    case Status::trust_region_too_small: return "trust_region_too_small";
+    case Status::max_iterations: return "max_iterations";
+    case Status::user_failure: return "user_failure";
+    case Status::numerical_failure: return "numerical_failure";
+    case Status::user_abort: return "user_abort";
+    case Status::invalid_problem: return "invalid_problem";
+  }
+  return "unknown";
+}
+
+/// State after one iteration, handed to the callback.
+struct IterationSummary {
+  int iteration{0};
+  double cost{0};                 ///< cost after the iteration (the old one when the step was rejected)
+  double cost_change{0};          ///< actual decrease of the trial step
+  double model_cost_change{0};    ///< decrease predicted by the linear model
+  double relative_decrease{0};    ///< cost_change / model_cost_change
+  double gradient_max_norm{0};
+  double step_norm{0};
+  double trust_region_radius{0};  ///< mu after the update
+  bool step_accepted{false};
+  int linear_iterations{0};       ///< conjugate-gradient iterations (schur_pcg), else 0
+};
+
+/// Solver options. Tolerances follow Ceres's definitions (see Status).
+struct Options {
+  int max_iterations{200};                      ///< the paper's limit for OBA
+  double function_tolerance{1e-6};              ///< |dF| / F
+  double gradient_tolerance{1e-10};             ///< max norm of the projected gradient step
+  double parameter_tolerance{1e-8};             ///< |d| / (|x| + parameter_tolerance)
+  double initial_trust_region_radius{1e4};      ///< mu_0: the damping is D / mu
+  double max_trust_region_radius{1e16};
+  double min_trust_region_radius{1e-32};
+  double min_relative_decrease{1e-3};           ///< a step is accepted when rho exceeds this
+  double min_lm_diagonal{1e-6};                 ///< D = clamp(diag(J^T J), min, max)
+  double max_lm_diagonal{1e32};
+  int max_consecutive_invalid_steps{5};         ///< failed linear solves / evaluations in a row
+  bool jacobi_scaling{true};                    ///< scale columns by 1 / (1 + |J_col|)
+  LinearSolverType linear_solver{LinearSolverType::dense_normal};
+  int max_linear_iterations{500};               ///< conjugate gradients (schur_pcg)
+  double linear_tolerance{1e-9};                ///< CG stops at |residual| <= tol |rhs|
+  int num_threads{1};                           ///< > 1: residuals and Jacobians evaluated in parallel
+  /// Called after every iteration; returning false stops the solve with Status::user_abort.
+  std::function<bool(const IterationSummary&)> callback;
+
+  /// True when every option is in range; otherwise `why` says which is not.
+  bool is_valid(std::string* why = nullptr) const {
+    auto fail = [&](const char* msg) {
+      if (why != nullptr) *why = msg;
+      return false;
+    };
+    if (max_iterations < 0) return fail("max_iterations must be >= 0");
+    if (!(function_tolerance >= 0) || !(gradient_tolerance >= 0) || !(parameter_tolerance >= 0)) {
+      return fail("tolerances must be >= 0");
+    }
+    if (!(initial_trust_region_radius > 0) || !(max_trust_region_radius >= initial_trust_region_radius) ||
+        !(min_trust_region_radius > 0) || !(min_trust_region_radius <= initial_trust_region_radius)) {
+      return fail("need 0 < min_trust_region_radius <= initial_trust_region_radius <= max_trust_region_radius");
+    }
+    if (!(min_relative_decrease > 0) || !(min_relative_decrease < 1)) return fail("min_relative_decrease must be in (0, 1)");
+    if (!(min_lm_diagonal > 0) || !(max_lm_diagonal >= min_lm_diagonal)) {
+      return fail("need 0 < min_lm_diagonal <= max_lm_diagonal");
+    }
+    if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
+    if (max_linear_iterations < 1 || !(linear_tolerance > 0)) return fail("need max_linear_iterations >= 1, linear_tolerance > 0");
+    if (num_threads < 1) return fail("num_threads must be >= 1");
+    return true;
+  }
+};
+
+/// What solve() did. Every field has a defined value, also when the solve could not start.
+struct Summary {
+  Status status{Status::not_run};
+  std::string message;
+  LinearSolverType linear_solver{LinearSolverType::dense_normal};
+  double initial_cost{std::numeric_limits<double>::quiet_NaN()};
+  double final_cost{std::numeric_limits<double>::quiet_NaN()};
+  int iterations{0};
+  int successful_steps{0};
+  int unsuccessful_steps{0};
+  int residual_evaluations{0};
+  int jacobian_evaluations{0};
+  int linear_iterations{0};
+  int num_parameter_blocks{0};
+  int num_parameters{0};          ///< free tangent dimensions
+  int num_eliminated_blocks{0};   ///< Schur e-blocks
+  int num_residuals{0};
+  double total_time_s{0};
+  double evaluation_time_s{0};
+  double linear_solver_time_s{0};
+
+  /// True when the parameters hold a usable result: a convergence test or the iteration limit.
+  bool is_usable() const {
+    return status == Status::converged_function || status == Status::converged_gradient ||
+           status == Status::converged_parameter || status == Status::trust_region_too_small ||
+           status == Status::max_iterations || status == Status::user_abort;
+  }
+  bool converged() const {
+    return status == Status::converged_function || status == Status::converged_gradient ||
+           status == Status::converged_parameter;
+  }
+};
+
+}  // namespace badet::solver

@@ -1,0 +1,402 @@
+// The nonlinear least-squares problem: parameter blocks (with a manifold, a constant flag and
+// optional bounds) and residual blocks from cost functors, minimising
+//   F(x) = 1/2 sum_b rho_b(|r_b(x)|^2).
+// The paper's OBA (Eq. 7) and classic BA (Eq. 2) are both of this form.
+//
+// Residual blocks of one functor type are stored together in a typed group, so evaluating them
+// is a loop with static dispatch; the only virtual call is one per group per evaluation.
+// Parameters are referred to by the caller's memory (as in Ceres); the solver works on its own
+// copy and writes the result back when it finishes.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <typeindex>
+#include <unordered_map>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "badet/autodiff/jet.hpp"
+#include "badet/common/error.hpp"
+#include "badet/solver/cost.hpp"
+#include "badet/solver/loss.hpp"
+#include "badet/solver/manifold.hpp"
+
+namespace badet::solver {
+
+/// One parameter block: the caller's memory and how the solver may move it.
+struct ParameterBlock {
+  double* user{nullptr};
+  int size{0};                 ///< ambient size
+  int tangent{0};              ///< tangent size
+  Manifold manifold{};
+  bool constant{false};
+  bool eliminate{false};       ///< a Schur e-block (a point); set by the caller or chosen automatically
+  int state_offset{0};         ///< offset of the ambient values in the solver's state vector
+  int tangent_offset{-1};      ///< offset in the step vector; -1 while constant
+  std::vector<double> lower;   ///< empty, or one lower bound per ambient coordinate (Euclidean, yaw_pose)
+  std::vector<double> upper;
+  bool has_bounds() const { return !lower.empty(); }
+};
+
+/// What a group's evaluation reads and writes. Jacobians are written in the tangent space,
+/// row-major, at `jacobian_offset` of each (residual block, parameter) pair; -1 skips a pair.
+struct EvaluationContext {
+  const double* state{nullptr};               ///< ambient values of every block
+  const std::vector<ParameterBlock>* blocks{nullptr};
+  const double* plus_jacobians{nullptr};      ///< per block, ambient x tangent (non-identity manifolds)
+  const int* plus_jacobian_offset{nullptr};   ///< per block; -1 for identity manifolds
+  double* residuals{nullptr};                 ///< corrected residuals of this group's first block on
+  double* jacobians{nullptr};                 ///< nullptr: residuals only
+};
+
+/// Outcome of evaluating residual blocks.
+enum class EvalResult { ok, functor_failed, not_finite };
+
+/// A group of residual blocks sharing one functor type.
+class ResidualGroupBase {
+ public:
+  virtual ~ResidualGroupBase() = default;
+  virtual int num_residuals() const = 0;
+  virtual int num_parameters() const = 0;
+  virtual std::size_t size() const = 0;
+  /// Evaluates blocks [begin, end): writes corrected residuals (and Jacobians when asked) and adds
+  /// 1/2 rho(|r|^2) of each to `cost`. Stops at the first functor failure or non-finite value.
+  virtual EvalResult evaluate(std::size_t begin, std::size_t end, const EvaluationContext& ctx,
+                              double& cost) const = 0;
+
+  std::vector<int> parameter_index;  ///< size() x num_parameters() block indices
+  std::vector<Loss> losses;          ///< one per residual block
+  std::vector<int> jacobian_offset;  ///< size() x num_parameters(), filled by the solver
+};
+
+namespace detail {
+
+// Applies the loss (Triggs correction) to a block's residual and tangent Jacobians in place,
+// returning 1/2 rho(|r|^2).
+template <int kNumResiduals>
+double apply_loss(const Loss& loss, Eigen::Matrix<double, kNumResiduals, 1>& r, double* const* J, const int* cols,
+                  int num_parameters) {
+  const double s = r.squaredNorm();
+  if (loss.kind == LossKind::trivial) return 0.5 * s;
+  double rho[3];
+  loss.evaluate(s, rho);
+  const Corrector c(s, rho);
+  if (J != nullptr) {
+    for (int i = 0; i < num_parameters; ++i) {
+      if (J[i] == nullptr) continue;
+      Eigen::Map<Eigen::Matrix<double, kNumResiduals, Eigen::Dynamic, Eigen::RowMajor>> Ji(J[i], kNumResiduals, cols[i]);
+      if (c.alpha_sq_norm == 0.0) {
+        Ji *= c.sqrt_rho1;
+      } else {
+        const Eigen::Matrix<double, 1, Eigen::Dynamic> rtJ = r.transpose() * Ji;
+        Ji = c.sqrt_rho1 * (Ji - c.alpha_sq_norm * r * rtJ);
+      }
+    }
+  }
+  r *= c.residual_scale;
+  return 0.5 * rho[0];
+}
+
+}  // namespace detail
+
+/// The typed group for functor F with kNumResiduals residuals over blocks of sizes kSizes...
+template <class Diff, class F, int kNumResiduals, int... kSizes>
+class ResidualGroup final : public ResidualGroupBase {
+ public:
+  static constexpr int kNumParameters = static_cast<int>(sizeof...(kSizes));
+  static constexpr std::array<int, sizeof...(kSizes)> kBlockSizes{kSizes...};
+  static constexpr std::array<int, sizeof...(kSizes)> kOffsets = detail::offsets_of<kSizes...>();
+  static constexpr int kTotal = detail::sum_of<kSizes...>();
+  using JetT = Jet<double, kTotal>;
+  using Residual = Eigen::Matrix<double, kNumResiduals, 1>;
+
+  int num_residuals() const override { return kNumResiduals; }
+  int num_parameters() const override { return kNumParameters; }
+  std::size_t size() const override { return functors.size(); }
+
+  EvalResult evaluate(std::size_t begin, std::size_t end, const EvaluationContext& ctx, double& cost) const override {
+    const auto& blocks = *ctx.blocks;
+    // The ambient Jacobian of every parameter, then the tangent one it maps to.
+    std::array<double, kNumResiduals * kTotal> J_ambient{};
+    for (std::size_t k = begin; k < end; ++k) {
+      std::array<const double*, kNumParameters> p{};
+      const int* idx = &parameter_index[k * kNumParameters];
+      for (int i = 0; i < kNumParameters; ++i) p[static_cast<std::size_t>(i)] = ctx.state + blocks[static_cast<std::size_t>(idx[i])].state_offset;
+      Residual r;
+      const bool want_J = ctx.jacobians != nullptr;
+      if (!evaluate_one(functors[k], p, r, want_J ? J_ambient.data() : nullptr)) return EvalResult::functor_failed;
+      if (!r.allFinite()) return EvalResult::not_finite;
+
+      std::array<double*, kNumParameters> J{};
+      std::array<int, kNumParameters> cols{};
+      if (want_J) {
+        for (int i = 0; i < kNumParameters; ++i) {
+          const auto ui = static_cast<std::size_t>(i);
+          const int off = jacobian_offset[k * kNumParameters + ui];
+          if (off < 0) continue;
+          const auto& blk = blocks[static_cast<std::size_t>(idx[i])];
+          J[ui] = ctx.jacobians + off;
+          cols[ui] = blk.tangent;
+          to_tangent(J_ambient.data() + kNumResiduals * kOffsets[ui], kBlockSizes[ui], blk, idx[i], ctx, J[ui]);
+        }
+      }
+      cost += detail::apply_loss<kNumResiduals>(losses[k], r, want_J ? J.data() : nullptr, cols.data(), kNumParameters);
+      Eigen::Map<Residual>{ctx.residuals + static_cast<std::ptrdiff_t>(k) * kNumResiduals} = r;
+      if (want_J) {
+        for (int i = 0; i < kNumParameters; ++i) {
+          const auto ui = static_cast<std::size_t>(i);
+          if (J[ui] != nullptr && !Eigen::Map<const Eigen::VectorXd>(J[ui], kNumResiduals * cols[ui]).allFinite()) {
+            return EvalResult::not_finite;
+          }
+        }
+      }
+    }
+    return EvalResult::ok;
+  }
+
+  std::vector<F> functors;
+
+ private:
+  // J_ambient is stored column block after column block: parameter i occupies kNumResiduals x
+  // kSizes_i, row-major, at kNumResiduals * kOffsets[i].
+  static bool evaluate_one(const F& f, const std::array<const double*, kNumParameters>& p, Residual& r, double* J_ambient) {
+    if constexpr (std::is_same_v<Diff, AutoDiff>) {
+      if (J_ambient == nullptr) {
+        return call(f, p, r.data(), std::make_index_sequence<kNumParameters>{});
+      }
+      std::array<JetT, kTotal> x;
+      for (int i = 0; i < kNumParameters; ++i) {
+        const auto ui = static_cast<std::size_t>(i);
+        for (int j = 0; j < kBlockSizes[ui]; ++j) {
+          x[static_cast<std::size_t>(kOffsets[ui] + j)] = JetT(p[ui][j], kOffsets[ui] + j);
+        }
+      }
+      std::array<JetT, kNumResiduals> rj;
+      if (!call_jet(f, x, rj.data(), std::make_index_sequence<kNumParameters>{})) return false;
+      for (int row = 0; row < kNumResiduals; ++row) {
+        const auto& jr = rj[static_cast<std::size_t>(row)];
+        r[row] = jr.a;
+        for (int i = 0; i < kNumParameters; ++i) {
+          const auto ui = static_cast<std::size_t>(i);
+          double* Ji = J_ambient + kNumResiduals * kOffsets[ui];
+          for (int j = 0; j < kBlockSizes[ui]; ++j) Ji[row * kBlockSizes[ui] + j] = jr.v[kOffsets[ui] + j];
+        }
+      }
+      return true;
+    } else {
+      std::array<double*, kNumParameters> J{};
+      if (J_ambient != nullptr) {
+        for (int i = 0; i < kNumParameters; ++i) {
+          J[static_cast<std::size_t>(i)] = J_ambient + kNumResiduals * kOffsets[static_cast<std::size_t>(i)];
+        }
+      }
+      return f(p.data(), r.data(), J_ambient != nullptr ? J.data() : nullptr);
+    }
+  }
+
+  template <std::size_t... I>
+  static bool call(const F& f, const std::array<const double*, kNumParameters>& p, double* r, std::index_sequence<I...>) {
+    return f(p[I]..., r);
+  }
+  template <std::size_t... I>
+  static bool call_jet(const F& f, const std::array<JetT, kTotal>& x, JetT* r, std::index_sequence<I...>) {
+    return f((x.data() + kOffsets[I])..., r);
+  }
+
+  // Maps an ambient Jacobian block (rows x ambient) to the tangent space through the manifold's
+  // plus Jacobian; a copy for identity manifolds.
+  static void to_tangent(const double* J_amb, int ambient, const ParameterBlock& blk, int block_index,
+                         const EvaluationContext& ctx, double* J_tan) {
+    const int pj = ctx.plus_jacobian_offset[block_index];
+    if (pj < 0) {
+      std::copy(J_amb, J_amb + kNumResiduals * ambient, J_tan);
+      return;
+    }
+    using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    Eigen::Map<const RowMat> A(J_amb, kNumResiduals, ambient);
+    Eigen::Map<const RowMat> P(ctx.plus_jacobians + pj, ambient, blk.tangent);
+    Eigen::Map<RowMat>(J_tan, kNumResiduals, blk.tangent).noalias() = A * P;
+  }
+};
+
+/// The problem: parameter blocks and residual groups.
+class Problem {
+ public:
+  Problem() = default;
+  Problem(const Problem&) = delete;
+  Problem& operator=(const Problem&) = delete;
+  Problem(Problem&&) = default;
+  Problem& operator=(Problem&&) = default;
+
+  /// Adds (or re-declares) a parameter block of `size` numbers at `x`. The manifold's ambient
+  /// size must equal `size` (4 for so3 and yaw_pose, 7 for se3).
+  int add_parameter_block(double* x, int size, Manifold manifold = Manifold::euclidean()) {
+    constexpr std::string_view where = "Problem::add_parameter_block";
+    badet::detail::require(x != nullptr, where, "x must not be null");
+    badet::detail::require(size > 0, where, "size must be positive");
+    badet::detail::require(manifold.ambient_size(size) == size, where,
+                    "size " + std::to_string(size) + " does not match the manifold's ambient size " +
+                        std::to_string(manifold.ambient_size(size)));
+    if (const auto it = index_.find(x); it != index_.end()) {
+      auto& b = blocks_[static_cast<std::size_t>(it->second)];
+      badet::detail::require(b.size == size, where, "block re-declared with another size");
+      b.manifold = manifold;
+      b.tangent = manifold.tangent_size(size);
+      return it->second;
+    }
+    ParameterBlock b;
+    b.user = x;
+    b.size = size;
+    b.state_offset = state_size_;
+    state_size_ += size;
+    b.manifold = manifold;
+    b.tangent = manifold.tangent_size(size);
+    blocks_.push_back(std::move(b));
+    const int id = static_cast<int>(blocks_.size()) - 1;
+    index_.emplace(x, id);
+    return id;
+  }
+
+  /// Holds a block fixed (or frees it again).
+  void set_constant(double* x, bool constant = true) { block(x, "Problem::set_constant").constant = constant; }
+
+  /// Marks a block for elimination by the Schur solvers (typically a 3D point).
+  void set_eliminate(double* x, bool eliminate = true) { block(x, "Problem::set_eliminate").eliminate = eliminate; }
+
+  /// Bounds lower <= x[i] <= upper on one coordinate of a Euclidean or yaw_pose block.
+  void set_bounds(double* x, int i, double lower, double upper) {
+    constexpr std::string_view where = "Problem::set_bounds";
+    auto& b = block(x, where);
+    badet::detail::require(b.manifold.is_identity_jacobian(), where, "bounds need a Euclidean or yaw_pose block");
+    badet::detail::require(i >= 0 && i < b.size, where, "index out of range");
+    badet::detail::require(!(lower > upper) && !std::isnan(lower) && !std::isnan(upper), where, "need lower <= upper");
+    if (!b.has_bounds()) {
+      b.lower.assign(static_cast<std::size_t>(b.size), -std::numeric_limits<double>::infinity());
+      b.upper.assign(static_cast<std::size_t>(b.size), std::numeric_limits<double>::infinity());
+    }
+    b.lower[static_cast<std::size_t>(i)] = lower;
+    b.upper[static_cast<std::size_t>(i)] = upper;
+  }
+
+  /// Adds a residual block differentiated by forward-mode autodiff. Parameter blocks not yet
+  /// declared are added as Euclidean blocks of the given sizes. Returns the block's index.
+  template <int kNumResiduals, int... kSizes, class F, class... Ptrs>
+  std::size_t add_autodiff_residual(F functor, Loss loss, Ptrs... parameters) {
+    static_assert(sizeof...(kSizes) == sizeof...(Ptrs), "one parameter pointer per block size");
+    static_assert(AutoDiffFunctor<F, kNumResiduals, kSizes...>,
+                  "the functor must provide `template <class T> bool operator()(const T* p0, ..., T* residuals) const` "
+                  "for each parameter block size given");
+    return add<ResidualGroup<AutoDiff, F, kNumResiduals, kSizes...>>(std::move(functor), loss, parameters...);
+  }
+
+  /// Adds a residual block whose functor supplies ambient Jacobians (see cost.hpp).
+  template <int kNumResiduals, int... kSizes, class F, class... Ptrs>
+  std::size_t add_analytic_residual(F functor, Loss loss, Ptrs... parameters) {
+    static_assert(sizeof...(kSizes) == sizeof...(Ptrs), "one parameter pointer per block size");
+    static_assert(AnalyticFunctor<F>,
+                  "the functor must provide `bool operator()(const double* const* parameters, double* residuals, "
+                  "double** jacobians) const`");
+    return add<ResidualGroup<Analytic, F, kNumResiduals, kSizes...>>(std::move(functor), loss, parameters...);
+  }
+
+  const std::vector<ParameterBlock>& parameter_blocks() const { return blocks_; }
+  std::vector<ParameterBlock>& parameter_blocks() { return blocks_; }
+  const std::vector<std::unique_ptr<ResidualGroupBase>>& groups() const { return groups_; }
+  std::vector<std::unique_ptr<ResidualGroupBase>>& groups() { return groups_; }
+
+  std::size_t num_residual_blocks() const {
+    std::size_t n = 0;
+    for (const auto& g : groups_) n += g->size();
+    return n;
+  }
+  int num_residuals() const {
+    int n = 0;
+    for (const auto& g : groups_) n += g->num_residuals() * static_cast<int>(g->size());
+    return n;
+  }
+  /// Index of the block at x, or -1.
+  int find(const double* x) const {
+    const auto it = index_.find(x);
+    return it == index_.end() ? -1 : it->second;
+  }
+
+  /// Cost F(x) = 1/2 sum rho(|r|^2) at the caller's current parameter values; nullopt when a
+  /// functor fails or a residual is not finite.
+  std::optional<double> evaluate_cost() const {
+    std::vector<double> state(static_cast<std::size_t>(state_size_));
+    for (const auto& b : blocks_) std::copy(b.user, b.user + b.size, state.begin() + b.state_offset);
+    const std::vector<int> no_plus(blocks_.size(), -1);
+    std::vector<double> residuals(static_cast<std::size_t>(num_residuals()));
+    double cost = 0;
+    double* r = residuals.data();
+    for (const auto& g : groups_) {
+      const EvaluationContext ctx{state.data(), &blocks_, nullptr, no_plus.data(), r, nullptr};
+      if (g->evaluate(0, g->size(), ctx, cost) != EvalResult::ok) return std::nullopt;
+      r += g->num_residuals() * static_cast<std::ptrdiff_t>(g->size());
+    }
+    return cost;
+  }
+
+  /// Total ambient size of all blocks (the solver's state vector).
+  int state_size() const { return state_size_; }
+
+ private:
+  ParameterBlock& block(const double* x, std::string_view where) {
+    const auto it = index_.find(x);
+    badet::detail::require(it != index_.end(), where, "unknown parameter block (add it first)");
+    return blocks_[static_cast<std::size_t>(it->second)];
+  }
+
+  template <class Group, class F, class... Ptrs>
+  std::size_t add(F functor, Loss loss, Ptrs... parameters) {
+    constexpr std::string_view where = "Problem::add_residual";
+    const std::array<double*, sizeof...(Ptrs)> ptrs{parameters...};
+    std::array<int, sizeof...(Ptrs)> ids{};
+    for (std::size_t i = 0; i < ptrs.size(); ++i) {
+      badet::detail::require(ptrs[i] != nullptr, where, "parameter block " + std::to_string(i) + " is null");
+      const int size = Group::kBlockSizes[i];
+      const int id = find(ptrs[i]);
+      if (id < 0) {
+        ids[i] = add_parameter_block(ptrs[i], size);
+      } else {
+        badet::detail::require(blocks_[static_cast<std::size_t>(id)].size == size, where,
+                        "parameter block " + std::to_string(i) + " was added with size " +
+                            std::to_string(blocks_[static_cast<std::size_t>(id)].size) + ", the functor uses " +
+                            std::to_string(size));
+        ids[i] = id;
+      }
+      for (std::size_t j = 0; j < i; ++j) {
+        badet::detail::require(ids[j] != ids[i], where, "the same parameter block appears twice in one residual block");
+      }
+    }
+    const std::type_index key(typeid(Group));
+    auto it = group_index_.find(key);
+    if (it == group_index_.end()) {
+      groups_.push_back(std::make_unique<Group>());
+      it = group_index_.emplace(key, groups_.size() - 1).first;
+    }
+    auto& g = static_cast<Group&>(*groups_[it->second]);
+    g.functors.push_back(std::move(functor));
+    g.losses.push_back(loss);
+    g.parameter_index.insert(g.parameter_index.end(), ids.begin(), ids.end());
+    return num_residual_blocks() - 1;
+  }
+
+  std::vector<ParameterBlock> blocks_;
+  int state_size_{0};
+  std::unordered_map<const double*, int> index_;
+  std::vector<std::unique_ptr<ResidualGroupBase>> groups_;
+  std::unordered_map<std::type_index, std::size_t> group_index_;
+};
+
+}  // namespace badet::solver
