@@ -7,6 +7,7 @@
 
 #include "badet/geometry/camera.hpp"
 #include "badet/solver/levenberg_marquardt.hpp"
+#include "solver_test_problems.hpp"
 #include "test_util.hpp"
 
 namespace bs = badet::solver;
@@ -50,76 +51,6 @@ std::vector<std::pair<double, double>> exp_data() {
   return d;
 }
 
-// Small bundle adjustment: poses (SE3, T_cam_world) and points; pixel reprojection residuals.
-struct Reprojection {
-  double u, v;
-  template <class T>
-  bool operator()(const T* pose, const T* point, T* r) const {
-    const Eigen::Quaternion<T> q(pose[3], pose[0], pose[1], pose[2]);
-    const Eigen::Matrix<T, 3, 1> p = q * Eigen::Matrix<T, 3, 1>(point[0], point[1], point[2]) +
-                                     Eigen::Matrix<T, 3, 1>(pose[4], pose[5], pose[6]);
-    if (!(p.z() > T(0.1))) return false;
-    r[0] = T(500.0) * p.x() / p.z() + T(320.0) - T(u);
-    r[1] = T(500.0) * p.y() / p.z() + T(240.0) - T(v);
-    return true;
-  }
-};
-
-struct BA {
-  std::vector<std::array<double, 7>> poses, poses_true;
-  std::vector<std::array<double, 3>> points, points_true;
-  std::vector<std::tuple<int, int, double, double>> obs;
-};
-
-BA make_ba(int num_poses, int num_points, unsigned seed, double noise_px = 0.5) {
-  std::mt19937_64 rng(seed);
-  std::normal_distribution<double> n;
-  BA ba;
-  for (int i = 0; i < num_poses; ++i) {
-    const auto T = badet::SE3<double>::exp((Eigen::Matrix<double, 6, 1>() << 0.3 * i, 0.05 * n(rng), 0.1 * n(rng),
-                                            0.02 * n(rng), 0.05 * i, 0.02 * n(rng))
-                                               .finished());
-    std::array<double, 7> x{};
-    Eigen::Map<Eigen::Vector4d>(x.data()) = T.so3().unit_quaternion().coeffs();
-    Eigen::Map<Vector3d>(x.data() + 4) = T.translation();
-    ba.poses_true.push_back(x);
-  }
-  for (int j = 0; j < num_points; ++j) {
-    ba.points_true.push_back({2.0 * n(rng), 1.0 * n(rng), 8.0 + 2.0 * n(rng)});
-  }
-  for (int i = 0; i < num_poses; ++i) {
-    const auto& x = ba.poses_true[static_cast<std::size_t>(i)];
-    const Eigen::Quaterniond q(x[3], x[0], x[1], x[2]);
-    for (int j = 0; j < num_points; ++j) {
-      const auto& X = ba.points_true[static_cast<std::size_t>(j)];
-      const Vector3d p = q * Vector3d(X[0], X[1], X[2]) + Vector3d(x[4], x[5], x[6]);
-      ba.obs.emplace_back(i, j, 500.0 * p.x() / p.z() + 320.0 + noise_px * n(rng),
-                          500.0 * p.y() / p.z() + 240.0 + noise_px * n(rng));
-    }
-  }
-  ba.poses = ba.poses_true;
-  ba.points = ba.points_true;
-  for (std::size_t i = 2; i < ba.poses.size(); ++i) {
-    for (int k = 4; k < 7; ++k) ba.poses[i][static_cast<std::size_t>(k)] += 0.05 * n(rng);
-  }
-  for (auto& X : ba.points) {
-    for (double& c : X) c += 0.1 * n(rng);
-  }
-  return ba;
-}
-
-void add_ba(bs::Problem& problem, BA& ba) {
-  for (auto& p : ba.poses) problem.add_parameter_block(p.data(), 7, bs::Manifold::se3());
-  problem.set_constant(ba.poses[0].data());
-  for (const auto& [i, j, u, v] : ba.obs) {
-    problem.add_autodiff_residual<2, 7, 3>(Reprojection{u, v}, bs::Loss::trivial(),
-                                           ba.poses[static_cast<std::size_t>(i)].data(),
-                                           ba.points[static_cast<std::size_t>(j)].data());
-  }
-  // Fix the scale with the second camera's translation.
-  problem.set_constant(ba.poses[1].data());
-}
-
 }  // namespace
 
 TEST_CASE("LM fits an exponential with autodiff and analytic Jacobians to the same optimum") {
@@ -152,9 +83,9 @@ TEST_CASE("Schur solvers give the same step and optimum as the dense solver on b
   for (const auto solver : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::dense_qr,
                             bs::LinearSolverType::schur_dense, bs::LinearSolverType::schur_sparse,
                             bs::LinearSolverType::schur_pcg}) {
-    BA ba = make_ba(5, 30, 3);
+    badet::test::SyntheticBA ba(5, 30, 3);
     bs::Problem problem;
-    add_ba(problem, ba);
+    ba.add_to(problem);
     bs::Options options;
     options.linear_solver = solver;
     options.function_tolerance = 1e-12;

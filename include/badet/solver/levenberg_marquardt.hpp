@@ -20,6 +20,7 @@
 
 #include <Eigen/Core>
 
+#include "badet/solver/evaluator.hpp"
 #include "badet/solver/linear_solver.hpp"
 #include "badet/solver/options.hpp"
 #include "badet/solver/problem.hpp"
@@ -46,9 +47,9 @@ class LevenbergMarquardt {
     Summary s;
     s.linear_solver = options_.linear_solver;
     s.num_parameter_blocks = static_cast<int>(problem_.parameter_blocks().size());
-    s.num_parameters = layout_.num_cols;
-    s.num_eliminated_blocks = num_e_;
-    s.num_residuals = layout_.num_rows;
+    s.num_parameters = eval_.layout().num_cols;
+    s.num_eliminated_blocks = eval_.num_eliminated();
+    s.num_residuals = eval_.layout().num_rows;
     auto finish = [&](Status status, std::string message) {
       s.status = status;
       s.message = std::move(message);
@@ -57,12 +58,9 @@ class LevenbergMarquardt {
     };
     if (!setup_error_.empty()) return finish(Status::invalid_problem, setup_error_);
 
-    const auto& blocks = problem_.parameter_blocks();
-    for (const auto& b : blocks) {
-      std::copy(b.user, b.user + b.size, x_.data() + b.state_offset);
-    }
+    eval_.read_state(x_);
     if (!x_.allFinite()) return finish(Status::invalid_problem, "a parameter block holds a NaN or infinite value");
-    project(x_);
+    eval_.project(x_);
 
     double cost = 0;
     bool user_ok = true;
@@ -74,7 +72,7 @@ class LevenbergMarquardt {
     }
     s.initial_cost = cost;
     s.final_cost = cost;
-    prepare_jacobian();
+    prepare_jacobian(true);
     double gradient_norm = projected_gradient_max_norm();
 
     double mu = options_.initial_trust_region_radius;
@@ -92,7 +90,7 @@ class LevenbergMarquardt {
       IterationSummary it;
       it.iteration = s.iterations;
       const auto t_lin = Clock::now();
-      const bool solved = linear_.solve(D_, mu, step_scaled_, it.linear_iterations);
+      const bool solved = linear_.solve(eval_.has_bounds() ? D_active_ : D_, mu, step_scaled_, it.linear_iterations);
       s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_lin).count();
       s.linear_iterations += it.linear_iterations;
 
@@ -107,10 +105,10 @@ class LevenbergMarquardt {
           message = "parameter tolerance reached";
           break;
         }
-        plus(x_, step_, x_trial_);
-        if (has_bounds_) {
-          project(x_trial_);
-          minus(x_trial_, x_, step_);
+        eval_.plus(x_, step_, x_trial_);
+        if (eval_.has_bounds()) {
+          eval_.project(x_trial_);
+          eval_.minus(x_trial_, x_, step_);
           step_scaled_ = step_.cwiseQuotient(scale_);
         }
         model_change = model_cost_change();
@@ -147,7 +145,7 @@ class LevenbergMarquardt {
             cost = old_cost;
             break;
           }
-          prepare_jacobian();
+          prepare_jacobian(false);
           gradient_norm = projected_gradient_max_norm();
           const double factor = 1.0 - std::pow(2.0 * it.relative_decrease - 1.0, 3);
           mu = std::min(options_.max_trust_region_radius, mu / std::max(1.0 / 3.0, factor));
@@ -178,142 +176,38 @@ class LevenbergMarquardt {
       }
     }
 
-    for (const auto& b : blocks) {
-      if (!b.constant) std::copy(x_.data() + b.state_offset, x_.data() + b.state_offset + b.size, b.user);
-    }
+    eval_.write_state(x_);
     s.final_cost = cost;
     return finish(status, message);
   }
 
-  const JacobianLayout& layout() const { return layout_; }
+  const JacobianLayout& layout() const { return eval_.layout(); }
 
  private:
-  // Lays out the step (c-blocks, then e-blocks), the Jacobian values and the linear solver.
   std::string setup() {
-    auto& blocks = problem_.parameter_blocks();
-    auto& groups = problem_.groups();
-    if (problem_.num_residual_blocks() == 0) return "the problem has no residual blocks";
     const bool schur = options_.linear_solver == LinearSolverType::schur_dense ||
                        options_.linear_solver == LinearSolverType::schur_sparse ||
                        options_.linear_solver == LinearSolverType::schur_pcg;
-    // Which blocks are eliminated: the caller's marks, else every free 3-vector no residual
-    // block has two of.
-    std::vector<char> is_e(blocks.size(), 0);
-    if (schur) {
-      bool any_marked = false;
-      for (std::size_t i = 0; i < blocks.size(); ++i) {
-        if (blocks[i].eliminate && !blocks[i].constant) {
-          if (blocks[i].tangent != 3) return "eliminated blocks must have tangent size 3";
-          is_e[i] = 1;
-          any_marked = true;
-        }
-      }
-      if (!any_marked) {
-        for (std::size_t i = 0; i < blocks.size(); ++i) {
-          is_e[i] = !blocks[i].constant && blocks[i].tangent == 3 && blocks[i].manifold.kind == ManifoldKind::euclidean;
-        }
-        // A residual block touching two candidates keeps the first and frees the rest.
-        for (const auto& g : groups) {
-          const int P = g->num_parameters();
-          for (std::size_t k = 0; k < g->size(); ++k) {
-            int seen = 0;
-            for (int i = 0; i < P; ++i) {
-              const auto b = static_cast<std::size_t>(g->parameter_index[k * static_cast<std::size_t>(P) + static_cast<std::size_t>(i)]);
-              if (is_e[b] && ++seen > 1) is_e[b] = 0;
-            }
-          }
-        }
-      }
-      for (const auto& g : groups) {
-        const int P = g->num_parameters();
-        for (std::size_t k = 0; k < g->size(); ++k) {
-          int seen = 0;
-          for (int i = 0; i < P; ++i) {
-            seen += is_e[static_cast<std::size_t>(g->parameter_index[k * static_cast<std::size_t>(P) + static_cast<std::size_t>(i)])];
-          }
-          if (seen > 1) return "a residual block touches two eliminated blocks; the Schur solvers need at most one";
-        }
-      }
+    if (std::string err = eval_.setup(problem_, schur, options_.num_threads); !err.empty()) return err;
+    const auto& L = eval_.layout();
+    const bool dense = options_.linear_solver == LinearSolverType::dense_normal ||
+                       options_.linear_solver == LinearSolverType::dense_qr;
+    if (dense && L.num_cols > kMaxDenseColumns) {
+      return "the problem has " + std::to_string(L.num_cols) + " free parameters, too many for a dense solver (at most " +
+             std::to_string(kMaxDenseColumns) + "); use a Schur solver";
     }
-    // Step layout: c-blocks first, then e-blocks (3 columns each, in e order).
-    int col = 0;
-    e_index_.assign(blocks.size(), -1);
-    for (std::size_t i = 0; i < blocks.size(); ++i) {
-      blocks[i].tangent_offset = -1;
-      if (!blocks[i].constant && !is_e[i]) {
-        blocks[i].tangent_offset = col;
-        col += blocks[i].tangent;
-      }
-    }
-    layout_.num_cols_c = col;
-    num_e_ = 0;
-    for (std::size_t i = 0; i < blocks.size(); ++i) {
-      if (!blocks[i].constant && is_e[i]) {
-        blocks[i].tangent_offset = col;
-        col += 3;
-        e_index_[i] = num_e_++;
-      }
-    }
-    layout_.num_cols = col;
-    if (col == 0) return "every parameter block is constant";
-    if (schur && num_e_ == 0) return "the Schur solvers found no block to eliminate (mark points with set_eliminate)";
-
-    // Jacobian values per (residual block, free parameter), in group order.
-    int row = 0;
-    int value = 0;
-    layout_.row.clear();
-    layout_.rows.clear();
-    layout_.entry_begin.assign(1, 0);
-    layout_.entries.clear();
-    group_rows_.clear();
-    for (auto& g : groups) {
-      const int P = g->num_parameters();
-      const int m = g->num_residuals();
-      group_rows_.push_back(row);
-      g->jacobian_offset.assign(g->size() * static_cast<std::size_t>(P), -1);
-      for (std::size_t k = 0; k < g->size(); ++k) {
-        layout_.row.push_back(row);
-        layout_.rows.push_back(m);
-        for (int i = 0; i < P; ++i) {
-          const auto pi = static_cast<std::size_t>(g->parameter_index[k * static_cast<std::size_t>(P) + static_cast<std::size_t>(i)]);
-          const auto& b = blocks[pi];
-          if (b.tangent_offset < 0) continue;
-          g->jacobian_offset[k * static_cast<std::size_t>(P) + static_cast<std::size_t>(i)] = value;
-          layout_.entries.push_back({static_cast<int>(pi), b.tangent_offset, b.tangent, value});
-          value += m * b.tangent;
-        }
-        layout_.entry_begin.push_back(static_cast<int>(layout_.entries.size()));
-        row += m;
-      }
-    }
-    layout_.num_rows = row;
-    layout_.num_values = value;
-
-    // Plus Jacobians of the non-identity manifolds.
-    plus_offset_.assign(blocks.size(), -1);
-    int pj = 0;
-    has_bounds_ = false;
-    for (std::size_t i = 0; i < blocks.size(); ++i) {
-      has_bounds_ = has_bounds_ || blocks[i].has_bounds();
-      if (!blocks[i].manifold.is_identity_jacobian() && !blocks[i].constant) {
-        plus_offset_[i] = pj;
-        pj += blocks[i].size * blocks[i].tangent;
-      }
-    }
-    plus_values_.setZero(pj);
-
     x_.setZero(problem_.state_size());
     x_trial_.setZero(problem_.state_size());
-    residuals_.setZero(layout_.num_rows);
-    trial_residuals_.setZero(layout_.num_rows);
-    jacobians_.setZero(layout_.num_values);
-    g_.setZero(layout_.num_cols);
-    scale_.setOnes(layout_.num_cols);
-    D_.setOnes(layout_.num_cols);
-    step_.setZero(layout_.num_cols);
-    step_scaled_.setZero(layout_.num_cols);
-    Jd_.setZero(layout_.num_rows);
-    linear_.setup(options_.linear_solver, layout_, e_index_, options_);
+    residuals_.setZero(L.num_rows);
+    trial_residuals_.setZero(L.num_rows);
+    g_.setZero(L.num_cols);
+    scale_.setOnes(L.num_cols);
+    D_.setOnes(L.num_cols);
+    D_active_.setOnes(L.num_cols);
+    step_.setZero(L.num_cols);
+    step_scaled_.setZero(L.num_cols);
+    Jd_.setZero(L.num_rows);
+    linear_.setup(options_.linear_solver, L, eval_.e_index(), options_);
     return {};
   }
 
@@ -321,102 +215,69 @@ class LevenbergMarquardt {
   // not finite.
   bool evaluate(const Eigen::VectorXd& x, bool with_jacobians, double& cost, bool& user_ok, Summary& s) {
     const auto t0 = std::chrono::steady_clock::now();
-    const auto& blocks = problem_.parameter_blocks();
-    if (with_jacobians) {
-      for (std::size_t i = 0; i < blocks.size(); ++i) {
-        if (plus_offset_[i] >= 0) {
-          blocks[i].manifold.plus_jacobian(x.data() + blocks[i].state_offset, plus_values_.data() + plus_offset_[i],
-                                           blocks[i].size);
-        }
-      }
-      ++s.jacobian_evaluations;
-    } else {
-      ++s.residual_evaluations;
-    }
-    Eigen::VectorXd& r = with_jacobians ? residuals_ : trial_residuals_;
-    cost = 0;
-    EvalResult result = EvalResult::ok;
-    const auto& groups = problem_.groups();
-    for (std::size_t gi = 0; gi < groups.size() && result == EvalResult::ok; ++gi) {
-      const auto& g = *groups[gi];
-      const EvaluationContext ctx{x.data(), &blocks, plus_values_.data(), plus_offset_.data(),
-                                  r.data() + group_rows_[gi], with_jacobians ? jacobians_.data() : nullptr};
-      result = options_.num_threads > 1 ? evaluate_parallel(g, ctx, cost) : g.evaluate(0, g.size(), ctx, cost);
-    }
-    if (result == EvalResult::ok && !std::isfinite(cost)) result = EvalResult::not_finite;
+    ++(with_jacobians ? s.jacobian_evaluations : s.residual_evaluations);
+    const EvalResult result = eval_.evaluate(x, with_jacobians, cost, with_jacobians ? residuals_ : trial_residuals_);
     user_ok = result != EvalResult::functor_failed;
     s.evaluation_time_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return result == EvalResult::ok;
   }
 
-  // Splits a group into num_threads contiguous chunks; costs are summed in chunk order, so the
-  // result does not depend on thread timing.
-  EvalResult evaluate_parallel(const ResidualGroupBase& g, const EvaluationContext& ctx, double& cost) const {
-    const std::size_t n = g.size();
-    const auto T = static_cast<std::size_t>(options_.num_threads);
-    std::vector<double> costs(T, 0.0);
-    std::vector<EvalResult> results(T, EvalResult::ok);
-    std::vector<std::thread> threads;
-    for (std::size_t t = 0; t < T; ++t) {
-      const std::size_t begin = n * t / T;
-      const std::size_t end = n * (t + 1) / T;
-      threads.emplace_back([&, t, begin, end] { results[t] = g.evaluate(begin, end, ctx, costs[t]); });
-    }
-    for (auto& th : threads) th.join();
-    for (std::size_t t = 0; t < T; ++t) {
-      cost += costs[t];
-      if (results[t] != EvalResult::ok) return results[t];
-    }
-    return EvalResult::ok;
-  }
-
   // Jacobi scaling, the LM diagonal, the gradient, and the linear solver's mu-independent part.
-  void prepare_jacobian() {
-    const auto& L = layout_;
+  void prepare_jacobian(bool first_jacobian) {
+    const auto& L = eval_.layout();
     D_.setZero();
     for (int b = 0; b < L.num_residual_blocks(); ++b) {
       const int rows = L.rows[static_cast<std::size_t>(b)];
       for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
         const auto& e = L.entries[static_cast<std::size_t>(i)];
-        const LinearSolver::ConstBlock J(jacobians_.data() + e.value, rows, e.cols);
+        const LinearSolver::ConstBlock J(eval_.jacobians().data() + e.value, rows, e.cols);
         D_.segment(e.col, e.cols) += J.colwise().squaredNorm().transpose();
       }
     }
     if (options_.jacobi_scaling) {
-      scale_ = (D_.cwiseSqrt().array() + 1.0).inverse().matrix();
+      // The scaling is fixed by the first Jacobian (as Ceres does), so that the trust region keeps
+      // one metric for the whole solve.
+      if (first_jacobian) scale_ = (D_.cwiseSqrt().array() + 1.0).inverse().matrix();
       for (int b = 0; b < L.num_residual_blocks(); ++b) {
         const int rows = L.rows[static_cast<std::size_t>(b)];
         for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
           const auto& e = L.entries[static_cast<std::size_t>(i)];
-          Eigen::Map<LinearSolver::RowMat> J(jacobians_.data() + e.value, rows, e.cols);
-          J = J * scale_.segment(e.col, e.cols).asDiagonal();
+          Eigen::Map<LinearSolver::RowMat> J(eval_.jacobians().data() + e.value, rows, e.cols);
+          J.array().rowwise() *= scale_.segment(e.col, e.cols).transpose().array();
         }
       }
       D_ = D_.cwiseProduct(scale_).cwiseProduct(scale_);
     }
     D_ = D_.cwiseMax(options_.min_lm_diagonal).cwiseMin(options_.max_lm_diagonal);
-    g_.setZero();
-    for (int b = 0; b < L.num_residual_blocks(); ++b) {
-      const int rows = L.rows[static_cast<std::size_t>(b)];
-      const Eigen::Map<const Eigen::VectorXd> rb(residuals_.data() + L.row[static_cast<std::size_t>(b)], rows);
-      for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
-        const auto& e = L.entries[static_cast<std::size_t>(i)];
-        g_.segment(e.col, e.cols).noalias() += LinearSolver::ConstBlock(jacobians_.data() + e.value, rows, e.cols).transpose() * rb;
+    eval_.gradient(residuals_, g_);
+    linear_.build(eval_.jacobians().data(), residuals_.data(), g_);
+    if (eval_.has_bounds()) {
+      // Coordinates on a bound that the gradient pushes outward are held (an active set): their
+      // damping is made so large that the step leaves them where they are.
+      D_active_ = D_;
+      for (const auto& b : problem_.parameter_blocks()) {
+        if (b.tangent_offset < 0 || !b.has_bounds()) continue;
+        for (int i = 0; i < b.size; ++i) {
+          const double xi = x_[b.state_offset + i];
+          const double gi = g_[b.tangent_offset + i];
+          const bool at_lower = xi <= b.lower[static_cast<std::size_t>(i)] && gi > 0;
+          const bool at_upper = xi >= b.upper[static_cast<std::size_t>(i)] && gi < 0;
+          if (at_lower || at_upper) D_active_[b.tangent_offset + i] = options_.max_lm_diagonal;
+        }
       }
     }
-    linear_.build(jacobians_.data(), residuals_.data(), g_);
   }
 
   // L(0) - L(d) = -r^T J d - 1/2 |J d|^2 on the scaled Jacobian and step.
   double model_cost_change() {
-    const auto& L = layout_;
+    const auto& L = eval_.layout();
     Jd_.setZero();
     for (int b = 0; b < L.num_residual_blocks(); ++b) {
       const int rows = L.rows[static_cast<std::size_t>(b)];
       auto seg = Jd_.segment(L.row[static_cast<std::size_t>(b)], rows);
       for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
         const auto& e = L.entries[static_cast<std::size_t>(i)];
-        seg.noalias() += LinearSolver::ConstBlock(jacobians_.data() + e.value, rows, e.cols) * step_scaled_.segment(e.col, e.cols);
+        seg.noalias() += LinearSolver::ConstBlock(eval_.jacobians().data() + e.value, rows, e.cols).lazyProduct(step_scaled_.segment(e.col, e.cols));
       }
     }
     return -residuals_.dot(Jd_) - 0.5 * Jd_.squaredNorm();
@@ -441,40 +302,13 @@ class LevenbergMarquardt {
     return out;
   }
 
-  void plus(const Eigen::VectorXd& x, const Eigen::VectorXd& d, Eigen::VectorXd& out) const {
-    out = x;
-    for (const auto& b : problem_.parameter_blocks()) {
-      if (b.tangent_offset < 0) continue;
-      b.manifold.plus(x.data() + b.state_offset, d.data() + b.tangent_offset, out.data() + b.state_offset, b.size);
-    }
-  }
-  void minus(const Eigen::VectorXd& y, const Eigen::VectorXd& x, Eigen::VectorXd& d) const {
-    for (const auto& b : problem_.parameter_blocks()) {
-      if (b.tangent_offset < 0) continue;
-      b.manifold.minus(y.data() + b.state_offset, x.data() + b.state_offset, d.data() + b.tangent_offset, b.size);
-    }
-  }
-  void project(Eigen::VectorXd& x) const {
-    for (const auto& b : problem_.parameter_blocks()) {
-      if (!b.has_bounds()) continue;
-      for (int i = 0; i < b.size; ++i) {
-        double& v = x[b.state_offset + i];
-        v = std::clamp(v, b.lower[static_cast<std::size_t>(i)], b.upper[static_cast<std::size_t>(i)]);
-      }
-    }
-  }
+  static constexpr int kMaxDenseColumns = 5000;
 
   Problem& problem_;
   Options options_;
   std::string setup_error_;
-  JacobianLayout layout_;
-  std::vector<int> e_index_;
-  int num_e_{0};
-  std::vector<int> group_rows_;
-  std::vector<int> plus_offset_;
-  bool has_bounds_{false};
-  Eigen::VectorXd plus_values_;
-  Eigen::VectorXd x_, x_trial_, residuals_, trial_residuals_, jacobians_, g_, scale_, D_, step_, step_scaled_, Jd_;
+  Evaluator eval_;
+  Eigen::VectorXd x_, x_trial_, residuals_, trial_residuals_, g_, scale_, D_, D_active_, step_, step_scaled_, Jd_;
   LinearSolver linear_;
 };
 

@@ -1,8 +1,8 @@
 // Linear solvers for the damped normal equations of one LM iteration,
 //   (J^T J + diag(D) / mu) d = -g,  g = J^T r,
 // on the block-sparse Jacobian laid out by JacobianLayout. All buffers are sized in setup(); build()
-// and solve() allocate nothing (except Eigen's sparse LDLT for very large reduced systems, whose
-// scratch exceeds Eigen's stack limit).
+// and solve() allocate nothing (the sparse LDLT's scratch vectors live on the stack up to Eigen's
+// stack-allocation limit, about 5000 reduced unknowns).
 //
 // The Schur variants order the step as [c-blocks (cameras, poses); e-blocks (3D points)] and use
 //   S = H_cc - H_ce H_ee^-1 H_ec,   S d_c = -g_c + H_ce H_ee^-1 g_e,   d_e = H_ee^-1 (-g_e - H_ec d_c),
@@ -47,6 +47,20 @@ struct JacobianLayout {
   int num_residual_blocks() const { return static_cast<int>(row.size()); }
 };
 
+namespace detail {
+
+/// Eigen's simplicial LDLT on a matrix already in fill-reducing order and stored as its upper
+/// triangle. Its factorize() builds an empty temporary matrix (which allocates) even when it does not
+/// need one; refactorize() runs the numeric factorisation directly into the buffers analyzePattern()
+/// sized, so that repeated factorisations allocate nothing.
+class PreorderedLDLT
+    : public Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Upper, Eigen::NaturalOrdering<int>> {
+ public:
+  void refactorize(const Eigen::SparseMatrix<double>& a) { this->template factorize_preordered<true>(a); }
+};
+
+}  // namespace detail
+
 class LinearSolver {
  public:
   using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -62,7 +76,7 @@ class LinearSolver {
     if (type == LinearSolverType::dense_normal) {
       H_.setZero(n, n);
       A_.setZero(n, n);
-      ldlt_ = Eigen::LDLT<Eigen::MatrixXd>(n);
+      llt_ = Eigen::LLT<Eigen::MatrixXd>(n);
       return;
     }
     if (type == LinearSolverType::dense_qr) {
@@ -91,7 +105,12 @@ class LinearSolver {
           for (int j = L.entry_begin[static_cast<std::size_t>(b)]; j <= i; ++j) {
             const auto& ej = L.entries[static_cast<std::size_t>(j)];
             const ConstBlock Jj(J + ej.value, rows, ej.cols);
-            H_.block(ei.col, ej.col, ei.cols, ej.cols).noalias() += Ji.transpose() * Jj;
+            // The Cholesky factorisation reads the lower triangle: put each block below the diagonal.
+            if (ei.col >= ej.col) {
+              H_.block(ei.col, ej.col, ei.cols, ej.cols).noalias() += Ji.transpose().lazyProduct(Jj);
+            } else {
+              H_.block(ej.col, ei.col, ej.cols, ei.cols).noalias() += Jj.transpose().lazyProduct(Ji);
+            }
           }
         }
       }
@@ -122,10 +141,10 @@ class LinearSolver {
       case LinearSolverType::dense_normal: {
         A_ = H_;
         A_.diagonal() += D * inv_mu;
-        ldlt_.compute(A_);
-        if (ldlt_.info() != Eigen::Success || !ldlt_.isPositive()) return false;
+        llt_.compute(A_);
+        if (llt_.info() != Eigen::Success) return false;
         d = -*g_;
-        ldlt_.solveInPlace(d);
+        llt_.solveInPlace(d);
         return d.allFinite();
       }
       case LinearSolverType::dense_qr: {
@@ -222,6 +241,7 @@ class LinearSolver {
     }
     f_begin_[static_cast<std::size_t>(num_e)] = static_cast<int>(f_cblock_.size());
     f_values_.setZero(fv);
+    hinv_f_.setZero(fv);
     // Which F each c entry of a residual block feeds.
     entry_f_.assign(L.entries.size(), -1);
     for (int b = 0; b < nb; ++b) {
@@ -286,10 +306,10 @@ class LinearSolver {
 
     if (type_ == LinearSolverType::schur_dense) {
       S_dense_.setZero(nc_, nc_);
-      ldlt_ = Eigen::LDLT<Eigen::MatrixXd>(nc_);
+      llt_ = Eigen::LLT<Eigen::MatrixXd>(nc_);
       return;
     }
-    // Sparse pattern of the reduced system (lower triangle), in AMD order for the LDLT.
+    // Sparse pattern of the reduced system, stored as its upper triangle in AMD order for the LDLT.
     std::vector<Eigen::Triplet<double>> pattern;
     for (const auto& sl : slots_) {
       for (int r = 0; r < c_cols_[static_cast<std::size_t>(sl.row_block)]; ++r) {
@@ -314,7 +334,7 @@ class LinearSolver {
     for (const auto& t : pattern) {
       int r = perm_.indices()[t.row()];
       int c = perm_.indices()[t.col()];
-      if (r < c) std::swap(r, c);
+      if (r > c) std::swap(r, c);  // upper triangle, which the LDLT reads without copying
       permuted.emplace_back(r, c, 1.0);
     }
     S_sparse_.resize(nc_, nc_);
@@ -332,7 +352,7 @@ class LinearSolver {
           if (gr < gc) continue;  // upper part of a diagonal block
           int pr = perm_.indices()[gr];
           int pc = perm_.indices()[gc];
-          if (pr < pc) std::swap(pr, pc);
+          if (pr > pc) std::swap(pr, pc);
           const int* inner = S_sparse_.innerIndexPtr();
           const int begin = S_sparse_.outerIndexPtr()[pc];
           const int end = S_sparse_.outerIndexPtr()[pc + 1];
@@ -376,15 +396,15 @@ class LinearSolver {
         const auto& e = L.entries[static_cast<std::size_t>(ee)];
         const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> Je(J + e.value, rows, 3);
         const int k = (e.col - nc_) / 3;
-        Hee_[static_cast<std::size_t>(k)].noalias() += Je.transpose() * Je;
-        ge_[static_cast<std::size_t>(k)].noalias() += Je.transpose() * rb;
+        Hee_[static_cast<std::size_t>(k)].noalias() += Je.transpose().lazyProduct(Je);
+        ge_[static_cast<std::size_t>(k)].noalias() += Je.transpose().lazyProduct(rb);
         for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
           const int f = entry_f_[static_cast<std::size_t>(i)];
           if (f < 0) continue;
           const auto& ec = L.entries[static_cast<std::size_t>(i)];
           Eigen::Map<Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> F(
               f_values_.data() + f_value_[static_cast<std::size_t>(f)], 3, ec.cols);
-          F.noalias() += Je.transpose() * ConstBlock(J + ec.value, rows, ec.cols);
+          F.noalias() += Je.transpose().lazyProduct(ConstBlock(J + ec.value, rows, ec.cols));
         }
       }
       int p = entry_pair_begin_[ub];
@@ -397,11 +417,11 @@ class LinearSolver {
           const Slot& sl = slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(p++)])];
           // The slot is (max block, min block); entries i >= j within the block may be either way.
           if (entry_cblock_[static_cast<std::size_t>(i)] >= entry_cblock_[static_cast<std::size_t>(j)]) {
-            slot_map(hcc_values_, sl).noalias() += ConstBlock(J + ei.value, rows, ei.cols).transpose() *
-                                                   ConstBlock(J + ej.value, rows, ej.cols);
+            slot_map(hcc_values_, sl).noalias() +=
+                ConstBlock(J + ei.value, rows, ei.cols).transpose().lazyProduct(ConstBlock(J + ej.value, rows, ej.cols));
           } else {
-            slot_map(hcc_values_, sl).noalias() += ConstBlock(J + ej.value, rows, ej.cols).transpose() *
-                                                   ConstBlock(J + ei.value, rows, ei.cols);
+            slot_map(hcc_values_, sl).noalias() +=
+                ConstBlock(J + ej.value, rows, ej.cols).transpose().lazyProduct(ConstBlock(J + ei.value, rows, ei.cols));
           }
         }
       }
@@ -426,28 +446,42 @@ class LinearSolver {
       const auto uk = static_cast<std::size_t>(k);
       Eigen::Matrix3d H = Hee_[uk];
       H.diagonal() += D.segment<3>(e_col_[uk]) * inv_mu;
-      Eigen::Matrix3d Hinv;
-      bool invertible = false;
-      H.computeInverseWithCheck(Hinv, invertible);
-      if (!invertible) return false;
+      // Cholesky, not the cofactor inverse: a point seen from far away has a badly conditioned
+      // H_ee whose determinant is tiny though it is safely positive definite once damped.
+      const Eigen::LLT<Eigen::Matrix3d> llt(H);
+      if (llt.info() != Eigen::Success) return false;
+      const Eigen::Matrix3d Hinv = llt.solve(Eigen::Matrix3d::Identity());
       Hee_inv_[uk] = Hinv;
       const Eigen::Vector3d Hg = Hinv * ge_[uk];
+      // H_ee^-1 F for every F of this e-block, then S -= F_s^T (H_ee^-1 F_t) over the pairs.
+      for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
+        const int cs = f_cblock_[static_cast<std::size_t>(s)];
+        const int n = c_cols_[static_cast<std::size_t>(cs)];
+        const auto off = f_value_[static_cast<std::size_t>(s)];
+        Eigen::Map<Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>>(hinv_f_.data() + off, 3, n).noalias() =
+            Hinv.lazyProduct(Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>>(f_values_.data() + off, 3, n));
+      }
       int p = e_pair_begin_[uk];
       for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
         const int cs = f_cblock_[static_cast<std::size_t>(s)];
+        const int ns = c_cols_[static_cast<std::size_t>(cs)];
         const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Fs(
-            f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
-        rhs_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]).noalias() +=
-            Fs.transpose() * Hg;
+            f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, ns);
+        const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> HFs(
+            hinv_f_.data() + f_value_[static_cast<std::size_t>(s)], 3, ns);
+        rhs_.segment(c_col_[static_cast<std::size_t>(cs)], ns).noalias() += Fs.transpose().lazyProduct(Hg);
         for (int t = f_begin_[uk]; t <= s; ++t) {
           const int ct = f_cblock_[static_cast<std::size_t>(t)];
-          const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Ft(
-              f_values_.data() + f_value_[static_cast<std::size_t>(t)], 3, c_cols_[static_cast<std::size_t>(ct)]);
+          const int nt = c_cols_[static_cast<std::size_t>(ct)];
           const Slot& sl = slots_[static_cast<std::size_t>(e_pair_slot_[static_cast<std::size_t>(p++)])];
           if (cs >= ct) {
-            slot_map(s_values_, sl).noalias() -= Fs.transpose() * (Hinv * Ft);
+            const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> HFt(
+                hinv_f_.data() + f_value_[static_cast<std::size_t>(t)], 3, nt);
+            slot_map(s_values_, sl).noalias() -= Fs.transpose().lazyProduct(HFt);
           } else {
-            slot_map(s_values_, sl).noalias() -= Ft.transpose() * (Hinv * Fs);
+            const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Ft(
+                f_values_.data() + f_value_[static_cast<std::size_t>(t)], 3, nt);
+            slot_map(s_values_, sl).noalias() -= Ft.transpose().lazyProduct(HFs);
           }
         }
       }
@@ -461,7 +495,7 @@ class LinearSolver {
         const int cs = f_cblock_[static_cast<std::size_t>(s)];
         const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Fs(
             f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
-        v.noalias() -= Fs * dc_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]);
+        v.noalias() -= Fs.lazyProduct(dc_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]));
       }
       d.segment<3>(e_col_[uk]).noalias() = Hee_inv_[uk] * v;
     }
@@ -476,10 +510,10 @@ class LinearSolver {
                        c_cols_[static_cast<std::size_t>(sl.row_block)], c_cols_[static_cast<std::size_t>(sl.col_block)]) =
             slot_map(s_values_, sl);
       }
-      ldlt_.compute(S_dense_);
-      if (ldlt_.info() != Eigen::Success || !ldlt_.isPositive()) return false;
+      llt_.compute(S_dense_);
+      if (llt_.info() != Eigen::Success) return false;
       dc_ = rhs_;
-      ldlt_.solveInPlace(dc_);
+      llt_.solveInPlace(dc_);
       return dc_.allFinite();
     }
     double* values = S_sparse_.valuePtr();
@@ -488,7 +522,7 @@ class LinearSolver {
       if (at >= 0) values[at] = s_values_[i];
     }
     if (type_ == LinearSolverType::schur_sparse) {
-      sparse_ldlt_.factorize(S_sparse_);
+      sparse_ldlt_.refactorize(S_sparse_);
       if (sparse_ldlt_.info() != Eigen::Success) return false;
       for (int i = 0; i < nc_; ++i) rhs_perm_[perm_.indices()[i]] = rhs_[i];
       sparse_ldlt_._solve_impl(rhs_perm_, sol_perm_);
@@ -498,7 +532,7 @@ class LinearSolver {
     return conjugate_gradients(iterations);
   }
 
-  // y = S x with S stored as its lower triangle (natural order).
+  // y = S x with S stored as one triangle (natural order).
   void symmetric_product(const Eigen::VectorXd& x, Eigen::VectorXd& y) const {
     y.setZero();
     const int* outer = S_sparse_.outerIndexPtr();
@@ -570,7 +604,7 @@ class LinearSolver {
 
   // dense_normal
   Eigen::MatrixXd H_, A_;
-  Eigen::LDLT<Eigen::MatrixXd> ldlt_;
+  Eigen::LLT<Eigen::MatrixXd> llt_;
   // dense_qr
   Eigen::MatrixXd Aqr_;
   Eigen::VectorXd bqr_, rqr_, workspace_;
@@ -580,7 +614,7 @@ class LinearSolver {
   std::vector<int> c_col_, c_cols_, e_col_;
   std::vector<int> entry_e_, entry_cblock_, entry_f_;
   std::vector<int> f_begin_, f_cblock_, f_value_;
-  Eigen::VectorXd f_values_;
+  Eigen::VectorXd f_values_, hinv_f_;
   std::vector<Slot> slots_;
   std::vector<int> diag_slot_, entry_pair_begin_, entry_pair_slot_, e_pair_begin_, e_pair_slot_;
   Eigen::VectorXd hcc_values_, s_values_;
@@ -591,7 +625,7 @@ class LinearSolver {
   Eigen::SparseMatrix<double> S_sparse_;
   std::vector<int> scatter_;
   Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> perm_;
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>, Eigen::Lower, Eigen::NaturalOrdering<int>> sparse_ldlt_;
+  detail::PreorderedLDLT sparse_ldlt_;
   Eigen::VectorXd rhs_perm_, sol_perm_;
   std::vector<int> precond_offset_;
   Eigen::VectorXd precond_, cg_r_, cg_z_, cg_p_, cg_q_;

@@ -12,9 +12,9 @@ namespace badet::solver {
 
 /// How the damped normal equations (J^T J + D / mu) d = -J^T r are solved each iteration.
 enum class LinearSolverType {
-  dense_normal,  ///< dense J^T J, LDLT
+  dense_normal,  ///< dense J^T J, Cholesky (LLT)
   dense_qr,      ///< dense J augmented with sqrt(D / mu), column-pivoting QR (ill-conditioned, small)
-  schur_dense,   ///< eliminate point blocks (Schur complement), dense LDLT on the reduced system
+  schur_dense,   ///< eliminate point blocks (Schur complement), dense Cholesky on the reduced system
   schur_sparse,  ///< eliminate point blocks, sparse LDLT (AMD ordering) on the reduced system
   schur_pcg,     ///< eliminate point blocks, conjugate gradients with a block-Jacobi preconditioner
 };

@@ -74,6 +74,13 @@ class ResidualGroupBase {
   virtual EvalResult evaluate(std::size_t begin, std::size_t end, const EvaluationContext& ctx,
                               double& cost) const = 0;
 
+  /// Evaluates block k's functor alone at `parameters` (no loss): residuals, and ambient
+  /// Jacobians into J[i] (row-major num_residuals x block size) where J and J[i] are non-null.
+  /// For adapters such as the Ceres backend.
+  virtual bool evaluate_raw(std::size_t k, const double* const* parameters, double* residuals, double** J) const = 0;
+  /// Ambient size of the i-th parameter block of every residual block in the group.
+  virtual int parameter_size(int i) const = 0;
+
   std::vector<int> parameter_index;  ///< size() x num_parameters() block indices
   std::vector<Loss> losses;          ///< one per residual block
   std::vector<int> jacobian_offset;  ///< size() x num_parameters(), filled by the solver
@@ -88,7 +95,7 @@ double apply_loss(const Loss& loss, Eigen::Matrix<double, kNumResiduals, 1>& r, 
                   int num_parameters) {
   const double s = r.squaredNorm();
   if (loss.kind == LossKind::trivial) return 0.5 * s;
-  double rho[3];
+  double rho[3] = {s, 1.0, 0.0};
   loss.evaluate(s, rho);
   const Corrector c(s, rho);
   if (J != nullptr) {
@@ -98,8 +105,11 @@ double apply_loss(const Loss& loss, Eigen::Matrix<double, kNumResiduals, 1>& r, 
       if (c.alpha_sq_norm == 0.0) {
         Ji *= c.sqrt_rho1;
       } else {
-        const Eigen::Matrix<double, 1, Eigen::Dynamic> rtJ = r.transpose() * Ji;
-        Ji = c.sqrt_rho1 * (Ji - c.alpha_sq_norm * r * rtJ);
+        // J <- sqrt(rho') (J - alpha/s r (r^T J)), one column at a time so that nothing is allocated.
+        for (Eigen::Index col = 0; col < Ji.cols(); ++col) {
+          const double rtj = r.dot(Ji.col(col));
+          Ji.col(col) = c.sqrt_rho1 * (Ji.col(col) - c.alpha_sq_norm * rtj * r);
+        }
       }
     }
   }
@@ -163,6 +173,26 @@ class ResidualGroup final : public ResidualGroupBase {
     }
     return EvalResult::ok;
   }
+
+  bool evaluate_raw(std::size_t k, const double* const* parameters, double* residuals, double** J) const override {
+    std::array<const double*, kNumParameters> p{};
+    for (std::size_t i = 0; i < p.size(); ++i) p[i] = parameters[i];
+    Residual r;
+    std::array<double, kNumResiduals * kTotal> J_ambient{};
+    const bool want_J = J != nullptr;
+    if (!evaluate_one(functors[k], p, r, want_J ? J_ambient.data() : nullptr)) return false;
+    Eigen::Map<Residual>{residuals} = r;
+    if (want_J) {
+      for (int i = 0; i < kNumParameters; ++i) {
+        const auto ui = static_cast<std::size_t>(i);
+        if (J[ui] == nullptr) continue;
+        const double* src = J_ambient.data() + kNumResiduals * kOffsets[ui];
+        std::copy(src, src + kNumResiduals * kBlockSizes[ui], J[ui]);
+      }
+    }
+    return true;
+  }
+  int parameter_size(int i) const override { return kBlockSizes[static_cast<std::size_t>(i)]; }
 
   std::vector<F> functors;
 

@@ -1,0 +1,11 @@
+# bal_solve runs the native solvers and, as the peer, Ceres on BAL problems; it needs Ceres.
+if(NOT TARGET badet::ceres)
+  message(STATUS "badet: example bal_solve skipped (needs Ceres)")
+  return()
+endif()
+add_executable(bal_solve bal_solve.cpp)
+target_link_libraries(bal_solve PRIVATE badet::ceres CLI11::CLI11 nlohmann_json::nlohmann_json badet_dev_flags)
+if(BADET_BUILD_TESTS)
+  add_test(NAME example_bal_solve COMMAND bal_solve ${BADET_DATA_DIR}/bal/dubrovnik-3-7-pre.txt --solver all --json)
+  set_tests_properties(example_bal_solve PROPERTIES SKIP_RETURN_CODE 2)
+endif()

@@ -1,0 +1,53 @@
+// The LM iteration loop allocates nothing: every global allocation is counted, and the count
+// must not change between the first and the last iteration callback.
+#include <atomic>
+#include <cstdlib>
+#include <new>
+
+#include <doctest/doctest.h>
+
+#include "badet/solver/levenberg_marquardt.hpp"
+#include "solver_test_problems.hpp"
+
+namespace {
+std::atomic<long> g_allocations{0};
+}
+
+void* operator new(std::size_t n) {
+  ++g_allocations;
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+
+TEST_CASE("no allocation inside the LM iterations, for every linear solver") {
+  namespace bs = badet::solver;
+  for (const auto type : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::dense_qr,
+                          bs::LinearSolverType::schur_dense, bs::LinearSolverType::schur_sparse,
+                          bs::LinearSolverType::schur_pcg}) {
+    CAPTURE(bs::to_string(type));
+    badet::test::SyntheticBA ba(6, 40, 11);
+    bs::Problem problem;
+    ba.add_to(problem, bs::Loss::huber(2.0));
+    bs::Options options;
+    options.linear_solver = type;
+    options.function_tolerance = 1e-14;
+    options.parameter_tolerance = 1e-14;
+    options.max_iterations = 15;
+    long first = -1, last = -1;
+    int calls = 0;
+    options.callback = [&](const bs::IterationSummary&) {
+      const long now = g_allocations.load();
+      if (first < 0) first = now;
+      last = now;
+      ++calls;
+      return true;
+    };
+    bs::LevenbergMarquardt lm(problem, options);
+    const auto summary = lm.solve();
+    CHECK(summary.is_usable());
+    CHECK(calls >= 3);
+    CHECK(last == first);
+  }
+}
