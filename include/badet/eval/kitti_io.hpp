@@ -1,14 +1,19 @@
-// Readers for KITTI tracking ground truth (label_02/SSSS.txt) and calibration (calib/SSSS.txt).
-// Formats: ../shared/data/README.md and docs/conventions.md. Malformed input throws
+// Readers for KITTI tracking ground truth (label_02/SSSS.txt), calibration (calib/SSSS.txt) and
+// the PointRCNN detections distributed with AB3DMOT (detections/pointrcnn_Car/SSSS.txt), and a
+// reader and writer for the KITTI tracking result format the devkit reads. Formats:
+// ../shared/data/README.md, docs/conventions.md and docs/tracking.md. Malformed input throws
 // std::invalid_argument naming the file and line.
 #pragma once
 
 #include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <optional>
+#include <span>
 #include <sstream>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "badet/common/error.hpp"
@@ -86,6 +91,103 @@ inline std::optional<Box2D<double>> project_box(const KittiProjection& P, const 
     out.y1 = std::min(out.y1, px->y());
     out.x2 = std::max(out.x2, px->x());
     out.y2 = std::max(out.y2, px->y());
+  }
+  return out;
+}
+
+/// One detection of a KITTI detection file.
+struct KittiDetection {
+  int frame{0};
+  int type{2};            ///< AB3DMOT's class code: 1 Pedestrian, 2 Car, 3 Cyclist
+  Box2D<double> box2d{};  ///< image box in pixels
+  double score{0};        ///< detector confidence (PointRCNN: a raw logit)
+  Box3D<double> box3d{};  ///< 3D box, geometric centre in rectified camera coordinates
+  double alpha{0};        ///< observation angle
+};
+
+/// Reads a comma-separated detection file, `frame, type, x1, y1, x2, y2, score, h, w, l, x, y,
+/// z, ry, alpha` per line with (x, y, z) the bottom centre, sorted by frame.
+inline std::vector<KittiDetection> read_kitti_detections(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  detail::require(static_cast<bool>(in), "read_kitti_detections", "cannot open " + file.string());
+  std::vector<KittiDetection> out;
+  std::string line;
+  for (std::size_t n = 1; std::getline(in, line); ++n) {
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    std::replace(line.begin(), line.end(), ',', ' ');
+    std::istringstream is(line);
+    KittiDetection d;
+    double x1, y1, x2, y2, h, w, len, x, y, z, ry;
+    if (!(is >> d.frame >> d.type >> x1 >> y1 >> x2 >> y2 >> d.score >> h >> w >> len >> x >> y >> z >> ry >>
+          d.alpha)) {
+      detail::require(false, detail::where_in(file, n), "expected 15 comma-separated fields");
+    }
+    std::string rest;
+    detail::require(!(is >> rest), detail::where_in(file, n), "expected 15 fields, got more");
+    detail::require(d.frame >= 0, detail::where_in(file, n), "frame must be >= 0");
+    detail::require_finite(d.score, detail::where_in(file, n), "score");
+    d.box2d = {x1, y1, x2, y2};
+    d.box2d.validate(detail::where_in(file, n));
+    d.box3d = Box3D<double>::from_kitti(h, w, len, x, y, z, ry);
+    d.box3d.validate(detail::where_in(file, n));
+    out.push_back(d);
+  }
+  std::stable_sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.frame < b.frame; });
+  return out;
+}
+
+/// One row of a KITTI tracking result file (the label format with a score appended).
+struct KittiTrackingResult {
+  int frame{0};
+  int track_id{-1};
+  std::string type{"Car"};
+  double alpha{-10};       ///< observation angle (-10 when unknown)
+  Box2D<double> box2d{};   ///< image box: the devkit uses it for DontCare and the 25 px height rule
+  Box3D<double> box3d{};   ///< geometric centre; written as the KITTI bottom centre
+  double score{0};
+};
+
+/// Writes result rows as `frame track_id type -1 -1 alpha x1 y1 x2 y2 h w l x y z ry score`
+/// (truncation and occlusion unknown, (x, y, z) the bottom centre), the format of the KITTI
+/// tracking devkit and of AB3DMOT's evaluation.
+inline void write_kitti_tracking_results(const std::filesystem::path& file,
+                                         std::span<const KittiTrackingResult> rows) {
+  std::ofstream out(file);
+  detail::require(static_cast<bool>(out), "write_kitti_tracking_results", "cannot open " + file.string());
+  char buf[512];
+  for (const auto& r : rows) {
+    detail::require(r.type.find_first_of(" \t\n") == std::string::npos && !r.type.empty(),
+                    "write_kitti_tracking_results", "type must be one word, got '" + r.type + "'");
+    const auto c = r.box3d.kitti_bottom_center();
+    std::snprintf(buf, sizeof(buf), "%d %d %s -1 -1 %.6f %.4f %.4f %.4f %.4f %.6f %.6f %.6f %.6f %.6f %.6f %.6f %.6f\n",
+                  r.frame, r.track_id, r.type.c_str(), r.alpha, r.box2d.x1, r.box2d.y1, r.box2d.x2, r.box2d.y2,
+                  r.box3d.h, r.box3d.w, r.box3d.l, c.x(), c.y(), c.z(), r.box3d.yaw, r.score);
+    out << buf;
+  }
+  detail::require(static_cast<bool>(out), "write_kitti_tracking_results", "write failed for " + file.string());
+}
+
+/// Reads a KITTI tracking result file (18 fields per line, as written above).
+inline std::vector<KittiTrackingResult> read_kitti_tracking_results(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  detail::require(static_cast<bool>(in), "read_kitti_tracking_results", "cannot open " + file.string());
+  std::vector<KittiTrackingResult> out;
+  std::string line;
+  for (std::size_t n = 1; std::getline(in, line); ++n) {
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    std::istringstream is(line);
+    KittiTrackingResult r;
+    double trunc, occ, x1, y1, x2, y2, h, w, len, x, y, z, ry;
+    if (!(is >> r.frame >> r.track_id >> r.type >> trunc >> occ >> r.alpha >> x1 >> y1 >> x2 >> y2 >> h >> w >> len >>
+          x >> y >> z >> ry >> r.score)) {
+      detail::require(false, detail::where_in(file, n), "expected 18 fields");
+    }
+    detail::require_finite(r.score, detail::where_in(file, n), "score");
+    r.box2d = {x1, y1, x2, y2};
+    r.box2d.validate(detail::where_in(file, n));
+    r.box3d = Box3D<double>::from_kitti(h, w, len, x, y, z, ry);
+    r.box3d.validate(detail::where_in(file, n));
+    out.push_back(std::move(r));
   }
   return out;
 }

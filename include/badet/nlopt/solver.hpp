@@ -56,6 +56,7 @@ struct Objective {
   Eigen::VectorXd x, d, r, g;
   int evaluations{0};
   bool failed{false};
+  double failure_cost{std::numeric_limits<double>::max()};
 
   double operator()(const double* delta, double* grad) {
     ++evaluations;
@@ -64,9 +65,11 @@ struct Objective {
     eval->plus(*x0, d, x);
     double cost = 0;
     if (eval->evaluate(x, grad != nullptr, cost, r) != solver::EvalResult::ok) {
+      // NLopt's line searches break on infinite values; a failed point gets a large finite cost
+      // (well above the start's) so that the search backs off from it.
       failed = true;
       if (grad != nullptr) Eigen::Map<Eigen::VectorXd>(grad, n).setZero();
-      return std::numeric_limits<double>::max();
+      return failure_cost;
     }
     if (grad != nullptr) {
       eval->gradient(r, g);
@@ -124,6 +127,7 @@ inline solver::Summary solve_with_nlopt(const Options& options, solver::Problem&
   s.num_parameters = n;
   s.num_residuals = eval.layout().num_rows;
   if (obj.failed) return finish(solver::Status::user_failure, "the cost cannot be evaluated at the starting point");
+  obj.failure_cost = 1e3 * (1.0 + s.initial_cost);
 
   const nlopt::algorithm algo = options.algorithm == Algorithm::lbfgs    ? nlopt::LD_LBFGS
                                 : options.algorithm == Algorithm::bobyqa ? nlopt::LN_BOBYQA

@@ -114,18 +114,26 @@ class LevenbergMarquardt {
         model_change = model_cost_change();
         valid = model_change > 0 && std::isfinite(model_change);
       }
+      bool evaluated = valid;
       if (valid) {
         bool ok = true;
-        valid = evaluate(x_trial_, false, new_cost, ok, s);
+        evaluated = evaluate(x_trial_, false, new_cost, ok, s);
       }
-      if (!valid) {
+      if (valid && !evaluated) {
+        // A trial point where a functor fails or the cost overflows is an ordinary rejected step
+        // (as in Ceres): the radius shrinks and the solve goes on.
+        invalid_steps = 0;
+        ++s.unsuccessful_steps;
+        mu /= nu;
+        nu *= 2.0;
+      } else if (!valid) {
         ++invalid_steps;
         ++s.unsuccessful_steps;
         mu /= nu;
         nu *= 2.0;
         if (invalid_steps >= options_.max_consecutive_invalid_steps) {
           status = Status::numerical_failure;
-          message = "too many consecutive invalid steps (failed linear solves or evaluations)";
+          message = "too many consecutive invalid steps (failed linear solves or non-decreasing models)";
         }
       } else {
         invalid_steps = 0;
@@ -137,25 +145,29 @@ class LevenbergMarquardt {
           ++s.successful_steps;
           const double old_cost = cost;
           x_.swap(x_trial_);
-          bool ok = true;
-          if (!evaluate(x_, true, cost, ok, s)) {
-            status = ok ? Status::numerical_failure : Status::user_failure;
-            message = "Jacobian evaluation failed at an accepted point";
-            x_.swap(x_trial_);
-            cost = old_cost;
-            break;
-          }
-          prepare_jacobian(false);
-          gradient_norm = projected_gradient_max_norm();
-          const double factor = 1.0 - std::pow(2.0 * it.relative_decrease - 1.0, 3);
-          mu = std::min(options_.max_trust_region_radius, mu / std::max(1.0 / 3.0, factor));
-          nu = 2.0;
-          if (std::abs(old_cost - cost) <= options_.function_tolerance * old_cost) {
+          if (std::abs(it.cost_change) <= options_.function_tolerance * old_cost) {
+            // Converged: keep the better point without paying for its Jacobian.
+            cost = new_cost;
             status = Status::converged_function;
             message = "function tolerance reached";
-          } else if (gradient_norm <= options_.gradient_tolerance) {
-            status = Status::converged_gradient;
-            message = "gradient tolerance reached";
+          } else {
+            bool ok = true;
+            if (!evaluate(x_, true, cost, ok, s)) {
+              status = ok ? Status::numerical_failure : Status::user_failure;
+              message = "Jacobian evaluation failed at an accepted point";
+              x_.swap(x_trial_);
+              cost = old_cost;
+              break;
+            }
+            prepare_jacobian(false);
+            gradient_norm = projected_gradient_max_norm();
+            const double factor = 1.0 - std::pow(2.0 * it.relative_decrease - 1.0, 3);
+            mu = std::min(options_.max_trust_region_radius, mu / std::max(1.0 / 3.0, factor));
+            nu = 2.0;
+            if (gradient_norm <= options_.gradient_tolerance) {
+              status = Status::converged_gradient;
+              message = "gradient tolerance reached";
+            }
           }
         } else {
           ++s.unsuccessful_steps;

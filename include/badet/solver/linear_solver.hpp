@@ -65,6 +65,8 @@ class LinearSolver {
  public:
   using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   using ConstBlock = Eigen::Map<const RowMat>;
+  using FMap = Eigen::Map<Eigen::Matrix<double, 3, Eigen::Dynamic>>;
+  using ConstFMap = Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic>>;
 
   /// Sizes every buffer. `e_index[p]` is the e-block number of parameter block p or -1.
   void setup(LinearSolverType type, const JacobianLayout& layout, const std::vector<int>& e_index,
@@ -242,6 +244,30 @@ class LinearSolver {
     f_begin_[static_cast<std::size_t>(num_e)] = static_cast<int>(f_cblock_.size());
     f_values_.setZero(fv);
     hinv_f_.setZero(fv);
+    e_width_.assign(static_cast<std::size_t>(num_e), 0);
+    int max_width = 0;
+    for (int k = 0; k < num_e; ++k) {
+      for (int s = f_begin_[static_cast<std::size_t>(k)]; s < f_begin_[static_cast<std::size_t>(k) + 1]; ++s) {
+        e_width_[static_cast<std::size_t>(k)] += c_cols_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(s)])];
+      }
+      max_width = std::max(max_width, e_width_[static_cast<std::size_t>(k)]);
+    }
+    local_.setZero(static_cast<Eigen::Index>(max_width) * max_width);
+    // E-blocks whose c-blocks occupy one contiguous column range (a feature track over
+    // consecutive frames, or a point seen by every camera) update a dense reduced system with one
+    // symmetric rank-3 update instead of block by block.
+    e_contiguous_.assign(static_cast<std::size_t>(num_e), 0);
+    for (int k = 0; k < num_e; ++k) {
+      const int b = f_begin_[static_cast<std::size_t>(k)], e = f_begin_[static_cast<std::size_t>(k) + 1];
+      bool contiguous = b < e;
+      for (int t = b + 1; t < e && contiguous; ++t) {
+        const auto prev = static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(t) - 1]);
+        const auto cur = static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(t)]);
+        contiguous = c_col_[cur] == c_col_[prev] + c_cols_[prev];
+      }
+      e_contiguous_[static_cast<std::size_t>(k)] = contiguous && type_ == LinearSolverType::schur_dense ? 1 : 0;
+    }
+    local_rhs_.setZero(max_width);
     // Which F each c entry of a residual block feeds.
     entry_f_.assign(L.entries.size(), -1);
     for (int b = 0; b < nb; ++b) {
@@ -402,8 +428,7 @@ class LinearSolver {
           const int f = entry_f_[static_cast<std::size_t>(i)];
           if (f < 0) continue;
           const auto& ec = L.entries[static_cast<std::size_t>(i)];
-          Eigen::Map<Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> F(
-              f_values_.data() + f_value_[static_cast<std::size_t>(f)], 3, ec.cols);
+          FMap F(f_values_.data() + f_value_[static_cast<std::size_t>(f)], 3, ec.cols);
           F.noalias() += Je.transpose().lazyProduct(ConstBlock(J + ec.value, rows, ec.cols));
         }
       }
@@ -453,35 +478,42 @@ class LinearSolver {
       const Eigen::Matrix3d Hinv = llt.solve(Eigen::Matrix3d::Identity());
       Hee_inv_[uk] = Hinv;
       const Eigen::Vector3d Hg = Hinv * ge_[uk];
-      // H_ee^-1 F for every F of this e-block, then S -= F_s^T (H_ee^-1 F_t) over the pairs.
-      for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
-        const int cs = f_cblock_[static_cast<std::size_t>(s)];
-        const int n = c_cols_[static_cast<std::size_t>(cs)];
-        const auto off = f_value_[static_cast<std::size_t>(s)];
-        Eigen::Map<Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>>(hinv_f_.data() + off, 3, n).noalias() =
-            Hinv.lazyProduct(Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>>(f_values_.data() + off, 3, n));
+      // The F blocks of one e-block are stored column-major one after the other, so together they
+      // are F = [F_1 ... F_k] (3 x sum of widths): S -= F^T (H_ee^-1 F) is one product, scattered
+      // into the slots of the block pairs afterwards.
+      const int begin = f_begin_[uk], end = f_begin_[uk + 1];
+      if (begin == end) continue;
+      const int off0 = f_value_[static_cast<std::size_t>(begin)];
+      const int width = e_width_[uk];
+      const ConstFMap F(f_values_.data() + off0, 3, width);
+      FMap HF(hinv_f_.data() + off0, 3, width);
+      Eigen::Map<Eigen::VectorXd> local_rhs(local_rhs_.data(), width);
+      local_rhs.noalias() = F.transpose() * Hg;
+      if (e_contiguous_[uk]) {
+        // Keep G = L^-1 F (H_ee = L L^T), so that F^T H_ee^-1 F = G^T G, for the rank update below.
+        HF = F;
+        llt.matrixL().solveInPlace(HF);
+        rhs_.segment(c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(begin)])], width) += local_rhs;
+        continue;
       }
+      HF.noalias() = Hinv * F;
+      Eigen::Map<Eigen::MatrixXd> local(local_.data(), width, width);
+      local.noalias() = F.transpose() * HF;
       int p = e_pair_begin_[uk];
-      for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
+      for (int s = begin; s < end; ++s) {
         const int cs = f_cblock_[static_cast<std::size_t>(s)];
         const int ns = c_cols_[static_cast<std::size_t>(cs)];
-        const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Fs(
-            f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, ns);
-        const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> HFs(
-            hinv_f_.data() + f_value_[static_cast<std::size_t>(s)], 3, ns);
-        rhs_.segment(c_col_[static_cast<std::size_t>(cs)], ns).noalias() += Fs.transpose().lazyProduct(Hg);
-        for (int t = f_begin_[uk]; t <= s; ++t) {
+        const int os = (f_value_[static_cast<std::size_t>(s)] - off0) / 3;
+        rhs_.segment(c_col_[static_cast<std::size_t>(cs)], ns) += local_rhs.segment(os, ns);
+        for (int t = begin; t <= s; ++t) {
           const int ct = f_cblock_[static_cast<std::size_t>(t)];
           const int nt = c_cols_[static_cast<std::size_t>(ct)];
+          const int ot = (f_value_[static_cast<std::size_t>(t)] - off0) / 3;
           const Slot& sl = slots_[static_cast<std::size_t>(e_pair_slot_[static_cast<std::size_t>(p++)])];
           if (cs >= ct) {
-            const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> HFt(
-                hinv_f_.data() + f_value_[static_cast<std::size_t>(t)], 3, nt);
-            slot_map(s_values_, sl).noalias() -= Fs.transpose().lazyProduct(HFt);
+            slot_map(s_values_, sl) -= local.block(os, ot, ns, nt);
           } else {
-            const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Ft(
-                f_values_.data() + f_value_[static_cast<std::size_t>(t)], 3, nt);
-            slot_map(s_values_, sl).noalias() -= Ft.transpose().lazyProduct(HFs);
+            slot_map(s_values_, sl) -= local.block(ot, os, nt, ns);
           }
         }
       }
@@ -493,8 +525,7 @@ class LinearSolver {
       Eigen::Vector3d v = -ge_[uk];
       for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
         const int cs = f_cblock_[static_cast<std::size_t>(s)];
-        const Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor>> Fs(
-            f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
+        const ConstFMap Fs(f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
         v.noalias() -= Fs.lazyProduct(dc_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]));
       }
       d.segment<3>(e_col_[uk]).noalias() = Hee_inv_[uk] * v;
@@ -509,6 +540,15 @@ class LinearSolver {
         S_dense_.block(c_col_[static_cast<std::size_t>(sl.row_block)], c_col_[static_cast<std::size_t>(sl.col_block)],
                        c_cols_[static_cast<std::size_t>(sl.row_block)], c_cols_[static_cast<std::size_t>(sl.col_block)]) =
             slot_map(s_values_, sl);
+      }
+      for (int k = 0; k < num_e_; ++k) {
+        const auto uk = static_cast<std::size_t>(k);
+        if (!e_contiguous_[uk]) continue;
+        const int begin = f_begin_[uk];
+        const int c0 = c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(begin)])];
+        const int width = e_width_[uk];
+        const ConstFMap G(hinv_f_.data() + f_value_[static_cast<std::size_t>(begin)], 3, width);
+        S_dense_.block(c0, c0, width, width).selfadjointView<Eigen::Lower>().rankUpdate(G.transpose(), -1.0);
       }
       llt_.compute(S_dense_);
       if (llt_.info() != Eigen::Success) return false;
@@ -614,7 +654,9 @@ class LinearSolver {
   std::vector<int> c_col_, c_cols_, e_col_;
   std::vector<int> entry_e_, entry_cblock_, entry_f_;
   std::vector<int> f_begin_, f_cblock_, f_value_;
-  Eigen::VectorXd f_values_, hinv_f_;
+  Eigen::VectorXd f_values_, hinv_f_, local_, local_rhs_;
+  std::vector<int> e_width_;
+  std::vector<char> e_contiguous_;
   std::vector<Slot> slots_;
   std::vector<int> diag_slot_, entry_pair_begin_, entry_pair_slot_, e_pair_begin_, e_pair_slot_;
   Eigen::VectorXd hcc_values_, s_values_;

@@ -83,7 +83,9 @@ struct IterationSummary {
   int linear_iterations{0};       ///< conjugate-gradient iterations (schur_pcg), else 0
 };
 
-/// Solver options. Tolerances follow Ceres's definitions (see Status).
+/// Solver options. Tolerances follow Ceres's definitions (see Status). The defaults suit bundle
+/// adjustment (a few digits of cost); certified-accuracy fits such as the NIST StRD problems want
+/// function, gradient and parameter tolerances of 1e-13 to 1e-15 and about 1000 iterations.
 struct Options {
   int max_iterations{200};                      ///< the paper's limit for OBA
   double function_tolerance{1e-6};              ///< |dF| / F

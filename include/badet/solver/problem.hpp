@@ -101,7 +101,7 @@ double apply_loss(const Loss& loss, Eigen::Matrix<double, kNumResiduals, 1>& r, 
   if (J != nullptr) {
     for (int i = 0; i < num_parameters; ++i) {
       if (J[i] == nullptr) continue;
-      Eigen::Map<Eigen::Matrix<double, kNumResiduals, Eigen::Dynamic, Eigen::RowMajor>> Ji(J[i], kNumResiduals, cols[i]);
+      Eigen::Map<Eigen::Matrix<double, kNumResiduals, Eigen::Dynamic, Eigen::RowMajor>> Ji(J[i], r.size(), cols[i]);
       if (c.alpha_sq_norm == 0.0) {
         Ji *= c.sqrt_rho1;
       } else {
@@ -259,6 +259,84 @@ class ResidualGroup final : public ResidualGroupBase {
   }
 };
 
+/// A residual block whose sizes are known only at run time (for example a Python function), with
+/// an AnalyticFunctor. Each such block is its own group; use the compile-time groups for speed.
+template <class F>
+class DynamicResidualGroup final : public ResidualGroupBase {
+ public:
+  DynamicResidualGroup(F f, int num_residuals, std::vector<int> sizes)
+      : functor_(std::move(f)), num_residuals_(num_residuals), sizes_(std::move(sizes)) {
+    int total = 0;
+    for (int n : sizes_) {
+      offsets_.push_back(total);
+      total += n;
+    }
+    r_.resize(num_residuals_);
+    J_ambient_.resize(static_cast<std::size_t>(num_residuals_) * static_cast<std::size_t>(total));
+    J_tangent_ptr_.resize(sizes_.size());
+    J_ambient_ptr_.resize(sizes_.size());
+    p_.resize(sizes_.size());
+    cols_.resize(sizes_.size());
+  }
+  int num_residuals() const override { return num_residuals_; }
+  int num_parameters() const override { return static_cast<int>(sizes_.size()); }
+  std::size_t size() const override { return 1; }
+  int parameter_size(int i) const override { return sizes_[static_cast<std::size_t>(i)]; }
+
+  EvalResult evaluate(std::size_t, std::size_t, const EvaluationContext& ctx, double& cost) const override {
+    const auto& blocks = *ctx.blocks;
+    const auto P = sizes_.size();
+    for (std::size_t i = 0; i < P; ++i) {
+      p_[i] = ctx.state + blocks[static_cast<std::size_t>(parameter_index[i])].state_offset;
+      J_ambient_ptr_[i] = J_ambient_.data() + static_cast<std::ptrdiff_t>(num_residuals_) * offsets_[i];
+    }
+    const bool want_J = ctx.jacobians != nullptr;
+    if (!functor_(p_.data(), r_.data(), want_J ? J_ambient_ptr_.data() : nullptr)) return EvalResult::functor_failed;
+    if (!r_.allFinite()) return EvalResult::not_finite;
+    if (want_J) {
+      using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+      for (std::size_t i = 0; i < P; ++i) {
+        J_tangent_ptr_[i] = nullptr;
+        const int off = jacobian_offset[i];
+        if (off < 0) continue;
+        const auto bi = static_cast<std::size_t>(parameter_index[i]);
+        const auto& blk = blocks[bi];
+        J_tangent_ptr_[i] = ctx.jacobians + off;
+        cols_[i] = blk.tangent;
+        Eigen::Map<const RowMat> A(J_ambient_ptr_[i], num_residuals_, sizes_[i]);
+        Eigen::Map<RowMat> T(J_tangent_ptr_[i], num_residuals_, blk.tangent);
+        const int pj = ctx.plus_jacobian_offset[bi];
+        if (pj < 0) {
+          T = A;
+        } else {
+          T.noalias() = A * Eigen::Map<const RowMat>(ctx.plus_jacobians + pj, sizes_[i], blk.tangent);
+        }
+        if (!T.allFinite()) return EvalResult::not_finite;
+      }
+    }
+    cost += detail::apply_loss<Eigen::Dynamic>(losses[0], r_, want_J ? J_tangent_ptr_.data() : nullptr, cols_.data(),
+                                              static_cast<int>(P));
+    Eigen::Map<Eigen::VectorXd>(ctx.residuals, num_residuals_) = r_;
+    return EvalResult::ok;
+  }
+
+  bool evaluate_raw(std::size_t, const double* const* parameters, double* residuals, double** J) const override {
+    Eigen::Map<Eigen::VectorXd> r(residuals, num_residuals_);
+    return functor_(parameters, residuals, J) && r.allFinite();
+  }
+
+ private:
+  F functor_;
+  int num_residuals_;
+  std::vector<int> sizes_, offsets_;
+  // Scratch, sized once; evaluate() is const for the solver but the functor writes here.
+  mutable Eigen::VectorXd r_;
+  mutable std::vector<double> J_ambient_;
+  mutable std::vector<double*> J_tangent_ptr_, J_ambient_ptr_;
+  mutable std::vector<const double*> p_;
+  mutable std::vector<int> cols_;
+};
+
 /// The problem: parameter blocks and residual groups.
 class Problem {
  public:
@@ -337,6 +415,36 @@ class Problem {
                   "the functor must provide `bool operator()(const double* const* parameters, double* residuals, "
                   "double** jacobians) const`");
     return add<ResidualGroup<Analytic, F, kNumResiduals, kSizes...>>(std::move(functor), loss, parameters...);
+  }
+
+  /// Adds a residual block with run-time sizes: `num_residuals` residuals over the blocks at
+  /// `parameters` (sizes from their declarations, or `sizes` for new Euclidean blocks). The functor
+  /// is an AnalyticFunctor.
+  template <class F>
+  std::size_t add_dynamic_residual(F functor, Loss loss, int num_residuals, const std::vector<double*>& parameters,
+                                   const std::vector<int>& sizes) {
+    static_assert(AnalyticFunctor<F>,
+                  "the functor must provide `bool operator()(const double* const* parameters, double* residuals, "
+                  "double** jacobians) const`");
+    constexpr std::string_view where = "Problem::add_dynamic_residual";
+    badet::detail::require(num_residuals > 0, where, "num_residuals must be positive");
+    badet::detail::require(!parameters.empty() && parameters.size() == sizes.size(), where,
+                           "need one size per parameter block");
+    std::vector<int> ids;
+    for (std::size_t i = 0; i < parameters.size(); ++i) {
+      badet::detail::require(parameters[i] != nullptr, where, "parameter block " + std::to_string(i) + " is null");
+      int id = find(parameters[i]);
+      if (id < 0) id = add_parameter_block(parameters[i], sizes[i]);
+      badet::detail::require(blocks_[static_cast<std::size_t>(id)].size == sizes[i], where,
+                             "parameter block " + std::to_string(i) + " has another size");
+      for (int seen : ids) badet::detail::require(seen != id, where, "the same parameter block appears twice");
+      ids.push_back(id);
+    }
+    auto g = std::make_unique<DynamicResidualGroup<F>>(std::move(functor), num_residuals, sizes);
+    g->losses.push_back(loss);
+    g->parameter_index = ids;
+    groups_.push_back(std::move(g));
+    return num_residual_blocks() - 1;
   }
 
   const std::vector<ParameterBlock>& parameter_blocks() const { return blocks_; }

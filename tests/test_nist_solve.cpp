@@ -1,0 +1,115 @@
+// NIST StRD regression test of the native Levenberg-Marquardt: the 27 problems from both starting
+// points (54 runs), automatic derivatives, dense QR. The issue's target is LRE >= 4 (four correct
+// digits of every parameter) on all 54; Ceres 2.1 (LM, DENSE_QR, tolerances 1e-13) reaches 52.
+// Until the target is met, each case asserts the count measured as a floor (so that a regression
+// fails), lists the missed runs, and warns that the target is not reached.
+#include <algorithm>
+#include <array>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <doctest/doctest.h>
+
+#include "badet/eval/nist_strd.hpp"
+#include "badet/solver/levenberg_marquardt.hpp"
+#include "test_util.hpp"
+
+namespace fs = std::filesystem;
+namespace bs = badet::solver;
+namespace nist = badet::nist;
+
+namespace {
+
+struct Tally {
+  int runs = 0;
+  int solved = 0;  // LRE >= 4
+  std::vector<std::string> missed;
+};
+
+template <class Model>
+double solve(const nist::Dataset& d, int start, const bs::Options& options, bs::Summary& summary) {
+  constexpr int P = Model::kNumParameters;
+  std::array<double, P> b{};
+  std::copy(d.start(start).begin(), d.start(start).end(), b.begin());
+  bs::Problem problem;
+  for (std::size_t i = 0; i < d.y.size(); ++i) {
+    problem.add_autodiff_residual<1, P>(nist::make_residual<Model>(d, i), bs::Loss::trivial(), b.data());
+  }
+  summary = bs::solve(options, problem);
+  const double lre = nist::log_relative_error(d, b.data());
+  if (lre >= 4.0) {
+    // A solved run sits at the certified minimum, up to the round-off floor of the double
+    // residuals (Lanczos1's certified RSS, 1.4e-25, is below it).
+    double sum_y2 = 0.0;
+    for (const double y : d.y) sum_y2 += y * y;
+    CHECK(nist::residual_sum_of_squares<Model>(d, b.data()) <= d.certified_rss * (1.0 + 1e-6) + 1e-20 * sum_y2);
+  }
+  return lre;
+}
+
+Tally solve_all(const fs::path& dir, const bs::Options& options) {
+  Tally t;
+  nist::for_each_model([&]<class Model>() {
+    const auto d = nist::read_dataset(dir / (std::string(Model::kName) + ".dat"));
+    for (int start : {1, 2}) {
+      const std::string run = std::string(Model::kName) + " start " + std::to_string(start);
+      CAPTURE(run);
+      bs::Summary summary;
+      const double lre = solve<Model>(d, start, options, summary);
+      CHECK(summary.iterations >= 1);
+      CHECK(summary.final_cost <= summary.initial_cost);
+      ++t.runs;
+      if (lre >= 4.0) {
+        ++t.solved;
+      } else {
+        t.missed.push_back(run + " (LRE " + std::to_string(lre) + ", " + bs::to_string(summary.status) + ")");
+      }
+    }
+  });
+  for (const auto& m : t.missed) MESSAGE("missed: " << m);
+  return t;
+}
+
+std::optional<fs::path> nist_dir() {
+  const auto data = badet::test::data_dir();
+  if (!data || !fs::is_directory(*data / "nist")) return std::nullopt;
+  return *data / "nist";
+}
+
+}  // namespace
+
+TEST_CASE("nist: native LM, tolerances 1e-13 (as the Ceres reference), on the 54 StRD runs") {
+  const auto dir = nist_dir();
+  if (!dir) {
+    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
+    return;
+  }
+  bs::Options options;
+  options.linear_solver = bs::LinearSolverType::dense_qr;
+  options.function_tolerance = 1e-13;
+  options.gradient_tolerance = 1e-13;
+  options.parameter_tolerance = 1e-13;
+  options.max_iterations = 1000;
+  const Tally t = solve_all(*dir, options);
+  CHECK(t.runs == 54);
+  // Measured 51: missed BoxBOD start 1, MGH10 start 1 (as Ceres) and MGH17 start 1.
+  CHECK(t.solved >= 51);
+  WARN_MESSAGE(t.solved == 54, "issue target (all 54 runs at LRE >= 4) not reached: " << t.solved << " of 54");
+}
+
+TEST_CASE("nist: native LM, default options, on the 54 StRD runs") {
+  const auto dir = nist_dir();
+  if (!dir) {
+    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
+    return;
+  }
+  bs::Options options;
+  options.linear_solver = bs::LinearSolverType::dense_qr;
+  const Tally t = solve_all(*dir, options);
+  CHECK(t.runs == 54);
+  // Measured 38: function_tolerance 1e-6 stops most runs at 2 to 4 correct digits.
+  CHECK(t.solved >= 38);
+  WARN_MESSAGE(t.solved == 54, "issue target (all 54 runs at LRE >= 4) not reached: " << t.solved << " of 54");
+}

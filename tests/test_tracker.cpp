@@ -1,0 +1,260 @@
+// Tracker on synthetic scenes with known answers (constant-velocity cars, a heading flip, gaps
+// under both policies, association metrics, a moving ego frame), bad input, determinism, and a
+// real-data check on KITTI sequence 0000 when the data is present.
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <numbers>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <doctest/doctest.h>
+
+#include "badet/eval/clear_mot.hpp"
+#include "badet/eval/kitti_io.hpp"
+#include "badet/tracking/tracker.hpp"
+#include "test_util.hpp"
+
+namespace fs = std::filesystem;
+using Box = badet::Box3D<double>;
+using badet::Tracker;
+using badet::TrackerOptions;
+
+namespace {
+
+// Car k at frame t: x = 3k - 3 + vx t, z = 15 + 5k + vz t, yaw -pi/2 (facing +z).
+Box car(int k, int t, double vx = 0.1, double vz = 0.5) {
+  return Box{Eigen::Vector3d(3.0 * k - 3.0 + vx * t, 0.8, 15.0 + 5.0 * k + vz * t), 4.0, 1.8, 1.5,
+             -std::numbers::pi / 2};
+}
+
+std::vector<badet::TrackedObject<double>> step(Tracker<double>& tr, const std::vector<Box>& boxes) {
+  const std::vector<double> scores(boxes.size(), 1.0);
+  const auto out = tr.update(boxes, scores);
+  return {out.begin(), out.end()};
+}
+
+}  // namespace
+
+TEST_CASE("the constant-velocity prediction equals KalmanFilter::predict with F = I + velocity coupling") {
+  using KF = badet::KalmanFilter<double, 10, 7>;
+  std::mt19937_64 rng(4);
+  std::normal_distribution<double> n;
+  KF::StateMatrix F = KF::StateMatrix::Identity();
+  F.block<3, 3>(0, 7).setIdentity();
+  const Eigen::MatrixXd A = Eigen::MatrixXd::NullaryExpr(10, 10, [&] { return n(rng); });
+  const KF::StateMatrix P0 = A * A.transpose();
+  const KF::StateVector x0 = KF::StateVector::NullaryExpr([&] { return n(rng); });
+  const KF::StateMatrix Q = KF::StateVector::NullaryExpr([&] { return std::abs(n(rng)); }).asDiagonal();
+  KF a(x0, P0);
+  KF b(x0, P0);
+  for (int k = 0; k < 3; ++k) {
+    a.predict(F, Q);
+    badet::predict_constant_velocity(b, Q);
+  }
+  CHECK((a.state() - b.state()).norm() < 1e-12 * (1 + a.state().norm()));
+  CHECK((a.covariance() - b.covariance()).norm() < 1e-12 * (1 + a.covariance().norm()));
+}
+
+TEST_CASE("three constant-velocity cars keep their ids, are reported after min_hits, and are filtered") {
+  Tracker<double> tr;  // AB3DMOT defaults: max_age 2, min_hits 3
+  std::map<int, int> id_of_car;
+  for (int t = 0; t < 30; ++t) {
+    const auto out = step(tr, {car(0, t), car(1, t), car(2, t)});
+    // Frames 1-3 (t < 3) are within min_hits of the start, so everything matched is reported.
+    REQUIRE(out.size() == 3);
+    for (const auto& o : out) {
+      const int k = o.detection;
+      if (t == 0) id_of_car[k] = o.id;
+      CHECK(o.id == id_of_car[k]);
+      if (t > 10) {
+        CHECK((o.box.center - car(k, t).center).norm() < 1e-3);
+        CHECK(std::abs(badet::heading_difference(o.box.yaw, car(k, t).yaw)) < 1e-6);
+      }
+    }
+  }
+  CHECK(tr.num_tracks() == 3);
+  CHECK(tr.stats().tracks_started == 3);
+  CHECK(tr.stats().matches == 87);
+  const auto tracklets = tr.tracklets();
+  REQUIRE(tracklets.size() == 3);
+  CHECK(tracklets[0].id == 1);
+  CHECK(tracklets[0].entries.size() == 30);
+}
+
+TEST_CASE("new tracks are reported only after min_hits consecutive matches") {
+  TrackerOptions o;
+  o.min_hits = 3;
+  Tracker<double> tr(o);
+  for (int t = 0; t < 5; ++t) step(tr, {car(0, t)});
+  // A second car appears at t = 5: frames 5 and 6 unreported (hit streak 1, 2), reported at 7.
+  CHECK(step(tr, {car(0, 5), car(1, 5)}).size() == 1);
+  CHECK(step(tr, {car(0, 6), car(1, 6)}).size() == 1);
+  CHECK(step(tr, {car(0, 7), car(1, 7)}).size() == 2);
+}
+
+TEST_CASE("a heading flipped by pi is turned back and keeps the track") {
+  Tracker<double> tr;
+  int id = -1;
+  for (int t = 0; t < 20; ++t) {
+    Box b = car(0, t);
+    if (t == 12) b.yaw = badet::wrap_angle(b.yaw + std::numbers::pi);  // detector's heading ambiguity
+    const auto out = step(tr, {b});
+    REQUIRE(out.size() == 1);
+    if (t == 0) id = out[0].id;
+    CHECK(out[0].id == id);
+    CHECK(std::abs(badet::heading_difference(out[0].box.yaw, -std::numbers::pi / 2)) < 1e-6);
+  }
+  CHECK(tr.stats().yaw_flips == 1);
+}
+
+TEST_CASE("max_age deletes a track after max_age unmatched frames; immortal tracks come back") {
+  auto run = [](TrackerOptions o, int gap) {
+    Tracker<double> tr(o);
+    std::vector<int> ids;
+    for (int t = 0; t < 30; ++t) {
+      const bool visible = t < 10 || t >= 10 + gap;
+      const auto out = step(tr, visible ? std::vector<Box>{car(0, t)} : std::vector<Box>{});
+      if (visible && !out.empty()) ids.push_back(out[0].id);
+    }
+    return ids;
+  };
+  TrackerOptions ab3d;  // max_age 2
+  const auto one_missed = run(ab3d, 1);
+  CHECK(one_missed.front() == one_missed.back());
+  const auto two_missed = run(ab3d, 2);
+  CHECK(two_missed.front() != two_missed.back());
+  TrackerOptions immortal;
+  immortal.policy = badet::TrackPolicy::immortal;
+  const auto long_gap = run(immortal, 8);  // predicted on at constant velocity for 8 frames
+  CHECK(long_gap.front() == long_gap.back());
+}
+
+TEST_CASE("GIoU and centre distance associate a car too fast for IoU at its second frame") {
+  // 5 m per frame along its 4 m length: the new track's zero-velocity prediction never overlaps.
+  auto ids = [](TrackerOptions o) {
+    Tracker<double> tr(o);
+    std::vector<int> out;
+    for (int t = 0; t < 6; ++t) {
+      for (const auto& x : step(tr, {car(0, t, 0.0, 5.0)})) out.push_back(x.id);
+    }
+    return out;
+  };
+  TrackerOptions iou;
+  CHECK(ids(iou).front() != ids(iou).back());
+  TrackerOptions giou;
+  giou.metric = badet::AssociationMetric::giou_3d;
+  giou.threshold = -0.5;
+  CHECK(ids(giou).front() == ids(giou).back());
+  TrackerOptions dist;
+  dist.metric = badet::AssociationMetric::center_distance;
+  dist.threshold = 6.0;
+  CHECK(ids(dist).front() == ids(dist).back());
+  TrackerOptions greedy = dist;
+  greedy.assignment = badet::AssignmentMethod::greedy;
+  CHECK(ids(greedy) == ids(dist));
+}
+
+TEST_CASE("with ego poses, a parked car seen from a moving camera has zero world velocity") {
+  Tracker<double> tr;
+  const Eigen::Vector3d p_world(2.0, 0.8, 30.0);
+  for (int t = 0; t < 15; ++t) {
+    // The camera drives forward 1 m per frame and turns 0.02 rad per frame about y.
+    const double a = 0.02 * t;
+    const badet::SE3<double> T_world_cam(badet::SO3<double>::rot_y(a), Eigen::Vector3d(0, 0, 1.0 * t));
+    const badet::SE3<double> T_cam_world = T_world_cam.inverse();
+    Box b{T_cam_world * p_world, 4.0, 1.8, 1.5, badet::wrap_angle(0.3 - a)};
+    const std::vector<Box> boxes{b};
+    const std::vector<double> scores{2.0};
+    const auto out = tr.update(boxes, scores, &T_world_cam);
+    REQUIRE(out.size() == 1);
+    CHECK(out[0].id == 1);
+    CHECK((out[0].box.center - b.center).norm() < 1e-6);
+    CHECK(std::abs(badet::heading_difference(out[0].box.yaw, b.yaw)) < 1e-9);
+  }
+}
+
+TEST_CASE("bad input and bad options throw std::invalid_argument naming the argument") {
+  Tracker<double> tr;
+  std::vector<Box> boxes{car(0, 0), car(1, 0)};
+  std::vector<double> one{1.0};
+  CHECK_THROWS_WITH_AS(tr.update(boxes, one), doctest::Contains("same length"), std::invalid_argument);
+  std::vector<double> two{1.0, 1.0};
+  boxes[1].w = -1.0;
+  CHECK_THROWS_WITH_AS(tr.update(boxes, two), doctest::Contains("boxes[1].w"), std::invalid_argument);
+  boxes[1] = car(1, 0);
+  boxes[0].center.x() = std::nan("");
+  CHECK_THROWS_WITH_AS(tr.update(boxes, two), doctest::Contains("boxes[0].center.x"), std::invalid_argument);
+  boxes[0] = car(0, 0);
+  two[1] = std::nan("");
+  CHECK_THROWS_WITH_AS(tr.update(boxes, two), doctest::Contains("scores[1]"), std::invalid_argument);
+  CHECK(tr.stats().frames == 0);  // nothing was processed
+  TrackerOptions o;
+  o.min_hits = 0;
+  CHECK_THROWS_WITH_AS(Tracker<double>{o}, doctest::Contains("min_hits"), std::invalid_argument);
+  o = {};
+  o.metric = badet::AssociationMetric::center_distance;
+  o.threshold = -1;
+  CHECK_THROWS_WITH_AS(Tracker<double>{o}, doctest::Contains("threshold"), std::invalid_argument);
+  CHECK_FALSE(badet::parse_association_metric("iou3d").has_value());
+  CHECK(badet::parse_track_policy("immortal") == badet::TrackPolicy::immortal);
+}
+
+TEST_CASE("score gating drops low detections and the tracker is deterministic") {
+  TrackerOptions o;
+  o.score_threshold = 0.5;
+  auto run = [&] {
+    Tracker<double> tr(o);
+    std::vector<int> ids;
+    for (int t = 0; t < 12; ++t) {
+      const std::vector<Box> boxes{car(0, t), car(1, t), car(2, t)};
+      const std::vector<double> scores{1.0, 0.2, t % 4 == 0 ? 0.1 : 0.9};
+      for (const auto& x : tr.update(boxes, scores)) {
+        CHECK(x.detection != 1);
+        ids.push_back(x.id * 100 + x.detection);
+      }
+    }
+    return ids;
+  };
+  const auto a = run();
+  CHECK(a == run());
+  CHECK(!a.empty());
+}
+
+TEST_CASE("KITTI 0000: the AB3DMOT-default tracker reaches the measured MOTA and sAMOTA") {
+  const auto data = badet::test::data_dir();
+  const fs::path root = data ? *data / "kitti-tracking" : fs::path();
+  if (!data || !fs::is_regular_file(root / "detections" / "pointrcnn_Car" / "0000.txt")) {
+    MESSAGE("skipped: KITTI tracking data not found (set BADET_DATA_DIR to the shared data folder)");
+    return;
+  }
+  badet::MotSequence seq;
+  seq.name = "0000";
+  seq.ground_truth = badet::read_kitti_labels(root / "label_02" / "0000.txt");
+  const auto dets = badet::read_kitti_detections(root / "detections" / "pointrcnn_Car" / "0000.txt");
+  for (const auto& g : seq.ground_truth) seq.num_frames = std::max(seq.num_frames, g.frame + 1);
+  for (const auto& d : dets) seq.num_frames = std::max(seq.num_frames, d.frame + 1);
+  Tracker<double> tr;
+  std::size_t k = 0;
+  for (int f = 0; f < seq.num_frames; ++f) {
+    std::vector<Box> boxes;
+    std::vector<double> scores;
+    std::vector<const badet::KittiDetection*> rows;
+    for (; k < dets.size() && dets[k].frame == f; ++k) {
+      boxes.push_back(dets[k].box3d);
+      scores.push_back(dets[k].score);
+      rows.push_back(&dets[k]);
+    }
+    for (const auto& o : tr.update(boxes, scores)) {
+      const auto& d = *rows[static_cast<std::size_t>(o.detection)];
+      seq.results.push_back({f, o.id, "Car", d.alpha, d.box2d, o.box, o.score});
+    }
+  }
+  const auto s = badet::evaluate_kitti_mot(std::span<const badet::MotSequence>(&seq, 1), badet::ClearMotOptions{});
+  MESSAGE("KITTI 0000: sAMOTA " << s.samota << ", MOTA " << s.best.mota << ", IDS " << s.best.id_switches);
+  // Measured with this code (docs/tracking.md): sAMOTA 0.967, MOTA 0.842, IDS 0.
+  CHECK(s.samota > 0.90);
+  CHECK(s.best.mota > 0.80);
+  CHECK(s.best.id_switches <= 2);
+}
