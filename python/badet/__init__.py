@@ -5,6 +5,8 @@ Boxes are (x, y, z, l, w, h, yaw) in the camera frame (x right, y down, z forwar
 """
 
 from ._core import Box3D, giou_3d, iou_3d, iou_bev, pairwise_iou, se3_exp, se3_log
+from . import ransac, solver, tracking
+from .tracking import Tracker
 
-__all__ = ["Box3D", "giou_3d", "iou_3d", "iou_bev", "pairwise_iou", "se3_exp", "se3_log"]
+__all__ = ["Box3D", "Tracker", "giou_3d", "iou_3d", "iou_bev", "pairwise_iou", "ransac", "se3_exp", "se3_log", "solver", "tracking"]
 __version__ = "0.1.0"

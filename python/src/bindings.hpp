@@ -47,5 +47,8 @@ inline void check_shape(const Array& a, const char* name, std::initializer_list<
 
 /// Each area of badet registers its bindings on the module (or a submodule of it).
 void bind_geometry(py::module_& m);
+void bind_ransac(py::module_& m);
+void bind_tracking(py::module_& m);
+void bind_solver(py::module_& m);
 
 }  // namespace badet::python

@@ -6,4 +6,7 @@
 PYBIND11_MODULE(_core, m) {
   m.doc() = "badet's compiled core (private; import badet instead).";
   badet::python::bind_geometry(m);
+  badet::python::bind_ransac(m);
+  badet::python::bind_tracking(m);
+  badet::python::bind_solver(m);
 }

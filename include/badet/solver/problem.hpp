@@ -264,8 +264,9 @@ class ResidualGroup final : public ResidualGroupBase {
 template <class F>
 class DynamicResidualGroup final : public ResidualGroupBase {
  public:
-  DynamicResidualGroup(F f, int num_residuals, std::vector<int> sizes)
-      : functor_(std::move(f)), num_residuals_(num_residuals), sizes_(std::move(sizes)) {
+  DynamicResidualGroup(F f, int num_residuals, std::vector<int> sizes, bool componentwise_loss)
+      : functor_(std::move(f)), num_residuals_(num_residuals), sizes_(std::move(sizes)),
+        componentwise_loss_(componentwise_loss) {
     int total = 0;
     for (int n : sizes_) {
       offsets_.push_back(total);
@@ -314,8 +315,28 @@ class DynamicResidualGroup final : public ResidualGroupBase {
         if (!T.allFinite()) return EvalResult::not_finite;
       }
     }
-    cost += detail::apply_loss<Eigen::Dynamic>(losses[0], r_, want_J ? J_tangent_ptr_.data() : nullptr, cols_.data(),
-                                              static_cast<int>(P));
+    if (componentwise_loss_) {
+      // The loss on every residual separately (as scipy.optimize.least_squares does): for one
+      // row the Triggs correction reduces to scaling the row by sqrt(rho') (1 - alpha).
+      for (int i = 0; i < num_residuals_; ++i) {
+        const double si = r_[i] * r_[i];
+        double rho[3] = {si, 1.0, 0.0};
+        losses[0].evaluate(si, rho);
+        const Corrector c(si, rho);
+        const double row_scale = c.sqrt_rho1 * (1.0 - c.alpha_sq_norm * si);
+        if (want_J) {
+          for (std::size_t k = 0; k < P; ++k) {
+            if (J_tangent_ptr_[k] == nullptr) continue;
+            Eigen::Map<Eigen::VectorXd>(J_tangent_ptr_[k] + static_cast<std::ptrdiff_t>(i) * cols_[k], cols_[k]) *= row_scale;
+          }
+        }
+        r_[i] *= c.residual_scale;
+        cost += 0.5 * rho[0];
+      }
+    } else {
+      cost += detail::apply_loss<Eigen::Dynamic>(losses[0], r_, want_J ? J_tangent_ptr_.data() : nullptr, cols_.data(),
+                                                static_cast<int>(P));
+    }
     Eigen::Map<Eigen::VectorXd>(ctx.residuals, num_residuals_) = r_;
     return EvalResult::ok;
   }
@@ -329,6 +350,7 @@ class DynamicResidualGroup final : public ResidualGroupBase {
   F functor_;
   int num_residuals_;
   std::vector<int> sizes_, offsets_;
+  bool componentwise_loss_;
   // Scratch, sized once; evaluate() is const for the solver but the functor writes here.
   mutable Eigen::VectorXd r_;
   mutable std::vector<double> J_ambient_;
@@ -419,10 +441,11 @@ class Problem {
 
   /// Adds a residual block with run-time sizes: `num_residuals` residuals over the blocks at
   /// `parameters` (sizes from their declarations, or `sizes` for new Euclidean blocks). The functor
-  /// is an AnalyticFunctor.
+  /// is an AnalyticFunctor. With `componentwise_loss` the loss acts on every residual separately
+  /// instead of on the block's squared norm.
   template <class F>
   std::size_t add_dynamic_residual(F functor, Loss loss, int num_residuals, const std::vector<double*>& parameters,
-                                   const std::vector<int>& sizes) {
+                                   const std::vector<int>& sizes, bool componentwise_loss = false) {
     static_assert(AnalyticFunctor<F>,
                   "the functor must provide `bool operator()(const double* const* parameters, double* residuals, "
                   "double** jacobians) const`");
@@ -440,7 +463,7 @@ class Problem {
       for (int seen : ids) badet::detail::require(seen != id, where, "the same parameter block appears twice");
       ids.push_back(id);
     }
-    auto g = std::make_unique<DynamicResidualGroup<F>>(std::move(functor), num_residuals, sizes);
+    auto g = std::make_unique<DynamicResidualGroup<F>>(std::move(functor), num_residuals, sizes, componentwise_loss);
     g->losses.push_back(loss);
     g->parameter_index = ids;
     groups_.push_back(std::move(g));

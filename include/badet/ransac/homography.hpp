@@ -1,0 +1,274 @@
+// Homography estimation: x2 ~ H x1 from point correspondences. Minimal 4-point normalised DLT,
+// weighted normalised DLT as the non-minimal refit, and a final Levenberg-Marquardt refinement of
+// the symmetric transfer error. Residual: the forward transfer error |x2 - pi(H x1)| in pixels.
+#pragma once
+
+#include <cmath>
+#include <limits>
+#include <span>
+#include <vector>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+
+#include "badet/ransac/ransac.hpp"
+#include "badet/ransac/two_view.hpp"
+
+namespace badet::ransac {
+
+/// Estimator of a homography H (3x3, scaled to unit Frobenius norm with H(2,2) >= 0) mapping
+/// image-1 points to image-2 points. Copies and normalises the points once at construction.
+class HomographyEstimator {
+ public:
+  using Model = Eigen::Matrix3d;
+  static constexpr int sample_size = 4;
+  static constexpr int max_models = 1;
+
+  /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
+  HomographyEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
+      : x1_(x1.begin(), x1.end()), x2_(x2.begin(), x2.end()) {
+    detail::check_correspondences(x1, x2, "HomographyEstimator");
+    T1_ = detail::normalising_transform(x1);
+    T2_ = detail::normalising_transform(x2);
+    T2_inv_ = T2_.inverse();
+    n1_ = detail::apply(T1_, x1);
+    n2_ = detail::apply(T2_, x2);
+  }
+
+  int num_data() const { return static_cast<int>(x1_.size()); }
+
+  /// A sample is degenerate when three of its points are collinear (or coincide) in either image,
+  /// or when the orientations of its point triples disagree between the images, which no
+  /// homography of a real plane seen by two cameras produces (the "oriented" check).
+  bool sample_is_degenerate(std::span<const int> s) const {
+    constexpr int triples[4][3] = {{0, 1, 2}, {0, 1, 3}, {0, 2, 3}, {1, 2, 3}};
+    int sign = 0;
+    for (const auto& t : triples) {
+      const double a = orient(n1_, s[t[0]], s[t[1]], s[t[2]]);
+      const double b = orient(n2_, s[t[0]], s[t[1]], s[t[2]]);
+      if (std::abs(a) < collinear_tol || std::abs(b) < collinear_tol) return true;
+      const int sg = (a > 0) == (b > 0) ? 1 : -1;
+      if (sign != 0 && sg != sign) return true;
+      sign = sg;
+    }
+    return false;
+  }
+
+  /// The 4-point DLT in normalised coordinates (Hartley and Zisserman, Alg. 4.2).
+  int minimal_solve(std::span<const int> s, Model* out) const {
+    Eigen::Matrix<double, 8, 9> A;
+    for (int k = 0; k < 4; ++k) {
+      const auto& p = n1_[static_cast<std::size_t>(s[static_cast<std::size_t>(k)])];
+      const auto& q = n2_[static_cast<std::size_t>(s[static_cast<std::size_t>(k)])];
+      A.row(2 * k) << -p.x(), -p.y(), -1, 0, 0, 0, q.x() * p.x(), q.x() * p.y(), q.x();
+      A.row(2 * k + 1) << 0, 0, 0, -p.x(), -p.y(), -1, q.y() * p.x(), q.y() * p.y(), q.y();
+    }
+    Eigen::Matrix<double, 9, 1> h;
+    if (!detail::null_space<8>(A, h)) return 0;
+    return denormalise(from_vector(h), out[0]) ? 1 : 0;
+  }
+
+  /// |x2 - pi(H x1)|^2 in squared pixels; the largest double when H x1 is at infinity.
+  double squared_residual(const Model& H, int i) const {
+    const auto& p = x1_[static_cast<std::size_t>(i)];
+    const auto& q = x2_[static_cast<std::size_t>(i)];
+    const double z = H(2, 0) * p.x() + H(2, 1) * p.y() + H(2, 2);
+    if (!(std::abs(z) > std::numeric_limits<double>::min())) return std::numeric_limits<double>::max();
+    const double u = (H(0, 0) * p.x() + H(0, 1) * p.y() + H(0, 2)) / z - q.x();
+    const double v = (H(1, 0) * p.x() + H(1, 1) * p.y() + H(1, 2)) / z - q.y();
+    return u * u + v * v;
+  }
+
+  /// Weighted normalised DLT on at least 4 correspondences: the unit h minimising
+  /// sum_i w_i |A_i h|^2, by inverse iteration from the given H. False with fewer points or when
+  /// the fit is singular.
+  bool refit(std::span<const int> idx, std::span<const double> w, Model& H) const {
+    if (idx.size() < 4) return false;
+    // With p = (x, y, 1) and q = (u, v), the DLT rows are (-p, 0, u p) and (0, -p, v p), so
+    // M = [S, 0, -Su; 0, S, -Sv; -Su, -Sv, Suv] with S = sum w p p^T, Su = sum w u p p^T,
+    // Sv = sum w v p p^T and Suv = sum w (u^2 + v^2) p p^T.
+    Eigen::Matrix3d S = Eigen::Matrix3d::Zero(), Su = S, Sv = S, Suv = S;
+    for (std::size_t k = 0; k < idx.size(); ++k) {
+      const auto& p = n1_[static_cast<std::size_t>(idx[k])];
+      const auto& q = n2_[static_cast<std::size_t>(idx[k])];
+      const Eigen::Vector3d ph = p.homogeneous();
+      const Eigen::Matrix3d P = w[k] * ph * ph.transpose();
+      S += P;
+      Su += q.x() * P;
+      Sv += q.y() * P;
+      Suv += q.squaredNorm() * P;
+    }
+    Eigen::Matrix<double, 9, 9> M = Eigen::Matrix<double, 9, 9>::Zero();
+    M.block<3, 3>(0, 0) = S;
+    M.block<3, 3>(3, 3) = S;
+    M.block<3, 3>(0, 6) = -Su;
+    M.block<3, 3>(6, 0) = -Su;
+    M.block<3, 3>(3, 6) = -Sv;
+    M.block<3, 3>(6, 3) = -Sv;
+    M.block<3, 3>(6, 6) = Suv;
+    const Eigen::Matrix3d Hn = T2_ * H * T1_.inverse();
+    Eigen::Matrix<double, 9, 1> h;
+    h << Hn(0, 0), Hn(0, 1), Hn(0, 2), Hn(1, 0), Hn(1, 1), Hn(1, 2), Hn(2, 0), Hn(2, 1), Hn(2, 2);
+    if (!detail::smallest_eigenvector(M, h)) return false;
+    return denormalise(from_vector(h), H);
+  }
+
+  /// Weighted DLT followed by Levenberg-Marquardt on the weighted symmetric transfer error
+  /// sum_i w_i (|x2 - pi(H x1)|^2 + |x1 - pi(H^-1 x2)|^2) in pixels, from the better of the DLT
+  /// fit and the given H. Stops when a step lowers the cost by less than a relative 1e-6, or
+  /// after 10 iterations.
+  bool polish(std::span<const int> idx, std::span<const double> w, Model& H) const {
+    if (idx.size() < 4) return false;
+    Model start = H;
+    Eigen::Matrix3d Hn = T2_ * H * T1_.inverse();
+    double cost = symmetric_cost(Hn, idx, w);
+    if (refit(idx, w, start)) {
+      const Eigen::Matrix3d Sn = T2_ * start * T1_.inverse();
+      const double c = symmetric_cost(Sn, idx, w);
+      if (c < cost || !std::isfinite(cost)) {
+        Hn = Sn;
+        cost = c;
+      }
+    }
+    if (!std::isfinite(cost)) return false;
+    Hn /= Hn.norm();
+    double lambda = 1e-4;
+    using Matrix9 = Eigen::Matrix<double, 9, 9>;
+    using Vector9 = Eigen::Matrix<double, 9, 1>;
+    for (int iter = 0; iter < max_lm_iterations; ++iter) {
+      Matrix9 JtJ = Matrix9::Zero();
+      Vector9 Jtr = Vector9::Zero();
+      accumulate_normal_equations(Hn, idx, w, JtJ, Jtr);
+      bool improved = false;
+      for (int attempt = 0; attempt < 10 && !improved; ++attempt) {
+        Matrix9 A = JtJ;
+        A.diagonal() += lambda * (JtJ.diagonal().array() + 1e-12).matrix();
+        const Vector9 step = A.ldlt().solve(-Jtr);
+        Eigen::Matrix3d Hc = Hn + from_vector(step);
+        Hc /= Hc.norm();
+        const double c = symmetric_cost(Hc, idx, w);
+        if (c < cost) {
+          const double decrease = (cost - c) / cost;
+          Hn = Hc;
+          cost = c;
+          lambda = std::max(lambda * 0.1, 1e-12);
+          improved = true;
+          if (decrease < lm_relative_decrease) iter = max_lm_iterations;
+        } else {
+          lambda *= 10;
+        }
+      }
+      if (!improved) break;
+    }
+    return denormalise(Hn, H);
+  }
+
+  /// Normalisation of image 1 and 2 (Hartley), exposed for tests.
+  const Eigen::Matrix3d& T1() const { return T1_; }
+  const Eigen::Matrix3d& T2() const { return T2_; }
+
+ private:
+  static constexpr int max_lm_iterations = 10;
+  static constexpr double lm_relative_decrease = 1e-6;
+  static constexpr double collinear_tol = 1e-9;
+
+  static double orient(const std::vector<Eigen::Vector2d>& x, int i, int j, int k) {
+    const Eigen::Vector2d a = x[static_cast<std::size_t>(j)] - x[static_cast<std::size_t>(i)];
+    const Eigen::Vector2d b = x[static_cast<std::size_t>(k)] - x[static_cast<std::size_t>(i)];
+    return a.x() * b.y() - a.y() * b.x();
+  }
+
+  static Eigen::Matrix3d from_vector(const Eigen::Matrix<double, 9, 1>& h) {
+    Eigen::Matrix3d H;
+    H << h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8];
+    return H;
+  }
+
+  // Hn (normalised) -> H (pixels) = T2^-1 Hn T1, unit norm, H(2,2) >= 0; false when not finite
+  // or singular.
+  bool denormalise(const Eigen::Matrix3d& Hn, Model& H) const {
+    Eigen::Matrix3d P = T2_inv_ * Hn * T1_;
+    const double norm = P.norm();
+    if (!(norm > 0) || !P.allFinite()) return false;
+    P /= norm;
+    if (!(std::abs(Hn.determinant()) > 1e-12 * std::pow(Hn.norm(), 3))) return false;
+    if (P(2, 2) < 0) P = -P;
+    H = P;
+    return true;
+  }
+
+  // Symmetric transfer cost in pixels of a normalised-coordinates homography.
+  double symmetric_cost(const Eigen::Matrix3d& Hn, std::span<const int> idx, std::span<const double> w) const {
+    const Eigen::Matrix3d G = Hn.inverse();
+    const double s1 = T1_(0, 0), s2 = T2_(0, 0);
+    double c = 0;
+    for (std::size_t k = 0; k < idx.size(); ++k) {
+      const auto i = static_cast<std::size_t>(idx[k]);
+      const Eigen::Vector3d q = Hn * n1_[i].homogeneous();
+      const Eigen::Vector3d z = G * n2_[i].homogeneous();
+      if (std::abs(q.z()) < 1e-300 || std::abs(z.z()) < 1e-300) return std::numeric_limits<double>::infinity();
+      c += w[k] * ((q.hnormalized() - n2_[i]).squaredNorm() / (s2 * s2) +
+                   (z.hnormalized() - n1_[i]).squaredNorm() / (s1 * s1));
+    }
+    return std::isfinite(c) ? c : std::numeric_limits<double>::infinity();
+  }
+
+  // J^T J and J^T r of the symmetric transfer residuals, parameters h = vec(Hn) (row-major).
+  void accumulate_normal_equations(const Eigen::Matrix3d& Hn, std::span<const int> idx, std::span<const double> w,
+                                   Eigen::Matrix<double, 9, 9>& JtJ, Eigen::Matrix<double, 9, 1>& Jtr) const {
+    const Eigen::Matrix3d G = Hn.inverse();
+    const double s1 = T1_(0, 0), s2 = T2_(0, 0);
+    Eigen::Matrix<double, 2, 9> Jf, Jb;
+    for (std::size_t k = 0; k < idx.size(); ++k) {
+      const auto i = static_cast<std::size_t>(idx[k]);
+      const Eigen::Vector3d p = n1_[i].homogeneous();
+      const Eigen::Vector3d q = Hn * p;
+      const Eigen::Vector3d y = n2_[i].homogeneous();
+      const Eigen::Vector3d z = G * y;
+      // Forward: u = pi(Hn p), du/dH_rc = du/dq_r p_c.
+      const Eigen::Matrix<double, 2, 3> Dq = projection_jacobian(q) / s2;
+      // Backward: v = pi(Hn^-1 y), dz = -G dH z, so dv/dH_rc = -dv/dz G_(:, r) z_c.
+      const Eigen::Matrix<double, 2, 3> Dz = projection_jacobian(z) / s1;
+      const Eigen::Matrix<double, 2, 3> DzG = -Dz * G;
+      for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) {
+          Jf.col(3 * r + c) = Dq.col(r) * p[c];
+          Jb.col(3 * r + c) = DzG.col(r) * z[c];
+        }
+      }
+      const Eigen::Vector2d rf = (q.hnormalized() - n2_[i]) / s2;
+      const Eigen::Vector2d rb = (z.hnormalized() - n1_[i]) / s1;
+      JtJ.noalias() += w[k] * (Jf.transpose() * Jf + Jb.transpose() * Jb);
+      Jtr.noalias() += w[k] * (Jf.transpose() * rf + Jb.transpose() * rb);
+    }
+  }
+
+  static Eigen::Matrix<double, 2, 3> projection_jacobian(const Eigen::Vector3d& q) {
+    const double iz = 1.0 / q.z();
+    Eigen::Matrix<double, 2, 3> D;
+    D << iz, 0, -q.x() * iz * iz, 0, iz, -q.y() * iz * iz;
+    return D;
+  }
+
+  std::vector<Eigen::Vector2d> x1_, x2_, n1_, n2_;
+  Eigen::Matrix3d T1_, T2_, T2_inv_;
+};
+
+static_assert(Estimator<HomographyEstimator> && RefittingEstimator<HomographyEstimator> &&
+              PolishingEstimator<HomographyEstimator> && SampleCheckingEstimator<HomographyEstimator>);
+
+/// RANSAC homography from x1 to x2 (x2 ~ H x1), threshold on the forward transfer error in
+/// pixels. `quality` (one per correspondence, higher is better; for example BA-Det's descriptor
+/// similarities) switches on PROSAC. Throws std::invalid_argument on mismatched sizes, non-finite
+/// coordinates or invalid options; degenerate data give a status (`result.stats.status`).
+inline TwoViewResult<Eigen::Matrix3d> find_homography(std::span<const Eigen::Vector2d> x1,
+                                                      std::span<const Eigen::Vector2d> x2,
+                                                      const RansacOptions& options = {},
+                                                      std::span<const double> quality = {}) {
+  const HomographyEstimator est(x1, x2);
+  return detail::run_two_view(est, options, quality, "find_homography");
+}
+
+}  // namespace badet::ransac

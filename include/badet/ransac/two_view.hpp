@@ -1,0 +1,168 @@
+// Pieces shared by the two-view estimators: input checks, Hartley normalisation, the null space
+// of a small linear system, and the result of the find_* convenience functions.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/LU>
+
+#include "badet/common/error.hpp"
+#include "badet/ransac/ransac.hpp"
+
+namespace badet::ransac {
+
+/// A two-view model with the inlier mask and statistics of the run that found it.
+template <class Model>
+struct TwoViewResult {
+  Model model{};
+  std::vector<std::uint8_t> inlier_mask;  ///< one entry per correspondence, 1 for an inlier
+  RansacStats stats{};
+  bool ok() const { return stats.status == RansacStatus::success; }
+};
+
+namespace detail {
+
+/// Checks a set of correspondences: equal sizes and finite coordinates.
+inline void check_correspondences(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2,
+                                  std::string_view where) {
+  if (x1.size() != x2.size()) {
+    badet::detail::require(false, where,
+                           "x1 and x2 must have the same size, got " + std::to_string(x1.size()) + " and " +
+                               std::to_string(x2.size()));
+  }
+  for (std::size_t i = 0; i < x1.size(); ++i) {
+    if (!x1[i].allFinite()) badet::detail::require(false, where, "x1[" + std::to_string(i) + "] must be finite");
+    if (!x2[i].allFinite()) badet::detail::require(false, where, "x2[" + std::to_string(i) + "] must be finite");
+  }
+}
+
+/// Hartley's normalisation (1997): the similarity T that moves the centroid to the origin and
+/// scales the mean distance from it to sqrt(2). Identity when the points coincide.
+inline Eigen::Matrix3d normalising_transform(std::span<const Eigen::Vector2d> x) {
+  Eigen::Vector2d c = Eigen::Vector2d::Zero();
+  for (const auto& p : x) c += p;
+  if (!x.empty()) c /= static_cast<double>(x.size());
+  double d = 0;
+  for (const auto& p : x) d += (p - c).norm();
+  if (!x.empty()) d /= static_cast<double>(x.size());
+  const double s = d > 0 ? std::sqrt(2.0) / d : 1.0;
+  Eigen::Matrix3d T;
+  T << s, 0, -s * c.x(), 0, s, -s * c.y(), 0, 0, 1;
+  return T;
+}
+
+inline std::vector<Eigen::Vector2d> apply(const Eigen::Matrix3d& T, std::span<const Eigen::Vector2d> x) {
+  std::vector<Eigen::Vector2d> out(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i) out[i] = T(0, 0) * x[i] + T.block<2, 1>(0, 2);
+  return out;
+}
+
+/// A basis of the null space of a full-rank R x 9 matrix A (R < 9) as the columns of a 9 x (9 - R)
+/// matrix, by Gaussian elimination with full pivoting. False when A is rank deficient: a pivot
+/// below `rel_tol` times the largest entry of A (a degenerate sample).
+template <int R>
+bool null_space(Eigen::Matrix<double, R, 9> A, Eigen::Matrix<double, 9, 9 - R>& N, double rel_tol = 1e-10) {
+  std::array<int, 9> col{};
+  for (int j = 0; j < 9; ++j) col[static_cast<std::size_t>(j)] = j;
+  const double scale = A.cwiseAbs().maxCoeff();
+  if (!(scale > 0) || !std::isfinite(scale)) return false;
+  for (int k = 0; k < R; ++k) {
+    Eigen::Index pr = 0, pc = 0;
+    const double piv = A.bottomRightCorner(R - k, 9 - k).cwiseAbs().maxCoeff(&pr, &pc);
+    if (!(piv > rel_tol * scale)) return false;
+    A.row(k).swap(A.row(k + static_cast<int>(pr)));
+    A.col(k).swap(A.col(k + static_cast<int>(pc)));
+    std::swap(col[static_cast<std::size_t>(k)], col[static_cast<std::size_t>(k + pc)]);
+    A.row(k) /= A(k, k);
+    for (int i = 0; i < R; ++i) {
+      if (i != k) A.row(i) -= A(i, k) * A.row(k);
+    }
+  }
+  // A = [I | B] in permuted columns: the null vectors are [-B e_j; e_j].
+  N.setZero();
+  for (int j = 0; j < 9 - R; ++j) {
+    N(col[static_cast<std::size_t>(R + j)], j) = 1;
+    for (int i = 0; i < R; ++i) N(col[static_cast<std::size_t>(i)], j) = -A(i, R + j);
+  }
+  return true;
+}
+
+/// Accumulates the normal matrix M = sum_i w_i a_i a_i^T of 9-vector rows a_i (its upper
+/// triangle, 45 products per row; `matrix()` fills in the rest).
+class NormalMatrix9 {
+ public:
+  void add(const Eigen::Matrix<double, 1, 9>& a, double w) {
+    for (int i = 0; i < 9; ++i) {
+      const double wa = w * a[i];
+      for (int j = i; j < 9; ++j) M_(i, j) += wa * a[j];
+    }
+  }
+  const Eigen::Matrix<double, 9, 9>& matrix() {
+    M_.triangularView<Eigen::StrictlyLower>() = M_.transpose();
+    return M_;
+  }
+
+ private:
+  Eigen::Matrix<double, 9, 9> M_ = Eigen::Matrix<double, 9, 9>::Zero();
+};
+
+/// The unit eigenvector of the smallest eigenvalue of a symmetric positive semi-definite 9x9
+/// matrix M (the normal matrix of a linear fit), by three steps of inverse iteration from `v`
+/// (the current model, normally close): each step shrinks the other components by the ratio of
+/// the smallest eigenvalue to the next, (lambda_1 + d) / (lambda_2 + d), d = 1e-12 trace(M) a
+/// shift that keeps the factorisation defined for exact data. False when the result is not finite.
+inline bool smallest_eigenvector(const Eigen::Matrix<double, 9, 9>& M, Eigen::Matrix<double, 9, 1>& v) {
+  const double shift = 1e-12 * M.trace();
+  if (!(shift > 0) || !std::isfinite(shift)) return false;
+  Eigen::Matrix<double, 9, 9> A = M;
+  A.diagonal().array() += shift;
+  const Eigen::LDLT<Eigen::Matrix<double, 9, 9>> ldlt(A);
+  if (ldlt.info() != Eigen::Success) return false;
+  if (!(v.squaredNorm() > 0) || !v.allFinite()) v.setOnes();
+  for (int k = 0; k < 3; ++k) {
+    v = ldlt.solve(v);
+    const double n = v.norm();
+    if (!(n > 0) || !std::isfinite(n)) return false;
+    v /= n;
+  }
+  return true;
+}
+
+/// The inlier mask of a run.
+inline std::vector<std::uint8_t> mask_of(std::span<const int> inliers, std::size_t n) {
+  std::vector<std::uint8_t> mask(n, 0);
+  for (int i : inliers) mask[static_cast<std::size_t>(i)] = 1;
+  return mask;
+}
+
+/// Runs RANSAC on an estimator and packs the result; `quality` (higher is better, one per datum)
+/// switches on PROSAC when not empty.
+template <class E>
+TwoViewResult<typename E::Model> run_two_view(const E& est, const RansacOptions& options,
+                                              std::span<const double> quality, std::string_view where) {
+  if (!quality.empty() && quality.size() != static_cast<std::size_t>(est.num_data())) {
+    badet::detail::require(false, where, "quality must have one entry per correspondence");
+  }
+  std::vector<int> order;
+  if (!quality.empty()) order = order_by_quality(quality);
+  Ransac<E> r(options);
+  const auto res = r.run(est, order);
+  TwoViewResult<typename E::Model> out;
+  out.model = res.model;
+  out.stats = res.stats;
+  out.inlier_mask = mask_of(res.ok() ? r.inliers() : std::span<const int>{}, static_cast<std::size_t>(est.num_data()));
+  return out;
+}
+
+}  // namespace detail
+}  // namespace badet::ransac

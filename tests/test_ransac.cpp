@@ -1,0 +1,600 @@
+// RANSAC framework and two-view estimators on synthetic problems with known models: minimal
+// solvers against noise-free oracles, recovery at 0-90% outliers and several noise levels,
+// brute force over all minimal samples, determinism, PROSAC, and degenerate or invalid input.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <numbers>
+#include <random>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "badet/ransac/essential.hpp"
+#include "badet/ransac/fundamental.hpp"
+#include "badet/ransac/homography.hpp"
+#include "badet/ransac/ransac.hpp"
+#include "test_util.hpp"
+
+namespace {
+
+using namespace badet::ransac;
+using Vec2 = Eigen::Vector2d;
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+using Points = std::vector<Vec2>;
+
+double uniform(std::mt19937_64& rng, double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); }
+
+Vec2 noisy(std::mt19937_64& rng, const Vec2& p, double sigma) {
+  if (sigma == 0) return p;
+  std::normal_distribution<double> n(0, sigma);
+  return p + Vec2(n(rng), n(rng));
+}
+
+/// A random homography of a 640 x 480 image onto itself: corners moved by up to 80 px.
+Mat3 random_homography(std::mt19937_64& rng) {
+  const std::array<Vec2, 4> a = {Vec2(0, 0), Vec2(640, 0), Vec2(640, 480), Vec2(0, 480)};
+  Eigen::Matrix<double, 8, 9> A;
+  for (int k = 0; k < 4; ++k) {
+    const Vec2 p = a[static_cast<std::size_t>(k)];
+    const Vec2 q = p + Vec2(uniform(rng, -80, 80), uniform(rng, -80, 80));
+    A.row(2 * k) << -p.x(), -p.y(), -1, 0, 0, 0, q.x() * p.x(), q.x() * p.y(), q.x();
+    A.row(2 * k + 1) << 0, 0, 0, -p.x(), -p.y(), -1, q.y() * p.x(), q.y() * p.y(), q.y();
+  }
+  Eigen::JacobiSVD<Eigen::Matrix<double, 8, 9>> svd(A, Eigen::ComputeFullV);
+  const Eigen::Matrix<double, 9, 1> h = svd.matrixV().col(8);
+  Mat3 H;
+  H << h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8];
+  return H / H(2, 2);
+}
+
+Vec2 apply_h(const Mat3& H, const Vec2& p) { return (H * p.homogeneous()).hnormalized(); }
+
+struct Problem {
+  Points x1, x2;
+  Points clean1, clean2;   // noise-free inlier positions (for scoring the estimate)
+  std::vector<int> is_inlier;
+};
+
+Problem homography_problem(std::mt19937_64& rng, const Mat3& H, int n, double outlier_ratio, double sigma) {
+  Problem p;
+  const int outliers = static_cast<int>(std::lround(outlier_ratio * n));
+  for (int i = 0; i < n; ++i) {
+    const Vec2 a(uniform(rng, 0, 640), uniform(rng, 0, 480));
+    const Vec2 b = apply_h(H, a);
+    const bool inlier = i >= outliers;
+    p.x1.push_back(noisy(rng, a, sigma));
+    p.x2.push_back(inlier ? noisy(rng, b, sigma) : Vec2(uniform(rng, 0, 640), uniform(rng, 0, 480)));
+    if (inlier) {
+      p.clean1.push_back(a);
+      p.clean2.push_back(b);
+    }
+    p.is_inlier.push_back(inlier ? 1 : 0);
+  }
+  return p;
+}
+
+double mean_transfer_error(const Mat3& H, const Points& a, const Points& b) {
+  double s = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) s += (apply_h(H, a[i]) - b[i]).norm();
+  return s / static_cast<double>(a.size());
+}
+
+/// Two calibrated views of random points 4-12 m in front of camera 1: p_2 = R p_1 + t, |t| = 1.
+struct Scene {
+  Mat3 R;
+  Vec3 t;
+  std::vector<Vec3> points;
+};
+
+Scene random_scene(std::mt19937_64& rng, int n) {
+  Scene s;
+  const Vec3 w(uniform(rng, -0.2, 0.2), uniform(rng, -0.2, 0.2), uniform(rng, -0.2, 0.2));
+  s.R = badet::SO3<double>::exp(w).matrix();
+  s.t = Vec3(uniform(rng, -1, 1), uniform(rng, -0.3, 0.3), uniform(rng, -0.3, 0.3)).normalized();
+  for (int i = 0; i < n; ++i) {
+    Vec3 P;
+    do {
+      P = Vec3(uniform(rng, -4, 4), uniform(rng, -3, 3), uniform(rng, 4, 12));
+    } while ((s.R * P + s.t).z() < 1);
+    s.points.push_back(P);
+  }
+  return s;
+}
+
+const badet::PinholeCamera<double> camera(700, 700, 320, 240);
+
+Vec2 project(const badet::PinholeCamera<double>& cam, const Vec3& p) {
+  return Vec2(cam.fx * p.x() / p.z() + cam.cx, cam.fy * p.y() / p.z() + cam.cy);
+}
+
+/// Pixel correspondences of a scene with noise and a share of outliers (the first ones).
+Problem scene_problem(std::mt19937_64& rng, const Scene& s, double outlier_ratio, double sigma) {
+  Problem p;
+  const int outliers = static_cast<int>(std::lround(outlier_ratio * static_cast<double>(s.points.size())));
+  for (std::size_t i = 0; i < s.points.size(); ++i) {
+    const Vec2 a = project(camera, s.points[i]);
+    const Vec2 b = project(camera, s.R * s.points[i] + s.t);
+    const bool inlier = static_cast<int>(i) >= outliers;
+    p.x1.push_back(noisy(rng, a, sigma));
+    p.x2.push_back(inlier ? noisy(rng, b, sigma) : Vec2(uniform(rng, 0, 640), uniform(rng, 0, 480)));
+    if (inlier) {
+      p.clean1.push_back(a);
+      p.clean2.push_back(b);
+    }
+    p.is_inlier.push_back(inlier ? 1 : 0);
+  }
+  return p;
+}
+
+Mat3 fundamental_of(const Scene& s) {
+  const Mat3 K = camera.K();
+  const Mat3 F = K.inverse().transpose() * badet::SO3<double>::hat(s.t) * s.R * K.inverse();
+  return F / F.norm();
+}
+
+double mean_epipolar_distance(const Mat3& F, const Points& a, const Points& b) {
+  double s = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const Vec3 l2 = F * a[i].homogeneous(), l1 = F.transpose() * b[i].homogeneous();
+    const double r = std::abs(b[i].homogeneous().dot(l2));
+    s += 0.5 * (r / l2.head<2>().norm() + r / l1.head<2>().norm());
+  }
+  return s / static_cast<double>(a.size());
+}
+
+double rotation_error_deg(const Mat3& A, const Mat3& B) {
+  return Eigen::AngleAxisd(A.transpose() * B).angle() * 180 / std::numbers::pi;
+}
+
+double angle_deg(const Vec3& a, const Vec3& b) {
+  return std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)) * 180 / std::numbers::pi;
+}
+
+/// Fraction of the true inliers in the mask, and of the mask's entries that are true inliers.
+std::pair<double, double> recall_precision(const std::vector<std::uint8_t>& mask, const std::vector<int>& truth) {
+  int tp = 0, pos = 0, truth_pos = 0;
+  for (std::size_t i = 0; i < mask.size(); ++i) {
+    tp += mask[i] && truth[i] ? 1 : 0;
+    pos += mask[i] ? 1 : 0;
+    truth_pos += truth[i] ? 1 : 0;
+  }
+  return {static_cast<double>(tp) / truth_pos, pos > 0 ? static_cast<double>(tp) / pos : 0.0};
+}
+
+template <class F>
+std::string invalid_argument_message(F&& f) {
+  try {
+    f();
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return {};
+}
+
+}  // namespace
+
+TEST_CASE("MAGSAC++ loss: continuous, non-decreasing, rho' = r w(r), zero weight beyond the threshold") {
+  const double t = 3.0;
+  const MagsacLoss L(t);
+  double prev = -1;
+  for (int k = 0; k <= 400; ++k) {
+    const double r = t * 1.2 * k / 400;
+    const double rho = L.loss(r * r);
+    CHECK(rho >= prev - 1e-12);
+    prev = rho;
+    if (r > 0.05 && r < t - 0.05) {
+      const double h = 1e-5;
+      const double drho = (L.loss((r + h) * (r + h)) - L.loss((r - h) * (r - h))) / (2 * h);
+      CHECK(drho == doctest::Approx(r * L.weight(r * r)).epsilon(1e-5));
+    }
+  }
+  CHECK(L.loss(t * t * (1 - 1e-9)) == doctest::Approx(L.outlier_loss()).epsilon(1e-6));
+  CHECK(L.loss(1e6) == L.outlier_loss());
+  CHECK(L.weight(t * t) == 0.0);
+  CHECK(L.weight(0) > L.weight(1.0));
+  CHECK(L.loss(0) == doctest::Approx(0.0).epsilon(1e-12));
+}
+
+TEST_CASE("SplitMix64 draws are in range, reproducible and roughly uniform") {
+  detail::SplitMix64 a{42}, b{42};
+  std::array<int, 7> hist{};
+  for (int k = 0; k < 7000; ++k) {
+    const int x = a.below(7);
+    REQUIRE(x == b.below(7));
+    REQUIRE(x >= 0);
+    REQUIRE(x < 7);
+    ++hist[static_cast<std::size_t>(x)];
+  }
+  for (int h : hist) CHECK(std::abs(h - 1000) < 150);
+}
+
+TEST_CASE("null_space: A N = 0 for random systems, and rank deficiency is reported") {
+  std::mt19937_64 rng(3);
+  Eigen::Matrix<double, 5, 9> A;
+  for (int i = 0; i < 5; ++i) {
+    for (int j = 0; j < 9; ++j) A(i, j) = uniform(rng, -1, 1);
+  }
+  Eigen::Matrix<double, 9, 4> N;
+  REQUIRE(detail::null_space<5>(A, N));
+  CHECK((A * N).norm() < 1e-12);
+  CHECK(Eigen::FullPivLU<Eigen::Matrix<double, 9, 4>>(N).rank() == 4);
+  A.row(4) = 2 * A.row(1) - A.row(0);
+  CHECK_FALSE(detail::null_space<5>(A, N));
+}
+
+TEST_CASE("real_cubic_roots finds the roots of cubics with one and three real roots") {
+  std::array<double, 3> r{};
+  // (a - 1)(a + 2)(a - 0.5) = a^3 + 0.5 a^2 - 2.5 a + 1
+  REQUIRE(detail::real_cubic_roots(1, 0.5, -2.5, 1, r) == 3);
+  std::sort(r.begin(), r.end());
+  CHECK(r[0] == doctest::Approx(-2));
+  CHECK(r[1] == doctest::Approx(0.5));
+  CHECK(r[2] == doctest::Approx(1));
+  // (a - 3)(a^2 + 1)
+  REQUIRE(detail::real_cubic_roots(2, -6, 2, -6, r) == 1);
+  CHECK(r[0] == doctest::Approx(3));
+  // Degenerate leading coefficient: 2a^2 - 8 = 0.
+  REQUIRE(detail::real_cubic_roots(0, 2, 0, -8, r) == 2);
+  CHECK(std::abs(std::abs(r[0]) - 2) < 1e-12);
+}
+
+TEST_CASE("homography: the minimal solver reproduces H exactly from 4 noise-free points") {
+  std::mt19937_64 rng(5);
+  for (int c = 0; c < badet::test::num_cases(20); ++c) {
+    const Mat3 H = random_homography(rng);
+    const auto p = homography_problem(rng, H, 8, 0, 0);
+    const HomographyEstimator est(p.x1, p.x2);
+    const std::array<int, 4> s = {0, 1, 2, 3};
+    if (est.sample_is_degenerate(s)) continue;
+    Mat3 out;
+    REQUIRE(est.minimal_solve(s, &out) == 1);
+    for (int i = 0; i < 8; ++i) CHECK(std::sqrt(est.squared_residual(out, i)) < 1e-7);
+  }
+}
+
+TEST_CASE("homography RANSAC at 0-90% outliers and 0-2 px noise recovers the model") {
+  std::mt19937_64 rng(11);
+  for (const double outliers : {0.0, 0.3, 0.6, 0.9}) {
+    for (const double sigma : {0.0, 0.5, 2.0}) {
+      CAPTURE(outliers);
+      CAPTURE(sigma);
+      const Mat3 H = random_homography(rng);
+      const auto p = homography_problem(rng, H, outliers > 0.8 ? 1000 : 300, outliers, sigma);
+      RansacOptions o;
+      // The transfer error of an inlier is 2D with about sigma sqrt(2) per axis: 99% of the
+      // inliers lie within sqrt(chi2_2(0.99)) sqrt(2) sigma = 4.3 sigma.
+      o.threshold = std::max(1.0, 4.3 * sigma);
+      o.confidence = 0.99;
+      std::vector<double> quality;
+      if (outliers > 0.8) {
+        // Uniform sampling would need ~46000 samples at 90% outliers; as in BA-Det, match scores
+        // (favouring inliers, with overlap) order the sampling (PROSAC) within a budget of 2000.
+        std::normal_distribution<double> n(0, 1);
+        for (int in : p.is_inlier) quality.push_back(n(rng) + (in ? 2.0 : 0.0));
+        o.max_iterations = 2000;
+      }
+      const auto r = find_homography(p.x1, p.x2, o, quality);
+      REQUIRE(r.ok());
+      // The error of the estimate at the noise-free positions, against the accuracy of a least-
+      // squares fit of 8 parameters to N inliers, about sigma sqrt(2 * 8 / N) (a factor 2 of slack).
+      const double n_in = static_cast<double>(p.clean1.size());
+      CHECK(mean_transfer_error(r.model, p.clean1, p.clean2) < (sigma == 0 ? 1e-6 : 2 * sigma * std::sqrt(16 / n_in)));
+      const auto [recall, precision] = recall_precision(r.inlier_mask, p.is_inlier);
+      CHECK(recall > 0.95);
+      if (outliers <= 0.6) CHECK(precision > 0.9);
+      CHECK(r.stats.iterations <= o.max_iterations);
+    }
+  }
+}
+
+TEST_CASE("homography: RANSAC without local optimisation reaches the brute-force best minimal sample") {
+  std::mt19937_64 rng(13);
+  for (int c = 0; c < badet::test::num_cases(2); ++c) {
+    const auto p = homography_problem(rng, random_homography(rng), 12, 0.4, 1.0);
+    const HomographyEstimator est(p.x1, p.x2);
+    RansacOptions o;
+    o.threshold = 2.0;
+    o.local_optimization = false;
+    o.final_refinement = false;
+    o.min_iterations = o.max_iterations = 8000;  // 495 subsets: missing one has probability e^-16
+    Ransac<HomographyEstimator> ransac(o);
+    const auto r = ransac.run(est);
+    REQUIRE(r.ok());
+    double best = std::numeric_limits<double>::infinity();
+    for (int a = 0; a < 12; ++a) {
+      for (int b = a + 1; b < 12; ++b) {
+        for (int d = b + 1; d < 12; ++d) {
+          for (int e = d + 1; e < 12; ++e) {
+            const std::array<int, 4> s = {a, b, d, e};
+            Mat3 H;
+            if (est.sample_is_degenerate(s) || est.minimal_solve(s, &H) != 1) continue;
+            double cost = 0;
+            for (int i = 0; i < 12; ++i) cost += std::min(est.squared_residual(H, i), o.threshold * o.threshold);
+            best = std::min(best, cost);
+          }
+        }
+      }
+    }
+    CHECK(r.stats.cost == doctest::Approx(best).epsilon(1e-9));
+  }
+}
+
+TEST_CASE("fundamental: the 7-point solver has the true F among its solutions") {
+  std::mt19937_64 rng(17);
+  for (int c = 0; c < badet::test::num_cases(20); ++c) {
+    const Scene s = random_scene(rng, 7);
+    const auto p = scene_problem(rng, s, 0, 0);
+    const FundamentalEstimator est(p.x1, p.x2);
+    std::array<Mat3, 3> out;
+    const std::array<int, 7> idx = {0, 1, 2, 3, 4, 5, 6};
+    const int k = est.minimal_solve(idx, out.data());
+    REQUIRE(k >= 1);
+    const Mat3 F = fundamental_of(s);
+    double best = 1e9;
+    for (int j = 0; j < k; ++j) {
+      const Mat3& G = out[static_cast<std::size_t>(j)];
+      best = std::min({best, (G - F).norm(), (G + F).norm()});
+      CHECK(std::abs(G.determinant()) < 1e-10);
+    }
+    CHECK(best < 1e-6);
+  }
+}
+
+TEST_CASE("fundamental RANSAC at 0-60% outliers and 0-1 px noise, and 90% with PROSAC") {
+  std::mt19937_64 rng(19);
+  for (const double outliers : {0.0, 0.3, 0.6, 0.9}) {
+    for (const double sigma : {0.0, 0.5, 1.0}) {
+      CAPTURE(outliers);
+      CAPTURE(sigma);
+      const Scene s = random_scene(rng, outliers > 0.8 ? 1000 : 300);
+      const auto p = scene_problem(rng, s, outliers, sigma);
+      RansacOptions o;
+      // The Sampson distance is 1D with about sigma sqrt(2): 99% of the inliers lie within
+      // 2.58 sqrt(2) sigma = 3.6 sigma.
+      o.threshold = std::max(1.0, 3.6 * sigma);
+      std::vector<double> quality;
+      if (outliers > 0.8) {
+        o.max_iterations = 2000;  // uniform sampling would need ~10^7 samples
+        // Match scores that favour inliers (as descriptor similarities do), with overlap.
+        std::normal_distribution<double> n(0, 1);
+        for (int in : p.is_inlier) quality.push_back(n(rng) + (in ? 2.0 : 0.0));
+      }
+      const auto r = find_fundamental(p.x1, p.x2, o, quality);
+      REQUIRE(r.ok());
+      // Against a least-squares fit of 7 parameters (factor 2 of slack). With outliers, about 1%
+      // of them (uniform over the image) fall inside the epipolar band and count as inliers,
+      // pulling the fit: at 60% outliers that is ~2% contamination, at 90% ~10%, which the bound
+      // allows for with a factor 2 more.
+      const double n_in = static_cast<double>(p.clean1.size());
+      const double bound = sigma == 0 ? (outliers == 0 ? 1e-6 : 0.1)
+                                      : (outliers >= 0.6 ? 4.0 : 2.0) * sigma * std::sqrt(14 / n_in);
+      CHECK(mean_epipolar_distance(r.model, p.clean1, p.clean2) < bound);
+      CHECK(std::abs(r.model.determinant()) < 1e-12);
+      const auto [recall, precision] = recall_precision(r.inlier_mask, p.is_inlier);
+      CHECK(recall > 0.9);
+      if (outliers <= 0.6) CHECK(precision > 0.85);
+    }
+  }
+}
+
+TEST_CASE("essential: the 5-point solver has the true pose among its solutions") {
+  std::mt19937_64 rng(23);
+  for (int c = 0; c < badet::test::num_cases(30); ++c) {
+    const Scene s = random_scene(rng, 5);
+    Points x1, x2;
+    for (const auto& P : s.points) {
+      x1.push_back(P.hnormalized());
+      x2.push_back((s.R * P + s.t).hnormalized());
+    }
+    const EssentialEstimator est(x1, x2);
+    std::array<RelativePose, 10> out;
+    const std::array<int, 5> idx = {0, 1, 2, 3, 4};
+    const int k = est.minimal_solve(idx, out.data());
+    REQUIRE(k >= 1);
+    double best_rot = 1e9, best_t = 1e9;
+    for (int j = 0; j < k; ++j) {
+      const auto& pose = out[static_cast<std::size_t>(j)];
+      CHECK((pose.E - badet::SO3<double>::hat(pose.t) * pose.R).norm() < 1e-9);
+      for (int i = 0; i < 5; ++i) CHECK(std::sqrt(est.squared_residual(pose, i)) < 1e-8);
+      if (rotation_error_deg(pose.R, s.R) < best_rot) {
+        best_rot = rotation_error_deg(pose.R, s.R);
+        best_t = angle_deg(pose.t, s.t);
+      }
+    }
+    CHECK(best_rot < 1e-5);
+    CHECK(best_t < 1e-4);
+  }
+}
+
+TEST_CASE("essential: decomposition gives four poses with E = [t]x R, and cheirality picks the true one") {
+  std::mt19937_64 rng(29);
+  const Scene s = random_scene(rng, 50);
+  const Mat3 E = badet::SO3<double>::hat(s.t) * s.R;
+  Points x1, x2;
+  for (const auto& P : s.points) {
+    x1.push_back(P.hnormalized());
+    x2.push_back((s.R * P + s.t).hnormalized());
+  }
+  const EssentialEstimator est(x1, x2);
+  std::vector<int> all(50);
+  for (int i = 0; i < 50; ++i) all[static_cast<std::size_t>(i)] = i;
+  int in_front_of_true = 0;
+  for (const auto& pose : EssentialEstimator::decompose(E)) {
+    CHECK(std::min((pose.E - E).norm(), (pose.E + E).norm()) < 1e-9);
+    CHECK((pose.R.transpose() * pose.R - Mat3::Identity()).norm() < 1e-12);
+    CHECK(pose.R.determinant() == doctest::Approx(1.0));
+    const int n = est.count_in_front(pose, all);
+    if (rotation_error_deg(pose.R, s.R) < 1e-6 && angle_deg(pose.t, s.t) < 1e-6) in_front_of_true = n;
+    else CHECK(n < 50);
+  }
+  CHECK(in_front_of_true == 50);
+}
+
+TEST_CASE("essential RANSAC: rotation error < 0.1 deg at 0.5 px noise and 50% outliers") {
+  // The oracle: the same Sampson-error refinement started from the true pose on the true
+  // inliers, i.e. the best fit this noise allows. RANSAC must come close (within 1.5 x + 0.03
+  // degree: its inliers are thresholded, the oracle's are exact); the target is the
+  // mean rotation error over the pairs (single pairs with a rotation-translation ambiguity exceed
+  // 0.1 degree even for the oracle).
+  std::mt19937_64 rng(31);
+  double worst_rot = 0, sum_rot = 0, sum_oracle = 0;
+  const int cases = badet::test::num_cases(5);
+  for (int c = 0; c < cases; ++c) {
+    const Scene s = random_scene(rng, 200);
+    const auto p = scene_problem(rng, s, 0.5, 0.5);
+    RansacOptions o;
+    o.threshold = 1.5;
+    const auto r = find_essential(p.x1, p.x2, camera, camera, o);
+    REQUIRE(r.ok());
+    Points n1, n2;
+    std::vector<int> truth;
+    for (std::size_t i = 0; i < p.x1.size(); ++i) {
+      n1.push_back(Vec2((p.x1[i].x() - camera.cx) / camera.fx, (p.x1[i].y() - camera.cy) / camera.fy));
+      n2.push_back(Vec2((p.x2[i].x() - camera.cx) / camera.fx, (p.x2[i].y() - camera.cy) / camera.fy));
+      if (p.is_inlier[i]) truth.push_back(static_cast<int>(i));
+    }
+    const EssentialEstimator est(n1, n2);
+    RelativePose oracle{badet::SO3<double>::hat(s.t) * s.R, s.R, s.t};
+    REQUIRE(est.polish(truth, std::vector<double>(truth.size(), 1.0), oracle));
+    const double rot = rotation_error_deg(r.model.R, s.R);
+    const double oracle_rot = rotation_error_deg(oracle.R, s.R);
+    CAPTURE(oracle_rot);
+    CHECK(rot < 1.5 * oracle_rot + 0.03);
+    worst_rot = std::max(worst_rot, rot);
+    sum_rot += rot;
+    sum_oracle += oracle_rot;
+    CHECK(angle_deg(r.model.t, s.t) < 2.0);
+    CHECK(recall_precision(r.inlier_mask, p.is_inlier).first > 0.95);
+  }
+  MESSAGE("essential, 50% outliers, 0.5 px, " << cases << " pairs: mean rotation error " << sum_rot / cases
+                                              << " deg (oracle " << sum_oracle / cases << "), worst " << worst_rot);
+  CHECK(sum_rot / cases < 0.1);
+}
+
+TEST_CASE("RANSAC is deterministic for a seed") {
+  std::mt19937_64 rng(37);
+  const auto p = homography_problem(rng, random_homography(rng), 200, 0.5, 1.0);
+  RansacOptions o;
+  o.seed = 7;
+  const auto a = find_homography(p.x1, p.x2, o);
+  const auto b = find_homography(p.x1, p.x2, o);
+  CHECK(a.model == b.model);
+  CHECK(a.inlier_mask == b.inlier_mask);
+  CHECK(a.stats.iterations == b.stats.iterations);
+  o.seed = 8;
+  const auto c = find_homography(p.x1, p.x2, o);
+  REQUIRE(c.ok());
+  CHECK(mean_transfer_error(c.model, p.clean1, p.clean2) < 0.5);
+}
+
+TEST_CASE("PROSAC with a good quality order finds the model within a budget that uniform sampling misses") {
+  // 80% outliers: uniform sampling needs about 1 / 0.2^4 = 625 samples per all-inlier sample.
+  // With 30 samples, uniform sampling almost surely fails (probability of success about 5%, so
+  // over 5 seeds all five succeed with probability 3e-7), while PROSAC samples the best-ranked
+  // points first, most of which are inliers.
+  std::mt19937_64 rng(41);
+  const auto p = homography_problem(rng, random_homography(rng), 500, 0.8, 0.5);
+  std::vector<double> quality;
+  std::normal_distribution<double> n(0, 1);
+  for (int in : p.is_inlier) quality.push_back(n(rng) + (in ? 2.0 : 0.0));
+  RansacOptions o;
+  o.max_iterations = 30;
+  int uniform_good = 0, prosac_good = 0;
+  for (std::uint64_t seed = 0; seed < 5; ++seed) {
+    o.seed = seed;
+    const auto u = find_homography(p.x1, p.x2, o);
+    const auto q = find_homography(p.x1, p.x2, o, quality);
+    uniform_good += u.ok() && mean_transfer_error(u.model, p.clean1, p.clean2) < 0.3 ? 1 : 0;
+    prosac_good += q.ok() && mean_transfer_error(q.model, p.clean1, p.clean2) < 0.3 ? 1 : 0;
+  }
+  CHECK(prosac_good == 5);
+  CHECK(uniform_good < 5);
+}
+
+TEST_CASE("MAGSAC++ scoring recovers the model as well") {
+  std::mt19937_64 rng(43);
+  const Mat3 H = random_homography(rng);
+  const auto p = homography_problem(rng, H, 300, 0.5, 1.0);
+  RansacOptions o;
+  o.scoring = Scoring::magsac;
+  const auto r = find_homography(p.x1, p.x2, o);
+  REQUIRE(r.ok());
+  CHECK(mean_transfer_error(r.model, p.clean1, p.clean2) < 0.5);
+}
+
+TEST_CASE("degenerate input gives a status, not a crash") {
+  std::mt19937_64 rng(47);
+  // Fewer points than the minimal sample.
+  Points few1 = {Vec2(0, 0), Vec2(1, 0), Vec2(0, 1)}, few2 = few1;
+  CHECK(find_homography(few1, few2).stats.status == RansacStatus::too_few_data);
+  CHECK(find_fundamental(few1, few2).stats.status == RansacStatus::too_few_data);
+  CHECK(find_essential(few1, few2, camera, camera).stats.status == RansacStatus::too_few_data);
+  CHECK(find_homography(Points{}, Points{}).stats.status == RansacStatus::too_few_data);
+  // All points collinear in both images.
+  Points line1, line2;
+  for (int i = 0; i < 50; ++i) {
+    line1.emplace_back(10.0 * i, 2.0 * i + 5);
+    line2.emplace_back(8.0 * i + 3, 1.5 * i);
+  }
+  RansacOptions o;
+  o.max_iterations = 500;
+  const auto hl = find_homography(line1, line2, o);
+  CHECK(hl.stats.status == RansacStatus::no_model);
+  CHECK(hl.stats.degenerate_samples == hl.stats.iterations);
+  CHECK(std::count(hl.inlier_mask.begin(), hl.inlier_mask.end(), 1) == 0);
+  CHECK(find_fundamental(line1, line2, o).stats.status == RansacStatus::no_model);
+  CHECK(find_essential(line1, line2, camera, camera, o).stats.status == RansacStatus::no_model);
+  // Every point the same.
+  const Points same1(40, Vec2(3, 4)), same2(40, Vec2(5, 6));
+  CHECK(find_homography(same1, same2, o).stats.status == RansacStatus::no_model);
+  CHECK(find_fundamental(same1, same2, o).stats.status == RansacStatus::no_model);
+  CHECK(find_essential(same1, same2, camera, camera, o).stats.status == RansacStatus::no_model);
+  // Duplicated points: 5 distinct correspondences repeated; a homography needs 4 but no
+  // fundamental matrix is determined by 5.
+  const Scene s = random_scene(rng, 5);
+  const auto base = scene_problem(rng, s, 0, 0);
+  Problem dup;
+  for (int r = 0; r < 10; ++r) {
+    dup.x1.insert(dup.x1.end(), base.x1.begin(), base.x1.end());
+    dup.x2.insert(dup.x2.end(), base.x2.begin(), base.x2.end());
+  }
+  CHECK(find_fundamental(dup.x1, dup.x2, o).stats.status == RansacStatus::no_model);
+}
+
+TEST_CASE("invalid input throws std::invalid_argument naming the argument") {
+  Points a(10, Vec2(1, 2)), b(9, Vec2(1, 2));
+  CHECK(invalid_argument_message([&] { find_homography(a, b); }).find("x1 and x2") != std::string::npos);
+  b.resize(10, Vec2(1, 2));
+  a[3] = Vec2(std::numeric_limits<double>::quiet_NaN(), 0);
+  CHECK(invalid_argument_message([&] { find_fundamental(a, b); }).find("x1[3]") != std::string::npos);
+  a[3] = Vec2(1, 2);
+  b[7] = Vec2(0, std::numeric_limits<double>::infinity());
+  CHECK(invalid_argument_message([&] { find_essential(a, b, camera, camera); }).find("x2[7]") != std::string::npos);
+  b[7] = Vec2(1, 2);
+  RansacOptions o;
+  o.threshold = -1;
+  CHECK(invalid_argument_message([&] { find_homography(a, b, o); }).find("threshold") != std::string::npos);
+  o = RansacOptions{};
+  o.confidence = 1.0;
+  CHECK(invalid_argument_message([&] { find_homography(a, b, o); }).find("confidence") != std::string::npos);
+  o = RansacOptions{};
+  o.min_iterations = 10;
+  o.max_iterations = 5;
+  std::string why;
+  CHECK_FALSE(o.is_valid(&why));
+  CHECK(why.find("min_iterations") != std::string::npos);
+  const std::vector<double> quality(3, 1.0);
+  CHECK(invalid_argument_message([&] { find_homography(a, b, {}, quality); }).find("quality") != std::string::npos);
+  const HomographyEstimator est(a, b);
+  Ransac<HomographyEstimator> r;
+  const std::vector<int> not_a_permutation = {0, 1, 2, 3, 4, 5, 6, 7, 8, 8};
+  CHECK(invalid_argument_message([&] { r.run(est, not_a_permutation); }).find("permutation") != std::string::npos);
+  CHECK(invalid_argument_message([&] { find_essential(a, b, badet::PinholeCamera<double>{}, {-1.0, 1.0, 0.0, 0.0}); })
+            .find("fx") != std::string::npos);
+}
