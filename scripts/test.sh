@@ -8,7 +8,7 @@ build=build/test
 
 echo "badet test: configuring $build"
 # shellcheck disable=SC2086
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DPython_EXECUTABLE="$PYTHON" \
+cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release "-DCMAKE_CXX_FLAGS_RELEASE=-O2 -DNDEBUG" -DPython_EXECUTABLE="$PYTHON" \
   ${BADET_DATA_DIR:+-DBADET_DATA_DIR="$BADET_DATA_DIR"} ${BADET_CMAKE_ARGS:-} >/dev/null
 echo "badet test: building with $JOBS jobs"
 cmake --build "$build" -j "$JOBS"
