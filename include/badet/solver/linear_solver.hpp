@@ -78,14 +78,16 @@ class LinearSolver {
     if (type == LinearSolverType::dense_normal) {
       H_.setZero(n, n);
       A_.setZero(n, n);
-      llt_ = Eigen::LLT<Eigen::MatrixXd>(n);
+      // Factorise once here so that every member of the decomposition is initialised (copying a
+      // size-constructed one reads its uninitialised status) and its buffers are sized.
+      llt_.compute(Eigen::MatrixXd::Identity(n, n));
       return;
     }
     if (type == LinearSolverType::dense_qr) {
       Aqr_.setZero(layout.num_rows + n, n);
       bqr_.setZero(layout.num_rows + n);
       rqr_.setZero(layout.num_rows);
-      qr_ = Eigen::ColPivHouseholderQR<Eigen::MatrixXd>(layout.num_rows + n, n);
+      qr_.compute(Aqr_);
       workspace_.setZero(n);
       return;
     }
@@ -335,7 +337,7 @@ class LinearSolver {
 
     if (type_ == LinearSolverType::schur_dense) {
       S_dense_.setZero(nc_, nc_);
-      llt_ = Eigen::LLT<Eigen::MatrixXd>(nc_);
+      llt_.compute(Eigen::MatrixXd::Identity(nc_, nc_));
       return;
     }
     // Sparse pattern of the reduced system, stored as its upper triangle in AMD order for the LDLT.
