@@ -1,5 +1,11 @@
 find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json 3 CONFIG REQUIRED)
+# stb (Debian libstb-dev) reads and writes PNG images: headers in stb/, implementations in libstb.
+find_path(BADET_STB_INCLUDE_DIR stb/stb_image.h REQUIRED)
+find_library(BADET_STB_LIBRARY stb REQUIRED)
+add_library(badet_stb INTERFACE)
+target_include_directories(badet_stb SYSTEM INTERFACE ${BADET_STB_INCLUDE_DIR})
+target_link_libraries(badet_stb INTERFACE ${BADET_STB_LIBRARY})
 
 # One program per examples/*.cpp, with CLI11 for options and nlohmann-json for --json output.
 # A name containing "_ceres" or "_nlopt" links that backend. Subfolders with their own
@@ -24,7 +30,7 @@ foreach(src IN LISTS badet_example_sources)
     continue()
   endif()
   add_executable(${name} ${src})
-  target_link_libraries(${name} PRIVATE badet::badet CLI11::CLI11 nlohmann_json::nlohmann_json badet_dev_flags
+  target_link_libraries(${name} PRIVATE badet::badet CLI11::CLI11 nlohmann_json::nlohmann_json badet_stb badet_dev_flags
                                         ${extra})
 endforeach()
 

@@ -9,7 +9,7 @@ export BADET_ROOT
 say() { printf 'badet setup: %s\n' "$*"; }
 
 apt_packages=(build-essential cmake git libeigen3-dev libceres-dev libnlopt-cxx-dev doctest-dev
-              libbenchmark-dev pybind11-dev libcli11-dev nlohmann-json3-dev)
+              libbenchmark-dev pybind11-dev libcli11-dev nlohmann-json3-dev libstb-dev)
 # A Python with its headers is needed; Debian's own only when there is none on PATH.
 if ! command -v python3 >/dev/null 2>&1 ||
    ! python3 -c 'import os, sysconfig, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' 2>/dev/null; then

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Sets up, builds and runs every test: C++ through ctest, Python through pytest (in the build
-# tree, then against the package installed with pip). Extra CMake arguments: $BADET_CMAKE_ARGS.
+# Sets up, builds and runs every test: C++ through ctest (tests and example runs), Python through
+# pytest against the package installed with pip (built once, by pip). Benchmarks are built by
+# scripts/bench.sh. Extra CMake arguments: $BADET_CMAKE_ARGS.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 cd "$BADET_ROOT"
@@ -8,7 +9,8 @@ build=build/test
 
 echo "badet test: configuring $build"
 # shellcheck disable=SC2086
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release "-DCMAKE_CXX_FLAGS_RELEASE=-O2 -DNDEBUG" -DPython_EXECUTABLE="$PYTHON" \
+cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release "-DCMAKE_CXX_FLAGS_RELEASE=-O2 -DNDEBUG" \
+  -DBADET_BUILD_BENCHMARKS=OFF -DBADET_BUILD_PYTHON=OFF \
   ${BADET_DATA_DIR:+-DBADET_DATA_DIR="$BADET_DATA_DIR"} ${BADET_CMAKE_ARGS:-} >/dev/null
 echo "badet test: building with $JOBS jobs"
 cmake --build "$build" -j "$JOBS"

@@ -4,9 +4,16 @@
 
 #include <initializer_list>
 #include <string>
+#include <vector>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+
+#include "badet/geometry/box3d.hpp"
+
+namespace badet {
+struct TrackerOptions;
+}  // namespace badet
 
 namespace badet::python {
 
@@ -45,10 +52,86 @@ inline void check_shape(const Array& a, const char* name, std::initializer_list<
   if (!ok) value_error(std::string(name) + ": expected shape " + expected + ", got " + shape_of(a));
 }
 
+/// "'a', 'b', 'c'": the known names in an error message.
+inline std::string joined(const std::vector<std::string>& names) {
+  std::string s;
+  for (const auto& n : names) s += (s.empty() ? "'" : ", '") + n + "'";
+  return s;
+}
+
+/// Merges a dict (or None) and keyword arguments into one dict; a name given twice is an error.
+inline py::dict merged(const py::object& options, const py::kwargs& kwargs) {
+  py::dict out;
+  if (!options.is_none()) {
+    if (!py::isinstance<py::dict>(options)) value_error("options: expected a dict or None");
+    for (auto item : py::reinterpret_borrow<py::dict>(options)) out[item.first] = item.second;
+  }
+  for (auto item : kwargs) {
+    if (out.contains(item.first)) value_error("options: '" + py::str(item.first).cast<std::string>() + "' given twice");
+    out[item.first] = item.second;
+  }
+  return out;
+}
+
+/// Casts an option value, raising ValueError("options['name']: wrong type ...") on mismatch.
+template <class T>
+T get_as(const py::handle& v, const std::string& name) {
+  try {
+    return v.cast<T>();
+  } catch (const py::cast_error&) {
+    value_error("options['" + name + "']: wrong type " + std::string(py::str(py::type::handle_of(v))));
+  }
+}
+
+/// An (N, 7) array of boxes (x, y, z, l, w, h, yaw), checked and converted.
+inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* name) {
+  const Array a = as_float64(obj, name);
+  check_shape(a, name, {7}, 1, "(N, 7)");
+  std::vector<Box3D<double>> out;
+  out.reserve(static_cast<std::size_t>(a.shape(0)));
+  for (py::ssize_t i = 0; i < a.shape(0); ++i) {
+    const double* r = a.data() + 7 * i;
+    out.push_back(Box3D<double>{Eigen::Vector3d(r[0], r[1], r[2]), r[3], r[4], r[5], r[6]});
+  }
+  return out;
+}
+
+/// Boxes as an (N, 7) array (x, y, z, l, w, h, yaw).
+inline Array boxes_to_array(const std::vector<Box3D<double>>& boxes) {
+  Array out({static_cast<py::ssize_t>(boxes.size()), py::ssize_t{7}});
+  double* o = out.mutable_data();
+  for (std::size_t i = 0; i < boxes.size(); ++i) {
+    const auto v = boxes[i].to_vector();
+    for (int k = 0; k < 7; ++k) o[7 * i + static_cast<std::size_t>(k)] = v[k];
+  }
+  return out;
+}
+
+/// Image boxes as an (N, 4) array (x1, y1, x2, y2).
+inline Array box2d_to_array(const std::vector<Box2D<double>>& boxes) {
+  Array out({static_cast<py::ssize_t>(boxes.size()), py::ssize_t{4}});
+  double* o = out.mutable_data();
+  for (std::size_t i = 0; i < boxes.size(); ++i) {
+    o[4 * i] = boxes[i].x1;
+    o[4 * i + 1] = boxes[i].y1;
+    o[4 * i + 2] = boxes[i].x2;
+    o[4 * i + 3] = boxes[i].y2;
+  }
+  return out;
+}
+
+/// Tracker options from a dict (tracking.cpp); unknown names raise ValueError listing the known ones.
+TrackerOptions tracker_options_from(const py::dict& d);
+
 /// Each area of badet registers its bindings on the module (or a submodule of it).
 void bind_geometry(py::module_& m);
 void bind_ransac(py::module_& m);
 void bind_tracking(py::module_& m);
 void bind_solver(py::module_& m);
+void bind_sim(py::module_& m);
+void bind_eval(py::module_& m);
+void bind_features(py::module_& m);
+void bind_oba(py::module_& m);
+void bind_pipeline(py::module_& m);
 
 }  // namespace badet::python

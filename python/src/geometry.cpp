@@ -35,7 +35,7 @@ Box box_from_row(const double* r) {
 }
 
 // An (N, 7) array of boxes (x, y, z, l, w, h, yaw); a single (7,) row is accepted as N = 1.
-std::vector<Box> boxes_from(const py::handle& obj, const char* name) {
+std::vector<Box> boxes_or_box_from(const py::handle& obj, const char* name) {
   const Array a = as_float64(obj, name);
   if (a.ndim() == 1) check_shape(a, name, {7}, 0, "(N, 7) or (7,)");
   else check_shape(a, name, {7}, 1, "(N, 7) or (7,)");
@@ -177,8 +177,8 @@ void bind_geometry(py::module_& m) {
       "pairwise_iou",
       [](const py::handle& a, const py::handle& b, const std::string& metric) {
         const auto m_kind = metric_from(metric);
-        const auto ba = boxes_from(a, "a");
-        const auto bb = boxes_from(b, "b");
+        const auto ba = boxes_or_box_from(a, "a");
+        const auto bb = boxes_or_box_from(b, "b");
         Eigen::MatrixXd out(static_cast<Eigen::Index>(ba.size()), static_cast<Eigen::Index>(bb.size()));
         {
           py::gil_scoped_release release;

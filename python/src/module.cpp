@@ -9,4 +9,9 @@ PYBIND11_MODULE(_core, m) {
   badet::python::bind_ransac(m);
   badet::python::bind_tracking(m);
   badet::python::bind_solver(m);
+  badet::python::bind_sim(m);
+  badet::python::bind_eval(m);
+  badet::python::bind_features(m);
+  badet::python::bind_oba(m);
+  badet::python::bind_pipeline(m);
 }

@@ -25,37 +25,14 @@ using Box = badet::Box3D<double>;
 using badet::python::Array;
 using badet::python::as_float64;
 using badet::python::check_shape;
+using badet::python::box2d_to_array;
+using badet::python::boxes_from;
+using badet::python::boxes_to_array;
+using badet::python::get_as;
+using badet::python::joined;
+using badet::python::merged;
 using badet::python::value_error;
 using IntArray = py::array_t<long long, py::array::c_style>;
-
-std::string joined(const std::vector<std::string>& names) {
-  std::string s;
-  for (const auto& n : names) s += (s.empty() ? "'" : ", '") + n + "'";
-  return s;
-}
-
-// Merges a dict (or None) and keyword arguments into one dict; a name given twice is an error.
-py::dict merged(const py::object& options, const py::kwargs& kwargs) {
-  py::dict out;
-  if (!options.is_none()) {
-    if (!py::isinstance<py::dict>(options)) value_error("options: expected a dict or None");
-    for (auto item : py::reinterpret_borrow<py::dict>(options)) out[item.first] = item.second;
-  }
-  for (auto item : kwargs) {
-    if (out.contains(item.first)) value_error("options: '" + py::str(item.first).cast<std::string>() + "' given twice");
-    out[item.first] = item.second;
-  }
-  return out;
-}
-
-template <class T>
-T get_as(const py::handle& v, const std::string& name) {
-  try {
-    return v.cast<T>();
-  } catch (const py::cast_error&) {
-    value_error("options['" + name + "']: wrong type " + std::string(py::str(py::type::handle_of(v))));
-  }
-}
 
 badet::TrackerOptions tracker_options(const py::dict& d) {
   static const std::vector<std::string> names{"metric",           "threshold",
@@ -145,40 +122,6 @@ badet::ClearMotOptions mot_options(const py::dict& d) {
   std::string why;
   if (!o.is_valid(&why)) value_error("options: " + why);
   return o;
-}
-
-std::vector<Box> boxes_from(const py::handle& obj, const char* name) {
-  const Array a = as_float64(obj, name);
-  check_shape(a, name, {7}, 1, "(N, 7)");
-  std::vector<Box> out;
-  out.reserve(static_cast<std::size_t>(a.shape(0)));
-  for (py::ssize_t i = 0; i < a.shape(0); ++i) {
-    const double* r = a.data() + 7 * i;
-    out.push_back(Box{Eigen::Vector3d(r[0], r[1], r[2]), r[3], r[4], r[5], r[6]});
-  }
-  return out;
-}
-
-Array boxes_to_array(const std::vector<Box>& boxes) {
-  Array out({static_cast<py::ssize_t>(boxes.size()), py::ssize_t{7}});
-  double* o = out.mutable_data();
-  for (std::size_t i = 0; i < boxes.size(); ++i) {
-    const auto v = boxes[i].to_vector();
-    for (int k = 0; k < 7; ++k) o[7 * i + static_cast<std::size_t>(k)] = v[k];
-  }
-  return out;
-}
-
-Array box2d_to_array(const std::vector<badet::Box2D<double>>& boxes) {
-  Array out({static_cast<py::ssize_t>(boxes.size()), py::ssize_t{4}});
-  double* o = out.mutable_data();
-  for (std::size_t i = 0; i < boxes.size(); ++i) {
-    o[4 * i] = boxes[i].x1;
-    o[4 * i + 1] = boxes[i].y1;
-    o[4 * i + 2] = boxes[i].x2;
-    o[4 * i + 3] = boxes[i].y2;
-  }
-  return out;
 }
 
 template <class T>
@@ -371,6 +314,8 @@ std::vector<badet::MotSequence> sequences_from(const std::vector<std::string>& l
 }  // namespace
 
 namespace badet::python {
+
+TrackerOptions tracker_options_from(const py::dict& d) { return tracker_options(d); }
 
 void bind_tracking(py::module_& m) {
   py::class_<PyTracker>(m, "Tracker",

@@ -34,6 +34,7 @@
 
 #include "badet/common/error.hpp"
 #include "badet/geometry/box3d.hpp"
+#include "badet/geometry/box_transform.hpp"
 #include "badet/geometry/iou.hpp"
 #include "badet/geometry/se3.hpp"
 #include "badet/tracking/assignment.hpp"
@@ -311,19 +312,6 @@ class Tracker {
     using std::max;
     return Box{typename Box::Vector3(x[0], x[1], x[2]), max(x[4], min_size), max(x[5], min_size),
                max(x[6], min_size), x[3]};
-  }
-
-  /// The box in another frame: centre moved, heading rotated and projected on the x-z plane.
-  static Box transform_box(const SE3<Scalar>& T_b_a, const Box& box) {
-    using std::atan2;
-    using std::cos;
-    using std::sin;
-    Box out = box;
-    out.center = T_b_a * box.center;
-    const typename Box::Vector3 heading(cos(box.yaw), Scalar(0), -sin(box.yaw));
-    const typename Box::Vector3 d = T_b_a.so3() * heading;
-    out.yaw = atan2(-d.z(), d.x());
-    return out;
   }
 
   static typename Filter::MeasVector measurement(const Box& b) {

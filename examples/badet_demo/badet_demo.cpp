@@ -1,0 +1,365 @@
+// badet's main job: the BA-Det pipeline on the simulated driving benchmark, with the paper's
+// ablation (Table 5): first stage; + 3D tracking; + OBA; + rescoring; + interpolation.
+//
+// Per seed it renders a sequence (include/badet/sim/), runs the reference detector (the
+// SimulatedMonocularDetector's boxes and the default dense descriptor, examples/reference_detector/)
+// through badet::Pipeline, and evaluates every stage with 3D AP / APH (KITTI 40-point rule) by
+// distance band and CLEAR-MOT. It prints the ablation table, the pose errors, the mean
+// keypoint-track length and the time of every stage per frame; --json writes every figure, --out
+// a bird's-eye-view SVG of a few tracklets before and after OBA against the ground truth.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "../example_common.hpp"
+#include "badet/eval/ap3d.hpp"
+#include "badet/eval/clear_mot.hpp"
+#include "badet/pipeline/pipeline.hpp"
+#include "badet/sim/detector.hpp"
+#include "badet/sim/render.hpp"
+#include "reference_detector.hpp"
+
+namespace {
+
+using badet::PipelineStage;
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+constexpr std::size_t kStages = badet::kNumPipelineStages;
+
+/// What the picture needs of one tracklet: per frame, ground truth, first stage and OBA boxes in
+/// the world frame.
+struct PictureTrack {
+  int id{-1};
+  std::vector<badet::Box3D<double>> gt, first, refined;
+};
+
+std::string footprint_path(const badet::Box3D<double>& b, double x0, double z0, double scale, double ox, double oy) {
+  const auto c = b.corners();
+  std::string d;
+  for (int k = 0; k < 4; ++k) {
+    // World x to the right, world z (forward) up the page.
+    const double px = ox + (c(0, k) - x0) * scale;
+    const double py = oy - (c(2, k) - z0) * scale;
+    char s[64];
+    std::snprintf(s, sizeof s, "%s%.2f,%.2f ", k == 0 ? "M" : "L", px, py);
+    d += s;
+  }
+  return d + "Z";
+}
+
+/// Bird's-eye-view panels, one per tracklet: ground truth (green), first stage (red), after OBA
+/// (blue), every `stride`-th frame.
+void write_bev_svg(const std::filesystem::path& file, const std::vector<PictureTrack>& tracks, int stride) {
+  const double panel = 360, margin = 20;
+  std::ofstream out(file);
+  out << "<svg xmlns='http://www.w3.org/2000/svg' width='" << panel * static_cast<double>(tracks.size())
+      << "' height='" << panel + 40 << "' font-family='sans-serif' font-size='12'>\n"
+      << "<rect width='100%' height='100%' fill='white'/>\n";
+  for (std::size_t t = 0; t < tracks.size(); ++t) {
+    const auto& tr = tracks[t];
+    double xmin = 1e300, xmax = -1e300, zmin = 1e300, zmax = -1e300;
+    for (const auto* v : {&tr.gt, &tr.first, &tr.refined}) {
+      for (const auto& b : *v) {
+        xmin = std::min(xmin, b.center.x() - 3), xmax = std::max(xmax, b.center.x() + 3);
+        zmin = std::min(zmin, b.center.z() - 3), zmax = std::max(zmax, b.center.z() + 3);
+      }
+    }
+    const double scale = (panel - 2 * margin) / std::max(xmax - xmin, zmax - zmin);
+    const double ox = panel * static_cast<double>(t) + margin, oy = panel - margin;
+    out << "<text x='" << ox << "' y='" << 16 << "'>tracklet " << tr.id << ": " << tr.gt.size()
+        << " frames; green truth, red first stage, blue OBA</text>\n";
+    out << "<rect x='" << ox << "' y='" << margin << "' width='" << panel - 2 * margin << "' height='"
+        << panel - 2 * margin << "' fill='none' stroke='#ccc'/>\n";
+    const std::pair<const std::vector<badet::Box3D<double>>*, const char*> layers[] = {
+        {&tr.gt, "#2a2"}, {&tr.first, "#d33"}, {&tr.refined, "#33d"}};
+    for (const auto& [boxes, colour] : layers) {
+      for (std::size_t k = 0; k < boxes->size(); k += static_cast<std::size_t>(stride)) {
+        out << "<path d='" << footprint_path((*boxes)[k], xmin, zmin, scale, ox, oy) << "' fill='none' stroke='"
+            << colour << "' stroke-width='1'/>\n";
+      }
+    }
+  }
+  out << "</svg>\n";
+}
+
+badet::KittiLabel to_label(const badet::sim::GroundTruthObject& o, int frame, bool ignored) {
+  badet::KittiLabel l;
+  l.frame = frame;
+  l.track_id = o.id;
+  l.type = "Car";
+  l.truncated = ignored ? 1.0 : 0.0;  // ignored through ClearMotOptions::max_truncation below
+  l.occluded = 0;
+  l.box2d = o.box2d;
+  l.box3d = o.box_cam;
+  return l;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"badet_demo: the BA-Det pipeline on the simulated driving benchmark, with the paper's ablation"};
+  std::string seeds = "0-19";
+  std::string json_path, out_dir;
+  int frames = 150;
+  int pictures = 4;
+  bool quiet = false;
+  badet::examples::GroundTruthRule rule;
+  badet::reference::ReferenceDetectorOptions ref_options;
+  badet::PipelineOptions options;
+  app.add_option("--seeds", seeds, "seed range A-B (inclusive) or one seed");
+  app.add_option("--frames", frames, "frames per sequence")->check(CLI::Range(2, 100000));
+  app.add_option("--json", json_path, "write every figure as JSON to this file");
+  app.add_option("--out", out_dir, "write the bird's-eye-view picture (SVG) into this folder");
+  app.add_option("--pictures", pictures, "tracklets in the picture")->check(CLI::Range(1, 16));
+  app.add_option("--grid-rows", ref_options.rows, "RoI grid rows of the reference features")->check(CLI::Range(2, 128));
+  app.add_option("--grid-cols", ref_options.cols, "RoI grid columns")->check(CLI::Range(2, 128));
+  app.add_option("--tau", options.tracks.tau, "also match tracklet entries k and k + tau")->check(CLI::Range(1, 100));
+  app.add_flag("--quiet", quiet, "no progress display");
+  CLI11_PARSE(app, argc, argv);
+
+  std::uint64_t first_seed = 0, last_seed = 0;
+  if (!badet::examples::parse_range(seeds, first_seed, last_seed)) {
+    std::cerr << "error: --seeds must be A-B with A <= B\n";
+    return 1;
+  }
+  try {
+    badet::sim::SequenceOptions so;
+    so.num_frames = frames;
+    const badet::sim::SimulatedMonocularDetector sim_detector;
+    std::array<badet::eval::ApEvaluator, kStages> ap;
+    std::array<std::vector<badet::MotSequence>, kStages> mot;
+    badet::PipelineStats total;
+    double render_s = 0, track_length_sum = 0;
+    long sequences = 0;
+    std::vector<PictureTrack> picture;
+    const auto wall0 = Clock::now();
+
+    for (std::uint64_t seed = first_seed; seed <= last_seed; ++seed) {
+      const auto scene = badet::sim::make_scene(seed, so);
+      const badet::sim::Frame* current = nullptr;
+      std::vector<std::vector<int>> det_gt(static_cast<std::size_t>(frames));  // gt id of each detection
+      auto source = [&](const badet::PipelineFrame& f) {
+        const auto dets = sim_detector.detect(scene, *current);
+        badet::FrameDetections out;
+        for (const auto& d : dets) {
+          out.push_back(d.det);
+          det_gt[static_cast<std::size_t>(f.index)].push_back(d.gt_id);
+        }
+        return out;
+      };
+      badet::reference::ReferenceDetector detector(source, ref_options);
+      badet::Pipeline pipeline(detector, scene.camera, options);
+      std::vector<std::vector<badet::eval::GroundTruthBox>> gt(static_cast<std::size_t>(frames));
+      std::vector<std::map<int, badet::Box3D<double>>> gt_world(static_cast<std::size_t>(frames));
+      std::vector<badet::SE3<double>> poses;
+      badet::MotSequence truth;
+      truth.name = std::to_string(seed);
+      truth.num_frames = frames;
+      for (int f = 0; f < frames; ++f) {
+        if (!quiet) {
+          std::cerr << "\rseed " << seed << " (" << (seed - first_seed + 1) << "/" << (last_seed - first_seed + 1)
+                    << ") frame " << f + 1 << "/" << frames << "   " << std::flush;
+        }
+        auto t0 = Clock::now();
+        const auto frame = badet::sim::render_frame(scene, f);
+        render_s += seconds_since(t0);
+        current = &frame;
+        gt[static_cast<std::size_t>(f)] = rule.boxes(frame);
+        for (const auto& o : frame.objects) {
+          gt_world[static_cast<std::size_t>(f)][o.id] = o.box_world;
+          truth.ground_truth.push_back(to_label(o, f, rule.ignored(o)));
+        }
+        poses.push_back(frame.T_world_cam);
+        pipeline.push({f, &frame.image, frame.T_world_cam});
+      }
+      const badet::PipelineResult result = pipeline.finish();
+
+      for (std::size_t s = 0; s < kStages; ++s) {
+        badet::MotSequence seq = truth;
+        for (int f = 0; f < frames; ++f) {
+          std::vector<badet::Detection> dets;
+          for (const auto& b : result.stages[s][static_cast<std::size_t>(f)]) {
+            badet::Detection d;
+            d.cls = b.cls;
+            d.score = b.score;
+            d.box3d = b.box;
+            dets.push_back(d);
+            if (s > 0) {
+              badet::KittiTrackingResult r;
+              r.frame = f;
+              r.track_id = b.track_id;
+              r.box3d = b.box;
+              r.score = b.score;
+              seq.results.push_back(r);
+            }
+          }
+          ap[s].add_frame(dets, gt[static_cast<std::size_t>(f)]);
+        }
+        if (s > 0) mot[s].push_back(std::move(seq));
+      }
+
+      // The picture: the longest refined tracklets of the first sequence, in the world frame.
+      if (seed == first_seed && !out_dir.empty()) {
+        std::vector<const badet::TrackletRecord*> refined;
+        for (const auto& t : result.tracklets) {
+          if (t.status == badet::oba::ObaStatus::refined) refined.push_back(&t);
+        }
+        std::sort(refined.begin(), refined.end(),
+                  [](const auto* a, const auto* b) { return a->frames.size() > b->frames.size(); });
+        for (const auto* t : refined) {
+          if (static_cast<int>(picture.size()) >= pictures) break;
+          PictureTrack p;
+          p.id = t->id;
+          for (const auto& e : t->frames) {
+            const int g = det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
+            const auto it = gt_world[static_cast<std::size_t>(e.frame)].find(g);
+            if (g < 0 || it == gt_world[static_cast<std::size_t>(e.frame)].end()) continue;
+            const auto& T = poses[static_cast<std::size_t>(e.frame)];
+            p.gt.push_back(it->second);
+            p.first.push_back(badet::transform_box(T, e.first_stage.box3d));
+            p.refined.push_back(badet::transform_box(T, e.refined));
+          }
+          if (!p.gt.empty()) picture.push_back(std::move(p));
+        }
+      }
+
+      const auto& st = result.stats;
+      total.frames += st.frames;
+      total.detections += st.detections;
+      total.detect_s += st.detect_s;
+      total.features_s += st.features_s;
+      total.tracking_s += st.tracking_s;
+      total.matching_s += st.matching_s;
+      total.tracks_s += st.tracks_s;
+      total.oba_s += st.oba_s;
+      total.post_s += st.post_s;
+      total.frame_pairs += st.frame_pairs;
+      total.matches += st.matches;
+      total.inliers += st.inliers;
+      total.tracklets += st.tracklets;
+      total.refined_tracklets += st.refined_tracklets;
+      total.keypoint_tracks += st.keypoint_tracks;
+      track_length_sum += st.mean_keypoint_track_length * static_cast<double>(st.keypoint_tracks);
+      ++sequences;
+      if (seed == last_seed) break;
+    }
+    if (!quiet) std::cerr << "\n";
+    total.mean_keypoint_track_length =
+        total.keypoint_tracks > 0 ? track_length_sum / static_cast<double>(total.keypoint_tracks) : 0;
+
+    // Results.
+    std::array<badet::eval::ApResult, kStages> res;
+    for (std::size_t s = 0; s < kStages; ++s) res[s] = ap[s].result();
+    badet::ClearMotOptions mo;
+    mo.max_truncation = 0.5;  // ignored ground truth carries truncation 1 (to_label)
+    mo.max_occlusion = 3;
+    mo.min_height = 0;
+    mo.neighbour_classes.clear();
+    std::array<badet::ClearMotResult, kStages> mres{};
+    for (std::size_t s = 1; s < kStages; ++s) mres[s] = badet::evaluate_clear_mot(mot[s], mo);
+
+    const double nfr = static_cast<double>(std::max<long>(1, total.frames));
+    std::printf("badet_demo: %ld simulated sequences (seeds %llu-%llu), %d frames each, %ld frames, %.1f s\n",
+                sequences, static_cast<unsigned long long>(first_seed), static_cast<unsigned long long>(last_seed),
+                frames, total.frames, seconds_since(wall0));
+    std::printf("\nablation (3D AP / APH in %%, KITTI 40-point rule; MOTA / MOTP at 3D IoU 0.25)\n");
+    std::printf("%-17s %6s %6s %6s | %-20s | %-20s | %6s %6s\n", "stage", "AP70", "APH70", "AP50",
+                "AP70 by band", "AP50 by band", "MOTA", "MOTP");
+    for (std::size_t s = 0; s < kStages; ++s) {
+      const auto& r = res[s];
+      char b70[64], b50[64], mota[16] = "     -", motp[16] = "     -";
+      std::snprintf(b70, sizeof b70, "%5.2f %5.2f %5.2f", 100 * r.bands[0].ap[0], 100 * r.bands[1].ap[0],
+                    100 * r.bands[2].ap[0]);
+      std::snprintf(b50, sizeof b50, "%5.2f %5.2f %5.2f", 100 * r.bands[0].ap[1], 100 * r.bands[1].ap[1],
+                    100 * r.bands[2].ap[1]);
+      if (s > 0) {
+        std::snprintf(mota, sizeof mota, "%6.2f", 100 * mres[s].mota);
+        std::snprintf(motp, sizeof motp, "%6.3f", mres[s].motp);
+      }
+      std::printf("%-17s %6.2f %6.2f %6.2f | %-20s | %-20s | %6s %6s\n", badet::to_string(static_cast<PipelineStage>(s)),
+                  100 * r.overall.ap[0], 100 * r.overall.aph[0], 100 * r.overall.ap[1], b70, b50, mota, motp);
+    }
+    std::printf("(bands [0, 30), [30, 50), [50, inf) m)\n");
+    std::printf("\npose errors of matched boxes, first stage -> after OBA\n");
+    std::printf("%-11s %16s %16s %16s %16s\n", "band", "|dz| m", "|dz|/z", "|dx| m", "|dyaw| rad");
+    const auto& p0 = res[0];
+    const auto& p2 = res[static_cast<std::size_t>(PipelineStage::oba)];
+    for (std::size_t b = 0; b <= p0.bands.size(); ++b) {
+      const auto& x = b < p0.bands.size() ? p0.bands[b] : p0.overall;
+      const auto& y = b < p2.bands.size() ? p2.bands[b] : p2.overall;
+      std::printf("%-11s %7.2f -> %5.2f %7.3f -> %5.3f %7.2f -> %5.2f %7.3f -> %5.3f\n",
+                  badet::examples::band_label(x).c_str(), x.pose.depth_abs_mean, y.pose.depth_abs_mean,
+                  x.pose.depth_rel_mean, y.pose.depth_rel_mean, x.pose.lateral_abs_mean, y.pose.lateral_abs_mean,
+                  x.pose.yaw_abs_mean, y.pose.yaw_abs_mean);
+    }
+    std::printf("\ntracklets %ld, refined by OBA %ld; frame pairs %ld, matches %ld, RANSAC inliers %ld\n",
+                total.tracklets, total.refined_tracklets, total.frame_pairs, total.matches, total.inliers);
+    std::printf("keypoint tracks %ld, mean keypoint-track length %.2f frames\n", total.keypoint_tracks,
+                total.mean_keypoint_track_length);
+    std::printf("\ntime per frame (ms, one thread; %.1f detections per frame)\n",
+                static_cast<double>(total.detections) / nfr);
+    std::printf("  render (simulator)        %8.3f\n", 1e3 * render_s / nfr);
+    std::printf("  network: boxes            %8.3f   (SimulatedMonocularDetector)\n", 1e3 * total.detect_s / nfr);
+    std::printf("  network: RoI features     %8.3f   (dense descriptor)\n", 1e3 * total.features_s / nfr);
+    std::printf("  3D tracking               %8.3f\n", 1e3 * total.tracking_s / nfr);
+    std::printf("  matching + RANSAC         %8.3f\n", 1e3 * total.matching_s / nfr);
+    std::printf("  feature tracks            %8.3f\n", 1e3 * total.tracks_s / nfr);
+    std::printf("  OBA                       %8.3f\n", 1e3 * total.oba_s / nfr);
+    std::printf("  rescoring + interpolation %8.3f\n", 1e3 * total.post_s / nfr);
+    std::printf("  badet total (no network)  %8.3f\n", 1e3 * total.badet_s_per_frame());
+
+    if (!out_dir.empty() && !picture.empty()) {
+      std::filesystem::create_directories(out_dir);
+      const auto file = std::filesystem::path(out_dir) / "bev_tracklets.svg";
+      write_bev_svg(file, picture, 3);
+      std::printf("\npicture: %s\n", file.string().c_str());
+    }
+    if (!json_path.empty()) {
+      nlohmann::json j{{"seeds", {first_seed, last_seed}}, {"frames_per_sequence", frames}, {"frames", total.frames}};
+      j["stages"] = nlohmann::json::array();
+      for (std::size_t s = 0; s < kStages; ++s) {
+        nlohmann::json js{{"name", badet::to_string(static_cast<PipelineStage>(s))}, {"ap", badet::examples::to_json(res[s])}};
+        if (s > 0) {
+          js["mot"] = {{"mota", mres[s].mota}, {"motp", mres[s].motp}, {"id_switches", mres[s].id_switches},
+                       {"fragments", mres[s].fragments}, {"tp", mres[s].tp}, {"fp", mres[s].fp}, {"fn", mres[s].fn},
+                       {"recall", mres[s].recall}, {"precision", mres[s].precision}};
+        }
+        j["stages"].push_back(js);
+      }
+      j["tracklets"] = total.tracklets;
+      j["refined_tracklets"] = total.refined_tracklets;
+      j["frame_pairs"] = total.frame_pairs;
+      j["matches"] = total.matches;
+      j["inliers"] = total.inliers;
+      j["keypoint_tracks"] = total.keypoint_tracks;
+      j["mean_keypoint_track_length"] = total.mean_keypoint_track_length;
+      j["detections_per_frame"] = static_cast<double>(total.detections) / nfr;
+      j["ms_per_frame"] = {{"render", 1e3 * render_s / nfr},
+                           {"network_boxes", 1e3 * total.detect_s / nfr},
+                           {"network_features", 1e3 * total.features_s / nfr},
+                           {"tracking", 1e3 * total.tracking_s / nfr},
+                           {"matching", 1e3 * total.matching_s / nfr},
+                           {"feature_tracks", 1e3 * total.tracks_s / nfr},
+                           {"oba", 1e3 * total.oba_s / nfr},
+                           {"post", 1e3 * total.post_s / nfr},
+                           {"badet_total", 1e3 * total.badet_s_per_frame()}};
+      std::ofstream(json_path) << j.dump(2) << "\n";
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "\nerror: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,126 @@
+// The reference detector: a minimal binding of badet's Detector concept (pipeline/detector.hpp),
+// as an example of how a real network plugs in. Its first-stage boxes come from a box source
+// (any callable from a PipelineFrame to FrameDetections): the SimulatedMonocularDetector on
+// simulated video, or a detections file such as KITTI's PointRCNN files (KittiDetectionFile).
+// Its RoI features are badet's default dense descriptor (features/descriptor.hpp) computed from
+// the image pixels inside each 2D box; a network would return its RoIAlign features instead.
+#pragma once
+
+#include <algorithm>
+#include <concepts>
+#include <filesystem>
+#include <map>
+#include <span>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "badet/common/error.hpp"
+#include "badet/eval/kitti_io.hpp"
+#include "badet/features/descriptor.hpp"
+#include "badet/features/roi.hpp"
+#include "badet/pipeline/detector.hpp"
+
+namespace badet::reference {
+
+/// Anything that gives the first-stage detections of a frame.
+template <class S>
+concept BoxSource = requires(S& s, const PipelineFrame& frame) {
+  { s(frame) } -> std::convertible_to<FrameDetections>;
+};
+
+struct ReferenceDetectorOptions {
+  /// RoI grid of the features, rows x cols cells over each 2D box. Smaller than the paper's
+  /// 60 x 80 network grid: the descriptor's support grows with the cell, and matching cost grows
+  /// with the square of the cell count (docs/pipeline.md has the measurement).
+  int rows = 12;
+  int cols = 16;
+  features::DenseDescriptorOptions descriptor{};
+
+  bool is_valid(std::string* why = nullptr) const {
+    if (rows < 1 || cols < 1) {
+      if (why != nullptr) *why = "rows and cols must be >= 1";
+      return false;
+    }
+    return descriptor.is_valid(why);
+  }
+};
+
+template <BoxSource Source>
+class ReferenceDetector {
+ public:
+  explicit ReferenceDetector(Source source, const ReferenceDetectorOptions& options = {})
+      : source_(std::move(source)), options_(options) {
+    std::string why;
+    const bool valid = options.is_valid(&why);
+    detail::require(valid, "ReferenceDetector", "options: " + why);
+  }
+
+  FrameDetections detect(const PipelineFrame& frame) { return source_(frame); }
+
+  /// The dense descriptor on a rows x cols grid over each box (clipped to the image). The
+  /// gradient pyramid is built once per frame and shared by its boxes.
+  void roi_features(const PipelineFrame& frame, std::span<const Box2D<double>> boxes, std::vector<RoiFeatures>& out) {
+    constexpr std::string_view where = "ReferenceDetector::roi_features";
+    detail::require(frame.image != nullptr && frame.image->size() > 0, where,
+                    "frame.image is needed: the reference detector computes its features from pixels");
+    if (pyramid_frame_ != frame.index || pyramid_.empty()) {
+      pyramid_.build(*frame.image, options_.descriptor.orientations);
+      pyramid_frame_ = frame.index;
+    }
+    const double w = static_cast<double>(frame.image->cols());
+    const double h = static_cast<double>(frame.image->rows());
+    out.resize(boxes.size());
+    for (std::size_t k = 0; k < boxes.size(); ++k) {
+      Box2D<double> b = boxes[k];
+      b.x1 = std::clamp(b.x1, 0.0, w);
+      b.x2 = std::clamp(b.x2, 0.0, w);
+      b.y1 = std::clamp(b.y1, 0.0, h);
+      b.y2 = std::clamp(b.y2, 0.0, h);
+      // A box (nearly) outside the image keeps a one-pixel footprint at the border.
+      if (b.x2 - b.x1 < 1) {
+        b.x1 = std::min(b.x1, w - 1);
+        b.x2 = b.x1 + 1;
+      }
+      if (b.y2 - b.y1 < 1) {
+        b.y1 = std::min(b.y1, h - 1);
+        b.y2 = b.y1 + 1;
+      }
+      out[k].grid = features::RoiGrid(b, options_.rows, options_.cols);
+      features::dense_descriptor(pyramid_, out[k].grid, options_.descriptor, out[k].features);
+    }
+  }
+
+ private:
+  Source source_;
+  ReferenceDetectorOptions options_;
+  features::GradientPyramid pyramid_;
+  int pyramid_frame_{-1};
+};
+
+/// A box source reading a KITTI-format detections file (AB3DMOT's PointRCNN files: `frame,
+/// type, x1, y1, x2, y2, score, h, w, l, x, y, z, ry, alpha`). Frames without a row have no
+/// detections. The file's raw scores are kept (they are logits, not probabilities).
+class KittiDetectionFile {
+ public:
+  explicit KittiDetectionFile(const std::filesystem::path& file) {
+    for (const auto& d : read_kitti_detections(file)) {
+      Detection det;
+      det.cls = d.type == 1 ? ObjectClass::pedestrian : d.type == 3 ? ObjectClass::cyclist : ObjectClass::car;
+      det.score = d.score;
+      det.box2d = d.box2d;
+      det.box3d = d.box3d;
+      by_frame_[d.frame].push_back(det);
+    }
+  }
+
+  FrameDetections operator()(const PipelineFrame& frame) const {
+    const auto it = by_frame_.find(frame.index);
+    return it == by_frame_.end() ? FrameDetections{} : it->second;
+  }
+
+ private:
+  std::map<int, FrameDetections> by_frame_;
+};
+
+}  // namespace badet::reference

@@ -1,0 +1,214 @@
+// The OBA problem of badet/oba/solver.hpp built in Ceres 2.1 (autodiff cost functions,
+// DENSE_SCHUR with the keypoints eliminated, one thread), for the cost and speed comparisons of
+// tests/test_oba_ceres.cpp and benchmarks/bench_oba_ceres.cpp. Yaw-only poses; the same
+// residuals, weights, loss, start and tolerances as the native solver.
+#pragma once
+
+#include <cmath>
+#include <memory>
+#include <numbers>
+#include <vector>
+
+#include <ceres/ceres.h>
+
+#include <Eigen/Core>
+
+#include "badet/ceres/solver.hpp"
+#include "badet/common/error.hpp"
+#include "badet/oba/options.hpp"
+#include "badet/oba/problem.hpp"
+
+namespace badet::ceres_backend {
+
+namespace oba_detail {
+
+inline double value_of(double x) { return x; }
+template <int N>
+double value_of(const ceres::Jet<double, N>& x) {
+  return x.a;
+}
+
+/// Paper Eq. 7: w (px - project(K, R_y(yaw) P + t)); pose (x, y, z, yaw), point (3).
+struct Reprojection {
+  double fx, fy, cx, cy, u, v, w, min_depth;
+  template <class T>
+  bool operator()(const T* pose, const T* P, T* r) const {
+    using std::cos;
+    using std::sin;
+    const T c = cos(pose[3]), s = sin(pose[3]);
+    const T X = c * P[0] + s * P[2] + pose[0];
+    const T Y = P[1] + pose[1];
+    const T Z = -s * P[0] + c * P[2] + pose[2];
+    if (!(value_of(Z) > min_depth)) return false;
+    r[0] = T(w) * (T(u) - (T(fx) * X / Z + T(cx)));
+    r[1] = T(w) * (T(v) - (T(fy) * Y / Z + T(cy)));
+    return true;
+  }
+};
+
+/// w_c .* (t - c_det), w_yaw wrap(yaw - yaw_det).
+struct PosePrior {
+  oba::FramePrior p;
+  template <class T>
+  bool operator()(const T* pose, T* r) const {
+    for (int k = 0; k < 3; ++k) r[k] = T(p.w_center[k]) * (pose[k] - T(p.center[k]));
+    T d = pose[3] - T(p.yaw);
+    constexpr double two_pi = 2 * std::numbers::pi;
+    d -= T(two_pi * std::floor((value_of(d) + std::numbers::pi) / two_pi));
+    r[3] = T(p.w_yaw) * d;
+    return true;
+  }
+};
+
+/// w_s .* (s - s_det).
+struct SizePrior {
+  Eigen::Vector3d size, w;
+  template <class T>
+  bool operator()(const T* s, T* r) const {
+    if (!(value_of(s[0]) > 0 && value_of(s[1]) > 0 && value_of(s[2]) > 0)) return false;
+    for (int k = 0; k < 3; ++k) r[k] = T(w[k]) * (s[k] - T(size[k]));
+    return true;
+  }
+};
+
+/// w_v (c_w[t-1] - 2 c_w[t] + c_w[t+1]).
+struct Velocity {
+  Eigen::Matrix3d R[3];
+  Eigen::Vector3d t[3];
+  double w;
+  template <class T>
+  bool operator()(const T* a, const T* b, const T* c, T* r) const {
+    const T* p[3] = {a, b, c};
+    for (int k = 0; k < 3; ++k) r[k] = T(0);
+    for (int j = 0; j < 3; ++j) {
+      const double f = j == 1 ? -2.0 : 1.0;
+      for (int k = 0; k < 3; ++k) {
+        r[k] += T(f * w) * (T(R[j](k, 0)) * p[j][0] + T(R[j](k, 1)) * p[j][1] + T(R[j](k, 2)) * p[j][2] + T(t[j][k]));
+      }
+    }
+    return true;
+  }
+};
+
+/// w_P P.
+struct PointPrior {
+  double w;
+  template <class T>
+  bool operator()(const T* P, T* r) const {
+    for (int k = 0; k < 3; ++k) r[k] = T(w) * P[k];
+    return true;
+  }
+};
+
+/// w_in max(0, |P_k| - s_k / 2), object axes x, y, z against l, h, w.
+struct InsideBox {
+  double w;
+  template <class T>
+  bool operator()(const T* P, const T* s, T* r) const {
+    constexpr int axis_size[3] = {0, 2, 1};
+    for (int k = 0; k < 3; ++k) {
+      const T e = (value_of(P[k]) >= 0 ? P[k] : -P[k]) - T(0.5) * s[axis_size[k]];
+      r[k] = value_of(e) > 0 ? T(w) * e : T(0);
+    }
+    return true;
+  }
+};
+
+}  // namespace oba_detail
+
+/// A prepared OBA problem (oba::ObaSolver::prepare) solved by Ceres. The parameter memory is
+/// owned here; the start is the problem's.
+class CeresOba {
+ public:
+  CeresOba(const oba::ObaProblem& pb, const oba::ObaOptions& options) {
+    badet::detail::require(pb.pose_model == oba::PoseModel::yaw_only, "CeresOba", "only the yaw_only pose model is built");
+    using namespace oba_detail;
+    const auto T = static_cast<std::size_t>(pb.num_frames);
+    poses_.resize(T);
+    for (std::size_t t = 0; t < T; ++t) poses_[t] << pb.priors[t].center, pb.priors[t].yaw;
+    size_ = pb.size0;
+    points_ = pb.points0;
+    ceres::Problem::Options po;
+    problem_ = std::make_unique<ceres::Problem>(po);
+    const solver::Loss loss = pb.loss;
+    for (int i = 0; i < pb.num_points(); ++i) {
+      for (int j = pb.point_begin[static_cast<std::size_t>(i)]; j < pb.point_begin[static_cast<std::size_t>(i) + 1]; ++j) {
+        const auto& o = pb.obs[static_cast<std::size_t>(j)];
+        auto* f = new ceres::AutoDiffCostFunction<Reprojection, 2, 4, 3>(new Reprojection{
+            pb.camera.fx, pb.camera.fy, pb.camera.cx, pb.camera.cy, o.px.x(), o.px.y(), o.w, pb.min_depth});
+        problem_->AddResidualBlock(f, to_ceres(loss), poses_[static_cast<std::size_t>(o.frame)].data(),
+                                   points_[static_cast<std::size_t>(i)].data());
+      }
+    }
+    for (std::size_t t = 0; t < T; ++t) {
+      problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<PosePrior, 4, 4>(new PosePrior{pb.priors[t]}), nullptr,
+                                 poses_[t].data());
+      problem_->AddResidualBlock(
+          new ceres::AutoDiffCostFunction<SizePrior, 3, 3>(new SizePrior{pb.priors[t].size, pb.priors[t].w_size}), nullptr,
+          size_.data());
+    }
+    if (pb.velocity_prior) {
+      for (std::size_t t = 1; t + 1 < T; ++t) {
+        auto* v = new Velocity;
+        for (std::size_t k = 0; k < 3; ++k) {
+          v->R[k] = pb.T_world_cam[t - 1 + k].rotation_matrix();
+          v->t[k] = pb.T_world_cam[t - 1 + k].translation();
+        }
+        v->w = pb.w_velocity;
+        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<Velocity, 3, 4, 4, 4>(v), nullptr, poses_[t - 1].data(),
+                                   poses_[t].data(), poses_[t + 1].data());
+      }
+    }
+    for (int i = 0; i < pb.num_points(); ++i) {
+      double* P = points_[static_cast<std::size_t>(i)].data();
+      if (pb.w_point > 0) {
+        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<PointPrior, 3, 3>(new PointPrior{pb.w_point}), nullptr, P);
+      }
+      if (pb.inside_box) {
+        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<InsideBox, 3, 3, 3>(new InsideBox{pb.w_inside}), nullptr, P,
+                                   size_.data());
+      }
+    }
+    solver::Options so;
+    so.max_iterations = options.max_iterations;
+    so.function_tolerance = options.function_tolerance;
+    so.gradient_tolerance = options.gradient_tolerance;
+    so.parameter_tolerance = options.parameter_tolerance;
+    so.initial_trust_region_radius = options.initial_trust_region_radius;
+    so.max_trust_region_radius = options.max_trust_region_radius;
+    so.min_trust_region_radius = options.min_trust_region_radius;
+    so.min_relative_decrease = options.min_relative_decrease;
+    so.min_lm_diagonal = options.min_lm_diagonal;
+    so.max_lm_diagonal = options.max_lm_diagonal;
+    so.jacobi_scaling = options.jacobi_scaling;
+    so.linear_solver = solver::LinearSolverType::schur_dense;
+    options_ = to_ceres(so);
+    options_.max_num_consecutive_invalid_steps = options.max_consecutive_invalid_steps;
+    auto ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+    for (auto& P : points_) ordering->AddElementToGroup(P.data(), 0);
+    for (auto& p : poses_) ordering->AddElementToGroup(p.data(), 1);
+    ordering->AddElementToGroup(size_.data(), 1);
+    options_.linear_solver_ordering = ordering;
+  }
+
+  /// Runs Ceres from the problem's start (or from where the last solve ended).
+  ceres::Solver::Summary solve() {
+    ceres::Solver::Summary summary;
+    ceres::Solve(options_, problem_.get(), &summary);
+    return summary;
+  }
+
+  ceres::Solver::Options& options() { return options_; }
+  const std::vector<Eigen::Vector4d>& poses() const { return poses_; }  ///< (x, y, z, yaw) per frame
+  const Eigen::Vector3d& size() const { return size_; }
+  const std::vector<Eigen::Vector3d>& points() const { return points_; }
+
+ private:
+  std::vector<Eigen::Vector4d> poses_;
+  Eigen::Vector3d size_;
+  std::vector<Eigen::Vector3d> points_;
+  std::unique_ptr<ceres::Problem> problem_;
+  ceres::Solver::Options options_;
+};
+
+}  // namespace badet::ceres_backend

@@ -1,0 +1,273 @@
+// Dense matching of two RoI feature matrices (paper Sec. 4.1 and "Inference"): the correspondence
+// map C = A B^T of inner products of the features (paper Eq. 5, one Eigen matrix product), its
+// softmax over the target cells (paper Eq. 6), mutual nearest neighbours, and the top-k pairs;
+// then RANSAC outlier filtering with the essential matrix (intrinsics known), the fundamental
+// matrix as a fallback (badet/ransac/).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "badet/common/error.hpp"
+#include "badet/features/roi.hpp"
+#include "badet/geometry/camera.hpp"
+#include "badet/ransac/essential.hpp"
+#include "badet/ransac/fundamental.hpp"
+
+namespace badet::features {
+
+/// One correspondence between cell `cell_a` of the first RoI and `cell_b` of the second.
+struct FeatureMatch {
+  int cell_a = 0;
+  int cell_b = 0;
+  float similarity = 0;   ///< C[a, b], the inner product of the two features
+  float probability = 0;  ///< softmax over the second RoI's cells, exp(C[a, b] / T) / sum_b' exp(C[a, b'] / T)
+};
+
+/// Options of `match_features`. `is_valid` says what is wrong with them, if anything.
+struct MatchOptions {
+  int k = 50;                 ///< keep the k most similar pairs (0: all)
+  bool mutual = true;         ///< keep only mutual nearest neighbours
+  float min_similarity = 0;   ///< drop pairs less similar than this
+  /// Lowe's ratio test on feature distances: drop a pair whose distance to the best target is
+  /// more than max_ratio times the distance to the second best (1: off). For unit features
+  /// |a - b|^2 = 2 - 2 C[a, b].
+  float max_ratio = 1;
+  float temperature = 0.1f;   ///< T of the softmax (paper Eq. 6 with logits C / T)
+
+  bool is_valid(std::string* why = nullptr) const {
+    auto fail = [&](const char* msg) {
+      if (why != nullptr) *why = msg;
+      return false;
+    };
+    if (k < 0) return fail("k must be >= 0");
+    if (!std::isfinite(min_similarity)) return fail("min_similarity must be finite");
+    if (!(max_ratio > 0 && max_ratio <= 1)) return fail("max_ratio must be in (0, 1]");
+    if (!(std::isfinite(temperature) && temperature > 0)) return fail("temperature must be finite and positive");
+    return true;
+  }
+};
+
+/// Matches RoI features; holds the similarity matrix and the other scratch buffers, so that
+/// repeated calls on RoIs of the same sizes allocate nothing but the returned matches. Not
+/// thread-safe (use one per thread).
+class Matcher {
+ public:
+  explicit Matcher(const MatchOptions& options = {}) : opt_(options) {
+    std::string why;
+    const bool valid = opt_.is_valid(&why);
+    badet::detail::require(valid, "Matcher", why);
+  }
+
+  const MatchOptions& options() const { return opt_; }
+
+  /// The matches of the rows of `a` (Na x C) to the rows of `b` (Nb x C), most similar first.
+  /// Rows are expected to be L2-normalised (the inner product is then the cosine similarity).
+  /// Throws std::invalid_argument on empty inputs, different channel counts or non-finite values.
+  void match(const FeatureMatrix& a, const FeatureMatrix& b, std::vector<FeatureMatch>& out) {
+    constexpr std::string_view where = "Matcher::match";
+    badet::detail::require(a.rows() > 0 && b.rows() > 0 && a.cols() > 0, where, "a and b must not be empty");
+    badet::detail::require(a.cols() == b.cols(), where,
+                           "a and b must have the same number of channels, got " + std::to_string(a.cols()) +
+                               " and " + std::to_string(b.cols()));
+    badet::detail::require(a.allFinite(), where, "a must be finite");
+    badet::detail::require(b.allFinite(), where, "b must be finite");
+    const auto na = static_cast<int>(a.rows()), nb = static_cast<int>(b.rows());
+    S_.resize(na, nb);
+    S_.noalias() = a * b.transpose();  // paper Eq. 5
+    best_b_.resize(static_cast<std::size_t>(na));
+    second_.resize(static_cast<std::size_t>(na));
+    col_best_.assign(static_cast<std::size_t>(nb), -std::numeric_limits<float>::infinity());
+    col_arg_.assign(static_cast<std::size_t>(nb), -1);
+    for (int i = 0; i < na; ++i) {
+      const float* s = S_.row(i).data();
+      float b1 = -std::numeric_limits<float>::infinity(), b2 = b1;
+      int j1 = 0;
+      for (int j = 0; j < nb; ++j) {
+        const float v = s[j];
+        if (v > b1) {
+          b2 = b1;
+          b1 = v;
+          j1 = j;
+        } else if (v > b2) {
+          b2 = v;
+        }
+        if (v > col_best_[static_cast<std::size_t>(j)]) {
+          col_best_[static_cast<std::size_t>(j)] = v;
+          col_arg_[static_cast<std::size_t>(j)] = i;
+        }
+      }
+      best_b_[static_cast<std::size_t>(i)] = j1;
+      second_[static_cast<std::size_t>(i)] = b2;
+    }
+    out.clear();
+    const float r2 = opt_.max_ratio * opt_.max_ratio;
+    for (int i = 0; i < na; ++i) {
+      const int j = best_b_[static_cast<std::size_t>(i)];
+      const float s = S_(i, j);
+      if (opt_.mutual && col_arg_[static_cast<std::size_t>(j)] != i) continue;
+      if (s < opt_.min_similarity) continue;
+      if (opt_.max_ratio < 1 && nb > 1) {
+        const float d1 = std::max(0.0f, 2 - 2 * s), d2 = std::max(0.0f, 2 - 2 * second_[static_cast<std::size_t>(i)]);
+        if (d1 > r2 * d2) continue;
+      }
+      out.push_back({i, j, s, 0.0f});
+    }
+    std::stable_sort(out.begin(), out.end(),
+                     [](const FeatureMatch& x, const FeatureMatch& y) { return x.similarity > y.similarity; });
+    if (opt_.k > 0 && static_cast<int>(out.size()) > opt_.k) out.resize(static_cast<std::size_t>(opt_.k));
+    // Paper Eq. 6 for the kept rows: the softmax of C[a, :] / T at the match (max-shifted).
+    const float inv_t = 1.0f / opt_.temperature;
+    for (auto& m : out) {
+      const float* s = S_.row(m.cell_a).data();
+      const float mx = s[m.cell_b];  // the row's maximum: cell_b is its nearest neighbour
+      double sum = 0;
+      for (int j = 0; j < nb; ++j) sum += std::exp(static_cast<double>((s[j] - mx) * inv_t));
+      m.probability = static_cast<float>(1.0 / sum);
+    }
+  }
+
+  std::vector<FeatureMatch> match(const FeatureMatrix& a, const FeatureMatrix& b) {
+    std::vector<FeatureMatch> out;
+    match(a, b, out);
+    return out;
+  }
+
+  /// The correspondence map C of the last call (Na x Nb).
+  const FeatureMatrix& similarity() const { return S_; }
+
+ private:
+  MatchOptions opt_;
+  FeatureMatrix S_;
+  std::vector<int> best_b_, col_arg_;
+  std::vector<float> second_, col_best_;
+};
+
+/// One-shot matching with fresh buffers; see Matcher::match.
+inline std::vector<FeatureMatch> match_features(const FeatureMatrix& a, const FeatureMatrix& b,
+                                                const MatchOptions& options = {}) {
+  Matcher m(options);
+  return m.match(a, b);
+}
+
+/// Options of the RANSAC filter. `is_valid` says what is wrong with them, if anything.
+struct MatchFilterOptions {
+  /// RANSAC options; `threshold` is the Sampson distance in pixels for both models.
+  ransac::RansacOptions ransac{};
+  /// Fall back to the fundamental matrix (7-point, needs 8 matches) when the essential matrix
+  /// finds no model.
+  bool fundamental_fallback = true;
+  /// Use the similarity of the matches as PROSAC's quality order.
+  bool prosac = true;
+  /// Reject a model (accept nothing) whose inliers are fewer than this fraction of the matches:
+  /// a 5-parameter model fitted to the matches of a small RoI explains a share of random
+  /// matches too, so a low inlier ratio means the model explains mostly chance.
+  double min_inlier_ratio = 0.2;
+
+  MatchFilterOptions() { ransac.threshold = 2.0; }
+
+  bool is_valid(std::string* why = nullptr) const {
+    if (!(min_inlier_ratio >= 0 && min_inlier_ratio <= 1)) {
+      if (why != nullptr) *why = "min_inlier_ratio must be in [0, 1]";
+      return false;
+    }
+    return ransac.is_valid(why);
+  }
+};
+
+/// Which model accepted the matches.
+enum class MatchModel { none, essential, fundamental };
+
+/// The outcome of the RANSAC filter.
+struct MatchFilterResult {
+  std::vector<FeatureMatch> inliers;       ///< the accepted matches, in input order
+  std::vector<std::uint8_t> inlier_mask;   ///< one entry per input match
+  MatchModel model = MatchModel::none;
+  ransac::RelativePose pose{};             ///< when model == essential: p_b = R p_a + t, |t| = 1
+  Eigen::Matrix3d F = Eigen::Matrix3d::Zero();  ///< px_b^T F px_a = 0 (both models)
+  ransac::RansacStats stats{};
+  bool ok() const { return model != MatchModel::none; }
+};
+
+/// Filters matches with RANSAC: the essential matrix of the pixel positions px_a[cell_a] and
+/// px_b[cell_b] (the cells' pixel positions of the two RoIs, for example RoiGrid::cell_center)
+/// for the intrinsics `camera` (5-point, at least 5 matches), else the fundamental matrix when
+/// `fundamental_fallback` (at least 8). No model: every match rejected. Throws
+/// std::invalid_argument on a cell index outside px_a / px_b, non-finite positions, a bad camera
+/// or bad options.
+inline MatchFilterResult filter_matches_essential(std::span<const FeatureMatch> matches,
+                                                  std::span<const Eigen::Vector2d> px_a,
+                                                  std::span<const Eigen::Vector2d> px_b,
+                                                  const PinholeCamera<double>& camera,
+                                                  const MatchFilterOptions& options = {}) {
+  constexpr std::string_view where = "filter_matches_essential";
+  std::string why;
+  const bool valid = options.is_valid(&why);
+  badet::detail::require(valid, where, "options: " + why);
+  camera.validate(where);
+  const std::size_t n = matches.size();
+  std::vector<Eigen::Vector2d> x1(n), x2(n);
+  std::vector<double> quality(options.prosac ? n : 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto& m = matches[i];
+    badet::detail::require(m.cell_a >= 0 && static_cast<std::size_t>(m.cell_a) < px_a.size(), where,
+                           "matches[" + std::to_string(i) + "].cell_a is outside px_a");
+    badet::detail::require(m.cell_b >= 0 && static_cast<std::size_t>(m.cell_b) < px_b.size(), where,
+                           "matches[" + std::to_string(i) + "].cell_b is outside px_b");
+    x1[i] = px_a[static_cast<std::size_t>(m.cell_a)];
+    x2[i] = px_b[static_cast<std::size_t>(m.cell_b)];
+    if (options.prosac) quality[i] = m.similarity;
+  }
+  MatchFilterResult out;
+  out.inlier_mask.assign(n, 0);
+  if (n >= 5) {
+    const auto r = ransac::find_essential(x1, x2, camera, camera, options.ransac, quality);
+    out.stats = r.stats;
+    if (r.ok()) {
+      out.model = MatchModel::essential;
+      out.pose = r.model;
+      const Eigen::Matrix3d Kinv = camera.K().inverse();
+      out.F = Kinv.transpose() * r.model.E * Kinv;
+      out.inlier_mask = r.inlier_mask;
+    }
+  }
+  if (!out.ok() && options.fundamental_fallback && n >= 8) {
+    const auto r = ransac::find_fundamental(x1, x2, options.ransac, quality);
+    out.stats = r.stats;
+    if (r.ok()) {
+      out.model = MatchModel::fundamental;
+      out.F = r.model;
+      out.inlier_mask = r.inlier_mask;
+    }
+  }
+  const auto kept = static_cast<double>(std::count(out.inlier_mask.begin(), out.inlier_mask.end(), std::uint8_t{1}));
+  if (out.ok() && kept < options.min_inlier_ratio * static_cast<double>(n)) {
+    out.model = MatchModel::none;
+    out.inlier_mask.assign(n, 0);
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (out.inlier_mask[i] != 0) out.inliers.push_back(matches[i]);
+  }
+  return out;
+}
+
+/// The symmetric epipolar distance (pixels) of a correspondence under F (x_b^T F x_a = 0): the
+/// mean of the distances of each point to the other's epipolar line. Infinity when a line is
+/// undefined.
+inline double epipolar_distance(const Eigen::Matrix3d& F, const Eigen::Vector2d& x_a, const Eigen::Vector2d& x_b) {
+  const Eigen::Vector3d la = F * x_a.homogeneous();               // line in image b
+  const Eigen::Vector3d lb = F.transpose() * x_b.homogeneous();   // line in image a
+  const double e = x_b.homogeneous().dot(la);
+  const double na = la.head<2>().norm(), nb = lb.head<2>().norm();
+  if (!(na > 0) || !(nb > 0)) return std::numeric_limits<double>::infinity();
+  return 0.5 * (std::abs(e) / na + std::abs(e) / nb);
+}
+
+}  // namespace badet::features

@@ -1,0 +1,181 @@
+// Inputs, options and results of object-centric bundle adjustment (OBA, paper Eq. 7; see
+// docs/oba.md for the formulation, the gauge and the measured choices).
+#pragma once
+
+#include <cmath>
+#include <functional>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "badet/common/error.hpp"
+#include "badet/geometry/box3d.hpp"
+#include "badet/geometry/se3.hpp"
+#include "badet/solver/loss.hpp"
+#include "badet/solver/options.hpp"
+
+namespace badet::oba {
+
+/// One frame of a tracklet: the first-stage detection and what is known about it.
+struct FrameInput {
+  Box3D<double> detection;                           ///< camera frame of this frame
+  std::optional<Eigen::Matrix<double, 7, 1>> sigma;  ///< std dev of (x, y, z, l, w, h, yaw); default prior otherwise
+  std::optional<SE3<double>> T_world_cam;            ///< ego pose; all frames or none
+};
+
+/// One feature-track observation: keypoint `keypoint` seen at pixel `px` in frame `frame`
+/// (an index into the frames). At most one observation per (frame, keypoint).
+struct Observation {
+  int frame{0};
+  int keypoint{0};
+  Eigen::Vector2d px{Eigen::Vector2d::Zero()};
+  double weight{1};  ///< multiplies the squared reprojection residual
+};
+
+/// How the object pose of each frame is parameterised.
+enum class PoseModel {
+  yaw_only,  ///< (x, y, z, yaw), R = R_y(yaw): flat ground, as in the paper
+  se3,       ///< full SE3 (right perturbation), with a weak prior on roll and pitch
+};
+
+/// Where the keypoints start.
+enum class KeypointInit {
+  origin,    ///< at the object origin, as in the paper
+  ray_cast,  ///< where the ray of the first observation meets the initial box (closest point of
+             ///< the ray to the box centre when it misses)
+};
+
+/// Why a tracklet was or was not refined.
+enum class ObaStatus {
+  refined,              ///< the solver ran and gave a usable result
+  too_few_frames,       ///< fewer than min_frames frames: passed through
+  too_few_keypoints,    ///< fewer than min_mean_keypoints_per_frame observations per frame: passed through
+  solver_failed,        ///< the solver could not run or failed (see summary.message): passed through
+};
+
+inline const char* to_string(ObaStatus s) {
+  switch (s) {
+    case ObaStatus::refined: return "refined";
+    case ObaStatus::too_few_frames: return "too_few_frames";
+    case ObaStatus::too_few_keypoints: return "too_few_keypoints";
+    case ObaStatus::solver_failed: return "solver_failed";
+  }
+  return "unknown";
+}
+
+/// Options of ObaSolver. Default prior standard deviations, used for a detection without sigma,
+/// grow linearly with the detected depth z (metres, radians):
+///   sigma_x = sigma_y = lateral_sigma_a + lateral_sigma_b z
+///   sigma_z           = depth_sigma_a + depth_sigma_b z
+///   sigma_l,w,h       = size_sigma_a + size_sigma_b z
+///   sigma_yaw         = yaw_sigma_a + yaw_sigma_b z
+/// Termination follows Ceres: |F_old - F_new| <= function_tolerance F_old on an accepted step;
+/// max_i |g_i| <= gradient_tolerance; |d| <= parameter_tolerance (|x| + parameter_tolerance).
+struct ObaOptions {
+  PoseModel pose_model{PoseModel::yaw_only};
+  KeypointInit keypoint_init{KeypointInit::ray_cast};  ///< measured better, docs/oba.md
+  int max_iterations{200};                             ///< the paper's limit
+  double pixel_sigma{1.0};                             ///< reprojection std dev, pixels
+  solver::Loss loss{};                                 ///< on the whitened reprojection residual
+  double lateral_sigma_a{0.1}, lateral_sigma_b{0.01};
+  double depth_sigma_a{0.2}, depth_sigma_b{0.05};
+  double size_sigma_a{0.1}, size_sigma_b{0.005};
+  double yaw_sigma_a{0.1}, yaw_sigma_b{0.002};
+  double tilt_sigma{0.02};           ///< roll / pitch prior (se3 only), radians
+  bool constant_velocity{true};      ///< used when every frame has T_world_cam
+  double velocity_sigma{0.05};       ///< std dev of c[t-1] - 2 c[t] + c[t+1] (world centre), metres
+  /// A weak Gaussian prior P_i ~ N(0, sigma_P^2 I) on every keypoint, sigma_P =
+  /// keypoint_prior_scale times the half diagonal of the starting box: keypoints lie on the
+  /// object, and without it a keypoint seen with little parallax can drift far along its ray.
+  bool keypoint_prior{true};
+  double keypoint_prior_scale{1.0};
+  bool keypoints_inside_box{false};  ///< hinge on |P_k| beyond the half extents
+  double inside_box_sigma{0.05};     ///< metres
+  double min_depth{0.1};             ///< points closer than this to the camera plane fail the evaluation
+  int min_frames{10};
+  double min_mean_keypoints_per_frame{5};
+  bool compute_covariance{false};
+  double function_tolerance{1e-6};
+  double gradient_tolerance{1e-10};
+  double parameter_tolerance{1e-8};
+  double initial_trust_region_radius{1e4};
+  double max_trust_region_radius{1e16};
+  double min_trust_region_radius{1e-32};
+  double min_relative_decrease{1e-3};
+  double min_lm_diagonal{1e-6};
+  double max_lm_diagonal{1e32};
+  int max_consecutive_invalid_steps{5};
+  bool jacobi_scaling{true};
+  /// Called after every iteration; returning false stops the solve (Status::user_abort).
+  std::function<bool(const solver::IterationSummary&)> callback;
+
+  /// True when every option is in range; otherwise `why` says which is not.
+  bool is_valid(std::string* why = nullptr) const {
+    auto fail = [&](const char* msg) {
+      if (why != nullptr) *why = msg;
+      return false;
+    };
+    auto pos = [](double v) { return std::isfinite(v) && v > 0; };
+    auto nonneg = [](double v) { return std::isfinite(v) && v >= 0; };
+    if (max_iterations < 0) return fail("max_iterations must be >= 0");
+    if (!pos(pixel_sigma)) return fail("pixel_sigma must be positive");
+    if (!pos(lateral_sigma_a) || !nonneg(lateral_sigma_b)) return fail("need lateral_sigma_a > 0, lateral_sigma_b >= 0");
+    if (!pos(depth_sigma_a) || !nonneg(depth_sigma_b)) return fail("need depth_sigma_a > 0, depth_sigma_b >= 0");
+    if (!pos(size_sigma_a) || !nonneg(size_sigma_b)) return fail("need size_sigma_a > 0, size_sigma_b >= 0");
+    if (!pos(yaw_sigma_a) || !nonneg(yaw_sigma_b)) return fail("need yaw_sigma_a > 0, yaw_sigma_b >= 0");
+    if (!pos(tilt_sigma)) return fail("tilt_sigma must be positive");
+    if (!pos(velocity_sigma)) return fail("velocity_sigma must be positive");
+    if (!pos(inside_box_sigma)) return fail("inside_box_sigma must be positive");
+    if (!pos(keypoint_prior_scale)) return fail("keypoint_prior_scale must be positive");
+    if (!nonneg(min_depth)) return fail("min_depth must be >= 0");
+    if (min_frames < 1) return fail("min_frames must be >= 1");
+    if (!nonneg(min_mean_keypoints_per_frame)) return fail("min_mean_keypoints_per_frame must be >= 0");
+    if (!nonneg(function_tolerance) || !nonneg(gradient_tolerance) || !nonneg(parameter_tolerance)) {
+      return fail("tolerances must be >= 0");
+    }
+    if (!(initial_trust_region_radius > 0) || !(max_trust_region_radius >= initial_trust_region_radius) ||
+        !(min_trust_region_radius > 0) || !(min_trust_region_radius <= initial_trust_region_radius)) {
+      return fail("need 0 < min_trust_region_radius <= initial_trust_region_radius <= max_trust_region_radius");
+    }
+    if (!(min_relative_decrease > 0) || !(min_relative_decrease < 1)) return fail("min_relative_decrease must be in (0, 1)");
+    if (!(min_lm_diagonal > 0) || !(max_lm_diagonal >= min_lm_diagonal)) return fail("need 0 < min_lm_diagonal <= max_lm_diagonal");
+    if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
+    return true;
+  }
+
+  /// Throws std::invalid_argument("<where>: options: ...") unless is_valid().
+  void validate(std::string_view where) const {
+    std::string why;
+    detail::require(is_valid(&why), where, "options: " + why);
+  }
+
+  /// The default prior std dev of (x, y, z, l, w, h, yaw) for a detection at depth z.
+  Eigen::Matrix<double, 7, 1> default_sigma(double z) const {
+    const double lat = lateral_sigma_a + lateral_sigma_b * z;
+    const double sz = size_sigma_a + size_sigma_b * z;
+    Eigen::Matrix<double, 7, 1> s;
+    s << lat, lat, depth_sigma_a + depth_sigma_b * z, sz, sz, sz, yaw_sigma_a + yaw_sigma_b * z;
+    return s;
+  }
+};
+
+/// What ObaSolver::solve returns. Boxes are per frame, in the order of the inputs.
+struct ObaResult {
+  ObaStatus status{ObaStatus::solver_failed};
+  bool refined{false};
+  std::vector<Box3D<double>> boxes;        ///< camera frame of each frame
+  std::vector<Box3D<double>> boxes_world;  ///< when every frame has T_world_cam
+  /// Marginal covariance of (x, y, z, yaw) per frame (yaw_only, compute_covariance).
+  std::vector<Eigen::Matrix4d> pose_covariance;
+  /// Marginal covariance of the SE3 tangent [rho; theta] per frame (se3, compute_covariance).
+  std::vector<Eigen::Matrix<double, 6, 6>> pose_covariance_se3;
+  std::vector<SE3<double>> T_cam_obj;         ///< refined object poses
+  std::vector<Eigen::Vector3d> keypoints_obj;  ///< indexed by keypoint id; unobserved or single-view ids keep their start
+  Eigen::Vector3d size{Eigen::Vector3d::Zero()};  ///< shared (l, w, h)
+  solver::Summary summary;
+};
+
+}  // namespace badet::oba

@@ -1,0 +1,236 @@
+// One tracklet's OBA problem after validation: whitened priors, observations grouped by keypoint,
+// and the starting point. Shared by the native solver (oba/solver.hpp) and the Ceres version
+// (ceres/oba.hpp), so that both minimise exactly the same function from the same start.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "badet/common/error.hpp"
+#include "badet/geometry/box3d.hpp"
+#include "badet/geometry/camera.hpp"
+#include "badet/geometry/se3.hpp"
+#include "badet/geometry/so3.hpp"
+#include "badet/oba/options.hpp"
+
+namespace badet::oba {
+
+/// The whitened first-stage prior of one frame: residuals w .* (value - detected).
+struct FramePrior {
+  Eigen::Vector3d center{Eigen::Vector3d::Zero()};
+  Eigen::Vector3d w_center{Eigen::Vector3d::Ones()};
+  double yaw{0};
+  double w_yaw{1};
+  Eigen::Vector3d size{Eigen::Vector3d::Ones()};  ///< (l, w, h)
+  Eigen::Vector3d w_size{Eigen::Vector3d::Ones()};
+};
+
+/// An observation of point `point` (an index into the problem's points, not the keypoint id).
+struct PointObservation {
+  int frame{0};
+  int point{0};
+  Eigen::Vector2d px{Eigen::Vector2d::Zero()};
+  double w{1};  ///< sqrt(weight) / pixel_sigma
+};
+
+/// Keypoints seen in at least two frames are the problem's points; a keypoint seen once can sit
+/// anywhere on its ray and carries no information about the poses, so it is left out.
+struct ObaProblem {
+  int num_frames{0};
+  PinholeCamera<double> camera;
+  std::vector<FramePrior> priors;
+  std::vector<PointObservation> obs;  ///< grouped by point, each group sorted by frame
+  std::vector<int> point_begin;       ///< observations of point i: [point_begin[i], point_begin[i + 1])
+  std::vector<int> point_id;          ///< the keypoint id of each point
+  int num_keypoint_ids{0};            ///< max keypoint id + 1
+  std::vector<SE3<double>> T_world_cam;  ///< empty without ego poses
+  bool velocity_prior{false};
+  double w_velocity{1};
+  bool inside_box{false};
+  double w_inside{1};
+  double w_point{0};  ///< keypoint prior weight 1 / sigma_P (0: none)
+  double w_tilt{1};
+  double min_depth{0};
+  solver::Loss loss{};
+  PoseModel pose_model{PoseModel::yaw_only};
+  /// Starting point.
+  std::vector<SE3<double>> T_cam_obj0;
+  Eigen::Vector3d size0{Eigen::Vector3d::Ones()};
+  std::vector<Eigen::Vector3d> points0;     ///< per point
+  std::vector<Eigen::Vector3d> keypoints0;  ///< per keypoint id (zero for ids never observed)
+  std::vector<int> order;                   ///< scratch
+
+  int num_points() const { return static_cast<int>(point_id.size()); }
+  int num_observations() const { return static_cast<int>(obs.size()); }
+
+  /// Validates the inputs and fills the problem, reusing this object's storage. Throws
+  /// std::invalid_argument naming the bad argument.
+  void assign(std::span<const FrameInput> frames, std::span<const Observation> observations,
+              const PinholeCamera<double>& cam, const ObaOptions& options, std::string_view where = "ObaSolver::solve") {
+    options.validate(where);
+    cam.validate(where);
+    detail::require(!frames.empty(), where, "frames must not be empty");
+    camera = cam;
+    pose_model = options.pose_model;
+    min_depth = options.min_depth;
+    loss = options.loss;
+    num_frames = static_cast<int>(frames.size());
+    const bool first_has_pose = frames[0].T_world_cam.has_value();
+    priors.clear();
+    T_world_cam.clear();
+    T_cam_obj0.clear();
+    Eigen::Vector3d size_sum = Eigen::Vector3d::Zero();
+    Eigen::Vector3d size_w = Eigen::Vector3d::Zero();
+    for (std::size_t t = 0; t < frames.size(); ++t) {
+      const std::string name = "frames[" + std::to_string(t) + "]";
+      const auto& f = frames[t];
+      f.detection.validate(where, name + ".detection.");
+      detail::require(f.detection.center.z() > options.min_depth, where,
+                      name + ".detection.center.z must be > min_depth (in front of the camera)");
+      const Eigen::Matrix<double, 7, 1> sigma = f.sigma ? *f.sigma : options.default_sigma(f.detection.center.z());
+      for (int k = 0; k < 7; ++k) detail::require_positive(sigma[k], where, name + ".sigma[" + std::to_string(k) + "]");
+      detail::require(f.T_world_cam.has_value() == first_has_pose, where,
+                      "T_world_cam must be given for every frame or for none (" + name + ")");
+      if (f.T_world_cam) {
+        detail::require(f.T_world_cam->translation().allFinite() && f.T_world_cam->rotation_matrix().allFinite(), where,
+                        name + ".T_world_cam must be finite");
+        T_world_cam.push_back(*f.T_world_cam);
+      }
+      FramePrior p;
+      p.center = f.detection.center;
+      p.w_center = sigma.head<3>().cwiseInverse();
+      p.yaw = f.detection.yaw;
+      p.w_yaw = 1.0 / sigma[6];
+      p.size << f.detection.l, f.detection.w, f.detection.h;
+      p.w_size = sigma.segment<3>(3).cwiseInverse();
+      size_sum += p.w_size.cwiseAbs2().cwiseProduct(p.size);
+      size_w += p.w_size.cwiseAbs2();
+      priors.push_back(p);
+      T_cam_obj0.emplace_back(SO3<double>::rot_y(p.yaw), p.center);
+    }
+    // The shared size starts at the prior-weighted mean of the detected sizes.
+    size0 = size_sum.cwiseQuotient(size_w);
+    velocity_prior = options.constant_velocity && first_has_pose && num_frames >= 3;
+    w_velocity = 1.0 / options.velocity_sigma;
+    inside_box = options.keypoints_inside_box;
+    w_inside = 1.0 / options.inside_box_sigma;
+    w_point = options.keypoint_prior ? 1.0 / (options.keypoint_prior_scale * 0.5 * size0.norm()) : 0.0;
+    w_tilt = 1.0 / options.tilt_sigma;
+
+    // Observations: validated, then grouped by keypoint id and frame.
+    int max_id = -1;
+    for (std::size_t j = 0; j < observations.size(); ++j) {
+      const auto& o = observations[j];
+      const bool ok = o.frame >= 0 && o.frame < num_frames && o.keypoint >= 0 && o.keypoint < kMaxKeypointId &&
+                      std::isfinite(o.px.x()) && std::isfinite(o.px.y()) && std::isfinite(o.weight) && o.weight > 0;
+      if (!ok) {  // build the message only on failure: this loop runs once per observation
+        const std::string name = "observations[" + std::to_string(j) + "]";
+        detail::require(o.frame >= 0 && o.frame < num_frames, where,
+                        name + ".frame must be in [0, " + std::to_string(num_frames) + "), got " + std::to_string(o.frame));
+        detail::require(o.keypoint >= 0 && o.keypoint < kMaxKeypointId, where,
+                        name + ".keypoint must be in [0, 2^24), got " + std::to_string(o.keypoint));
+        detail::require_finite(o.px.x(), where, name + ".px.x");
+        detail::require_finite(o.px.y(), where, name + ".px.y");
+        detail::require_positive(o.weight, where, name + ".weight");
+      }
+      max_id = std::max(max_id, o.keypoint);
+    }
+    num_keypoint_ids = max_id + 1;
+    order.resize(observations.size());
+    for (std::size_t j = 0; j < order.size(); ++j) order[j] = static_cast<int>(j);
+    std::sort(order.begin(), order.end(), [&](int a, int b) {
+      const auto& oa = observations[static_cast<std::size_t>(a)];
+      const auto& ob = observations[static_cast<std::size_t>(b)];
+      return oa.keypoint != ob.keypoint ? oa.keypoint < ob.keypoint : oa.frame < ob.frame;
+    });
+    obs.clear();
+    point_begin.clear();
+    point_id.clear();
+    points0.clear();
+    keypoints0.assign(static_cast<std::size_t>(num_keypoint_ids), Eigen::Vector3d::Zero());
+    std::size_t j = 0;
+    while (j < order.size()) {
+      std::size_t e = j;
+      const int id = observations[static_cast<std::size_t>(order[j])].keypoint;
+      while (e < order.size() && observations[static_cast<std::size_t>(order[e])].keypoint == id) {
+        if (e > j) {
+          detail::require(observations[static_cast<std::size_t>(order[e])].frame !=
+                              observations[static_cast<std::size_t>(order[e - 1])].frame,
+                          where, "observations: keypoint " + std::to_string(id) + " is observed twice in frame " +
+                                     std::to_string(observations[static_cast<std::size_t>(order[e])].frame));
+        }
+        ++e;
+      }
+      const auto& first = observations[static_cast<std::size_t>(order[j])];
+      const Eigen::Vector3d P = initial_point(first, options.keypoint_init, where, static_cast<std::size_t>(order[j]));
+      keypoints0[static_cast<std::size_t>(id)] = P;
+      if (e - j >= 2) {
+        const int point = static_cast<int>(point_id.size());
+        point_id.push_back(id);
+        point_begin.push_back(static_cast<int>(obs.size()));
+        points0.push_back(P);
+        for (std::size_t k = j; k < e; ++k) {
+          const auto& o = observations[static_cast<std::size_t>(order[k])];
+          const Eigen::Vector3d p_cam = T_cam_obj0[static_cast<std::size_t>(o.frame)] * P;
+          if (!(p_cam.z() > min_depth) || !p_cam.allFinite()) {
+            detail::require(false, where,
+                            "observations[" + std::to_string(order[k]) + "]: its keypoint starts behind the camera in frame " +
+                                std::to_string(o.frame) + " and cannot be initialised");
+          }
+          obs.push_back({o.frame, point, o.px, std::sqrt(o.weight) / options.pixel_sigma});
+        }
+      }
+      j = e;
+    }
+    point_begin.push_back(static_cast<int>(obs.size()));
+  }
+
+  static constexpr int kMaxKeypointId = 1 << 24;
+
+ private:
+  // The starting position of a keypoint from its first observation (paper: the origin).
+  Eigen::Vector3d initial_point(const Observation& o, KeypointInit init, std::string_view where, std::size_t index) const {
+    if (init == KeypointInit::origin) return Eigen::Vector3d::Zero();
+    const auto& T = T_cam_obj0[static_cast<std::size_t>(o.frame)];
+    const Eigen::Matrix3d Rt = T.rotation_matrix().transpose();
+    const Eigen::Vector3d dir_cam((o.px.x() - camera.cx) / camera.fx, (o.px.y() - camera.cy) / camera.fy, 1.0);
+    const Eigen::Vector3d origin = -(Rt * T.translation());
+    const Eigen::Vector3d dir = Rt * dir_cam;
+    const Eigen::Vector3d half = 0.5 * Eigen::Vector3d(size0[0], size0[2], size0[1]);  // object x, y, z
+    // Slab test against the box [-half, half].
+    double t_near = -std::numeric_limits<double>::infinity();
+    double t_far = std::numeric_limits<double>::infinity();
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(dir[k]) < 1e-12) {
+        if (std::abs(origin[k]) > half[k]) t_near = std::numeric_limits<double>::infinity();
+        continue;
+      }
+      double a = (-half[k] - origin[k]) / dir[k];
+      double b = (half[k] - origin[k]) / dir[k];
+      if (a > b) std::swap(a, b);
+      t_near = std::max(t_near, a);
+      t_far = std::min(t_far, b);
+    }
+    if (t_near <= 0 && t_far >= 0) {
+      detail::require(false, where,
+                      "observations[" + std::to_string(index) + "]: the camera is inside the initial box of frame " +
+                          std::to_string(o.frame) + "; the keypoint cannot be initialised");
+    }
+    if (t_near <= t_far && t_near > 0) return origin + t_near * dir;
+    // The ray misses the box: the point of the ray closest to the box centre.
+    const double s = -origin.dot(dir) / dir.squaredNorm();
+    if (!(s > 0)) {
+      detail::require(false, where,
+                      "observations[" + std::to_string(index) + "]: the box is behind the ray; the keypoint cannot be initialised");
+    }
+    return origin + s * dir;
+  }
+};
+
+}  // namespace badet::oba

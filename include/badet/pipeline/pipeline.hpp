@@ -1,0 +1,513 @@
+// The BA-Det inference pipeline (paper Sec. 4.5): first-stage detections, 3D tracking into
+// tracklets, dense feature matching between the frames of each tracklet (t, t+1) and (t, t+tau)
+// with RANSAC, feature tracks by graph partitioning, object-centric bundle adjustment per
+// tracklet, then tracklet rescoring and interpolation. A network plugs in through the Detector
+// concept (detector.hpp). See docs/pipeline.md.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstddef>
+#include <deque>
+#include <numbers>
+#include <optional>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "badet/common/error.hpp"
+#include "badet/features/roi.hpp"
+#include "badet/features/tracklet_tracks.hpp"
+#include "badet/features/tracks.hpp"
+#include "badet/geometry/camera.hpp"
+#include "badet/geometry/ray_box.hpp"
+#include "badet/oba/solver.hpp"
+#include "badet/pipeline/detector.hpp"
+#include "badet/pipeline/postprocess.hpp"
+#include "badet/tracking/tracker.hpp"
+
+namespace badet {
+
+/// The stages of the paper's ablation (Table 5), each adding to the one before.
+enum class PipelineStage { first_stage, tracking, oba, rescoring, interpolation };
+inline constexpr std::size_t kNumPipelineStages = 5;
+
+inline const char* to_string(PipelineStage s) {
+  switch (s) {
+    case PipelineStage::first_stage: return "first stage";
+    case PipelineStage::tracking: return "+ 3D tracking";
+    case PipelineStage::oba: return "+ OBA";
+    case PipelineStage::rescoring: return "+ rescoring";
+    case PipelineStage::interpolation: return "+ interpolation";
+  }
+  return "unknown";
+}
+
+/// ImmortalTracker's settings (Wang et al. 2021): tracks never die, association on 3D GIoU with
+/// 1 - GIoU < 1.5, every matched track reported from its first frame.
+inline TrackerOptions immortal_tracker_options() {
+  TrackerOptions o;
+  o.metric = AssociationMetric::giou_3d;
+  o.threshold = -0.5;
+  o.policy = TrackPolicy::immortal;
+  o.min_hits = 1;
+  return o;
+}
+
+/// Feature tracks of at least 3 frames: a 2-frame track adds one unknown point and only one
+/// independent constraint on the poses.
+inline features::TrackletTrackOptions default_track_options() {
+  features::TrackletTrackOptions o;
+  o.min_track_length = 3;
+  return o;
+}
+
+/// OBA as the pipeline runs it: the paper's settings with a Cauchy loss (scale 1 px) on the
+/// reprojection residuals. Classical dense features on a coarse RoI grid give 10-20% outlying
+/// observations (occluders, silhouette edges); on the simulated benchmark the Cauchy loss cut the
+/// mean centre error after OBA from 4.5 m to 1.9 m (docs/pipeline.md).
+inline oba::ObaOptions default_oba_options() {
+  oba::ObaOptions o;
+  o.loss = solver::Loss::cauchy(1.0);
+  return o;
+}
+
+struct PipelineOptions {
+  TrackerOptions tracker = immortal_tracker_options();
+  /// Matching of the entries (k, k + 1) and (k, k + tau) of a tracklet (paper: tau = 5, top
+  /// k = 50), the RANSAC filter and the minimum feature-track length.
+  features::TrackletTrackOptions tracks = default_track_options();
+  oba::ObaOptions oba = default_oba_options();  ///< min_frames, min keypoints, priors, loss, LM limits
+  bool refine = true;           ///< run OBA (false: the tracking stage is passed on)
+  bool keep_observations = false;
+  /// Match only cells whose ray meets the detected 3D box: a 2D box also holds background (road,
+  /// other objects), which moves differently and would pull OBA off the object.
+  bool mask_to_box = true;  ///< keep each tracklet's OBA observations in its TrackletRecord
+  InterpolationOptions interpolation{};
+  /// Online mode: boxes of frame t are emitted when frame t + delay has been pushed, refined by
+  /// OBA over the tracklet's entries in [t - window, t + delay].
+  int online_delay = 5;
+  int online_window = 30;
+
+  bool is_valid(std::string* why = nullptr) const {
+    auto fail = [&](const std::string& msg) {
+      if (why != nullptr) *why = msg;
+      return false;
+    };
+    std::string inner;
+    if (!tracker.is_valid(&inner)) return fail("tracker: " + inner);
+    if (!tracks.is_valid(&inner)) return fail("tracks: " + inner);
+    if (!oba.is_valid(&inner)) return fail("oba: " + inner);
+    if (!interpolation.is_valid(&inner)) return fail("interpolation: " + inner);
+    if (tracks.min_track_length < 2) return fail("tracks.min_track_length must be >= 2");
+    if (online_delay < 0) return fail("online_delay must be >= 0");
+    if (online_window < 1) return fail("online_window must be >= 1");
+    return true;
+  }
+};
+
+/// One output box of one stage in one frame.
+struct OutputBox {
+  int frame{0};
+  int track_id{-1};      ///< -1 in the first stage
+  int detection{-1};     ///< index into that frame's detections; -1 for interpolated boxes
+  ObjectClass cls{ObjectClass::car};
+  double score{0};
+  Box3D<double> box{};   ///< camera frame of `frame`
+  bool interpolated{false};
+};
+
+/// One frame of a tracklet as the pipeline saw it.
+struct TrackletFrame {
+  int frame{0};
+  int detection{-1};
+  Detection first_stage{};      ///< the detector's box (OBA's prior)
+  Box3D<double> tracked{};      ///< the tracker's filtered box
+  Box3D<double> refined{};      ///< after OBA (= tracked when not refined)
+  features::RoiGrid grid{};     ///< the RoI grid of the features (the detection's 2D box)
+};
+
+/// A tracklet and what OBA did with it.
+struct TrackletRecord {
+  int id{-1};
+  std::vector<TrackletFrame> frames;
+  oba::ObaStatus status{oba::ObaStatus::too_few_frames};
+  int keypoint_tracks{0};        ///< feature tracks kept (length >= min_track_length)
+  double mean_track_length{0};   ///< their mean length, frames
+  int observations{0};
+  int iterations{0};
+  double initial_cost{0}, final_cost{0};
+  std::vector<oba::Observation> kept_observations;  ///< when PipelineOptions::keep_observations
+};
+
+/// Seconds spent in each step and counts, summed over the frames pushed.
+struct PipelineStats {
+  long frames{0};
+  long detections{0};
+  double detect_s{0};      ///< detector.detect (the network)
+  double features_s{0};    ///< detector.roi_features (the network)
+  double tracking_s{0};
+  double matching_s{0};    ///< similarity, mutual NN, top-k and RANSAC
+  double tracks_s{0};      ///< feature-track graph partitioning
+  double oba_s{0};
+  double post_s{0};        ///< rescoring and interpolation
+  long frame_pairs{0};
+  long matches{0};         ///< before RANSAC
+  long inliers{0};         ///< accepted by RANSAC
+  long tracklets{0};
+  long refined_tracklets{0};
+  long keypoint_tracks{0};
+  double mean_keypoint_track_length{0};  ///< over the kept feature tracks of refined-or-not tracklets
+
+  /// Seconds per frame of the steps badet owns (everything but the network).
+  double badet_s_per_frame() const {
+    return frames > 0 ? (tracking_s + matching_s + tracks_s + oba_s + post_s) / static_cast<double>(frames) : 0;
+  }
+};
+
+/// Everything an offline run produces.
+struct PipelineResult {
+  /// stages[s][f]: the boxes of stage s in frame f.
+  std::array<std::vector<std::vector<OutputBox>>, kNumPipelineStages> stages;
+  std::vector<TrackletRecord> tracklets;
+  PipelineStats stats;
+
+  const std::vector<std::vector<OutputBox>>& stage(PipelineStage s) const {
+    return stages[static_cast<std::size_t>(s)];
+  }
+};
+
+/// The pipeline over one sequence. Push frames in order (indices 0, 1, 2, ...), then call
+/// finish() for the offline result; in online use, push() returns the boxes of frame t - delay.
+template <Detector D>
+class Pipeline {
+ public:
+  Pipeline(D& detector, const PinholeCamera<double>& camera, const PipelineOptions& options = {})
+      : detector_(&detector), camera_(camera), options_(options), tracker_(options.tracker), oba_(options.oba),
+        pair_matcher_(options.tracks) {
+    std::string why;
+    const bool valid = options.is_valid(&why);
+    detail::require(valid, "Pipeline", "options: " + why);
+    camera.validate("Pipeline: camera");
+  }
+
+  const PipelineOptions& options() const { return options_; }
+  const PipelineStats& stats() const { return stats_; }
+
+  /// Detects, tracks and matches one frame. Returns the online output: the boxes of frame
+  /// index - online_delay (empty until then). Throws std::invalid_argument when frames come out
+  /// of order, ego poses are given for some frames only, or the detector returns bad boxes.
+  std::vector<OutputBox> push(const PipelineFrame& frame) {
+    constexpr std::string_view where = "Pipeline::push";
+    detail::require(frame.index == static_cast<int>(frames_.size()), where,
+                    "frame.index must be " + std::to_string(frames_.size()) + " (frames in order from 0), got " +
+                        std::to_string(frame.index));
+    detail::require(frames_.empty() || frame.T_world_cam.has_value() == has_poses_, where,
+                    "T_world_cam must be given for every frame or for none");
+    if (frames_.empty()) has_poses_ = frame.T_world_cam.has_value();
+
+    auto t0 = Clock::now();
+    FrameDetections dets = detector_->detect(frame);
+    stats_.detect_s += seconds_since(t0);
+    for (std::size_t k = 0; k < dets.size(); ++k) {
+      dets[k].box3d.validate(where, "detection[" + std::to_string(k) + "].box3d.");
+      dets[k].box2d.validate(where, "detection[" + std::to_string(k) + "].box2d.");
+      detail::require_finite(dets[k].score, where, "detection[" + std::to_string(k) + "].score");
+    }
+    ++stats_.frames;
+    stats_.detections += static_cast<long>(dets.size());
+
+    t0 = Clock::now();
+    boxes_.clear();
+    scores_.clear();
+    for (const auto& d : dets) {
+      boxes_.push_back(d.box3d);
+      scores_.push_back(d.score);
+    }
+    const auto reported = tracker_.update(boxes_, scores_, frame.T_world_cam ? &*frame.T_world_cam : nullptr);
+    std::vector<OutputBox> tracked;
+    for (const auto& r : reported) {
+      const auto& d = dets[static_cast<std::size_t>(r.detection)];
+      tracked.push_back({frame.index, r.id, r.detection, d.cls, d.score, r.box, false});
+    }
+    stats_.tracking_s += seconds_since(t0);
+
+    // RoI features of the tracked detections, from the network.
+    t0 = Clock::now();
+    roi_boxes_.clear();
+    for (const auto& t : tracked) roi_boxes_.push_back(dets[static_cast<std::size_t>(t.detection)].box2d);
+    roi_features_.clear();
+    detector_->roi_features(frame, roi_boxes_, roi_features_);
+    stats_.features_s += seconds_since(t0);
+    detail::require(roi_features_.size() == roi_boxes_.size(), where,
+                    "detector.roi_features must give one RoiFeatures per box, got " +
+                        std::to_string(roi_features_.size()) + " for " + std::to_string(roi_boxes_.size()));
+
+    t0 = Clock::now();
+    for (std::size_t k = 0; k < tracked.size(); ++k) {
+      const auto& t = tracked[k];
+      TrackState& s = state_of(t.track_id);
+      const auto& d = dets[static_cast<std::size_t>(t.detection)];
+      auto& f = roi_features_[k];
+      detail::require(f.features.rows() == f.grid.size() && f.features.cols() > 0, where,
+                      "roi_features[" + std::to_string(k) + "] must be (grid rows * cols) x C");
+      s.frames.push_back({frame.index, t.detection, d, t.box, t.box, f.grid});
+      const int entry = static_cast<int>(s.frames.size()) - 1;
+      s.recent.push_back({entry, std::move(f), {}});
+      if (options_.mask_to_box) box_mask(d.box3d, s.recent.back().roi.grid, s.recent.back().on_box);
+      const auto& cur = s.recent.back();
+      // Pairs (entry - 1, entry) and (entry - tau, entry) (paper Sec. 4.5 "Dense feature matching").
+      for (const auto& prev : s.recent) {
+        const int gap = entry - prev.entry;
+        if (gap == 1 || (gap == options_.tracks.tau && options_.tracks.tau > 1)) match_pair(s, prev, cur);
+      }
+      while (!s.recent.empty() && s.recent.front().entry <= entry - options_.tracks.tau) s.recent.pop_front();
+    }
+    stats_.matching_s += seconds_since(t0);
+
+    frames_.push_back({frame.T_world_cam, std::move(dets), std::move(tracked)});
+    return online_output();
+  }
+
+  /// Offline result over every frame pushed: OBA per tracklet, then rescoring and interpolation,
+  /// with the boxes of every ablation stage.
+  PipelineResult finish() {
+    PipelineResult out;
+    const std::size_t nf = frames_.size();
+    for (auto& s : out.stages) s.assign(nf, {});
+    for (std::size_t f = 0; f < nf; ++f) {
+      const auto& fr = frames_[f];
+      for (std::size_t k = 0; k < fr.detections.size(); ++k) {
+        const auto& d = fr.detections[k];
+        out.stages[0][f].push_back({static_cast<int>(f), -1, static_cast<int>(k), d.cls, d.score, d.box3d, false});
+      }
+      out.stages[1][f] = fr.tracked;
+    }
+    std::vector<SE3<double>> poses;
+    if (has_poses_) {
+      for (const auto& fr : frames_) poses.push_back(*fr.T_world_cam);
+    }
+    double track_length_sum = 0;
+    for (auto& s : states_) {
+      if (s.frames.empty()) continue;
+      TrackletRecord rec = refine_tracklet(s, 0, s.frames.size(), true);
+      track_length_sum += rec.mean_track_length * rec.keypoint_tracks;
+      for (std::size_t e = 0; e < s.frames.size(); ++e) s.frames[e].refined = rec.frames[e].refined;
+      auto t0 = Clock::now();
+      // Stage 2: OBA boxes replace the tracked boxes; stage 3: rescored; stage 4: interpolated.
+      std::vector<TrackletBox> boxes;
+      ObjectClass cls = s.frames.front().first_stage.cls;
+      for (const auto& e : s.frames) {
+        out.stages[2][static_cast<std::size_t>(e.frame)].push_back(
+            {e.frame, s.id, e.detection, e.first_stage.cls, e.first_stage.score, e.refined, false});
+        boxes.push_back({e.frame, e.refined, e.first_stage.score, false});
+      }
+      rescore_tracklet(boxes);
+      for (std::size_t e = 0; e < s.frames.size(); ++e) {
+        const auto& fe = s.frames[e];
+        out.stages[3][static_cast<std::size_t>(fe.frame)].push_back(
+            {fe.frame, s.id, fe.detection, fe.first_stage.cls, boxes[e].score, fe.refined, false});
+      }
+      const auto filled = interpolate_tracklet(boxes, poses, options_.interpolation);
+      std::size_t e = 0;
+      for (const auto& b : filled) {
+        int det = -1;
+        ObjectClass c = cls;
+        if (!b.interpolated) {
+          det = s.frames[e].detection;
+          c = s.frames[e].first_stage.cls;
+          ++e;
+        }
+        out.stages[4][static_cast<std::size_t>(b.frame)].push_back(
+            {b.frame, s.id, det, c, b.score, b.box, b.interpolated});
+      }
+      stats_.post_s += seconds_since(t0);
+      out.tracklets.push_back(std::move(rec));
+    }
+    stats_.mean_keypoint_track_length =
+        stats_.keypoint_tracks > 0 ? track_length_sum / static_cast<double>(stats_.keypoint_tracks) : 0;
+    out.stats = stats_;
+    return out;
+  }
+
+  /// Forgets the sequence (options and detector kept).
+  void reset() {
+    tracker_.reset();
+    states_.clear();
+    frames_.clear();
+    stats_ = {};
+    has_poses_ = false;
+  }
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  static double seconds_since(Clock::time_point t0) {
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+  }
+
+  struct Edge {
+    int entry_a, cell_a, entry_b, cell_b;
+    float similarity;
+  };
+  struct RecentFeatures {
+    int entry;
+    RoiFeatures roi;
+    std::vector<std::uint8_t> on_box;  ///< per cell; empty when mask_to_box is off
+  };
+  struct TrackState {
+    int id{-1};
+    std::vector<TrackletFrame> frames;
+    std::deque<RecentFeatures> recent;  ///< the last tau entries' features
+    std::vector<Edge> edges;
+  };
+  struct FrameRecord {
+    std::optional<SE3<double>> T_world_cam;
+    FrameDetections detections;
+    std::vector<OutputBox> tracked;
+  };
+
+  TrackState& state_of(int id) {
+    const auto k = static_cast<std::size_t>(id);
+    if (states_.size() <= k) states_.resize(k + 1);
+    states_[k].id = id;
+    return states_[k];
+  }
+
+  void match_pair(TrackState& s, const RecentFeatures& a, const RecentFeatures& b) {
+    const features::TrackletFrame fa{a.entry, a.roi.grid, &a.roi.features};
+    const features::TrackletFrame fb{b.entry, b.roi.grid, &b.roi.features};
+    const features::FramePairStats st = pair_matcher_.match_frames(fa, fb, camera_, accepted_, a.on_box, b.on_box);
+    ++stats_.frame_pairs;
+    stats_.matches += st.matches;
+    stats_.inliers += st.inliers;
+    for (const auto& m : accepted_) s.edges.push_back({a.entry, m.cell_a, b.entry, m.cell_b, m.similarity});
+  }
+
+  /// Flags the cells of `grid` whose ray from the camera centre meets `box` in front of it.
+  void box_mask(const Box3D<double>& box, const features::RoiGrid& grid, std::vector<std::uint8_t>& mask) const {
+    mask.resize(static_cast<std::size_t>(grid.size()));
+    for (int c = 0; c < grid.size(); ++c) {
+      const Eigen::Vector2d px = grid.cell_center(c);
+      const Eigen::Vector3d d((px.x() - camera_.cx) / camera_.fx, (px.y() - camera_.cy) / camera_.fy, 1.0);
+      const auto span = ray_box_span(box, Eigen::Vector3d::Zero(), d);
+      mask[static_cast<std::size_t>(c)] = span && span->t_far > 0 ? 1 : 0;
+    }
+  }
+
+  /// Builds the feature tracks of entries [begin, end) of a tracklet and solves its OBA; `count`
+  /// adds the work to the statistics (the offline pass; online windows are not counted).
+  TrackletRecord refine_tracklet(const TrackState& s, std::size_t begin, std::size_t end, bool count) {
+    TrackletRecord rec;
+    rec.id = s.id;
+    rec.frames.assign(s.frames.begin() + static_cast<std::ptrdiff_t>(begin),
+                      s.frames.begin() + static_cast<std::ptrdiff_t>(end));
+    if (count) ++stats_.tracklets;
+    const int n = static_cast<int>(end - begin);
+    const int b = static_cast<int>(begin);
+    auto t0 = Clock::now();
+    builder_.clear();
+    for (int e = 0; e < n; ++e) builder_.add_frame(rec.frames[static_cast<std::size_t>(e)].grid.size());
+    for (const auto& ed : s.edges) {
+      if (ed.entry_a < b || ed.entry_b >= b + n) continue;
+      builder_.add_edge(ed.entry_a - b, ed.cell_a, ed.entry_b - b, ed.cell_b, ed.similarity);
+    }
+    const features::FeatureTracks ft = builder_.build(options_.tracks.min_track_length);
+    observations_.clear();
+    for (std::size_t t = 0; t < ft.tracks.size(); ++t) {
+      for (const auto& v : ft.tracks[t]) {
+        const auto& g = rec.frames[static_cast<std::size_t>(v.frame)].grid;
+        observations_.push_back({v.frame, static_cast<int>(t), g.cell_center(v.cell), 1.0});
+      }
+    }
+    rec.keypoint_tracks = ft.stats.num_tracks;
+    rec.mean_track_length = ft.stats.mean_length;
+    rec.observations = static_cast<int>(observations_.size());
+    if (options_.keep_observations) rec.kept_observations = observations_;
+    if (count) {
+      stats_.keypoint_tracks += rec.keypoint_tracks;
+      stats_.tracks_s += seconds_since(t0);
+    }
+    if (!options_.refine) return rec;
+
+    t0 = Clock::now();
+    oba_frames_.clear();
+    for (const auto& f : rec.frames) {
+      // Monocular detectors confuse front and back; the tracker's heading has the flips
+      // resolved, so a detection more than 90 degrees off it is turned by pi before OBA.
+      Box3D<double> det = f.first_stage.box3d;
+      if (std::abs(heading_difference(det.yaw, f.tracked.yaw)) > std::numbers::pi / 2) {
+        det.yaw = wrap_angle(det.yaw + std::numbers::pi);
+      }
+      oba_frames_.push_back({det, f.first_stage.sigma, frames_[static_cast<std::size_t>(f.frame)].T_world_cam});
+    }
+    oba::ObaResult r;
+    try {
+      r = oba_.solve(oba_frames_, observations_, camera_);
+    } catch (const std::invalid_argument&) {
+      // A tracklet OBA cannot take (a detection at the camera, a keypoint that cannot be
+      // initialised) keeps its tracked boxes.
+      r.status = oba::ObaStatus::solver_failed;
+      r.refined = false;
+    }
+    rec.status = r.status;
+    if (r.refined) {
+      if (count) ++stats_.refined_tracklets;
+      for (std::size_t e = 0; e < rec.frames.size(); ++e) rec.frames[e].refined = r.boxes[e];
+      rec.iterations = r.summary.iterations;
+      rec.initial_cost = r.summary.initial_cost;
+      rec.final_cost = r.summary.final_cost;
+    }
+    if (count) stats_.oba_s += seconds_since(t0);
+    return rec;
+  }
+
+  /// Boxes of frame t - delay, refined over each tracklet's recent window.
+  std::vector<OutputBox> online_output() {
+    const int t = static_cast<int>(frames_.size()) - 1;
+    const int f = t - options_.online_delay;
+    if (f < 0) return {};
+    std::vector<OutputBox> out;
+    for (const auto& tb : frames_[static_cast<std::size_t>(f)].tracked) {
+      const TrackState& s = states_[static_cast<std::size_t>(tb.track_id)];
+      // The entry of frame f and the window around it.
+      const auto it = std::find_if(s.frames.begin(), s.frames.end(), [&](const TrackletFrame& e) { return e.frame == f; });
+      if (it == s.frames.end()) continue;
+      const auto e = static_cast<std::size_t>(it - s.frames.begin());
+      std::size_t begin = e;
+      while (begin > 0 && s.frames[begin - 1].frame >= f - options_.online_window) --begin;
+      OutputBox ob = tb;
+      if (options_.refine) {
+        const TrackletRecord rec = refine_tracklet(s, begin, s.frames.size(), false);
+        ob.box = rec.frames[e - begin].refined;
+      }
+      out.push_back(ob);
+    }
+    return out;
+  }
+
+  D* detector_;
+  PinholeCamera<double> camera_;
+  PipelineOptions options_;
+  Tracker<double> tracker_;
+  oba::ObaSolver oba_;
+  features::TrackletTrackBuilder pair_matcher_;
+  features::FeatureTrackBuilder builder_;
+  PipelineStats stats_;
+  bool has_poses_{false};
+  std::vector<TrackState> states_;  ///< indexed by track id
+  std::vector<FrameRecord> frames_;
+  // Scratch, reused across frames.
+  std::vector<Box3D<double>> boxes_;
+  std::vector<double> scores_;
+  std::vector<Box2D<double>> roi_boxes_;
+  std::vector<RoiFeatures> roi_features_;
+  std::vector<features::FeatureMatch> accepted_;
+  std::vector<oba::Observation> observations_;
+  std::vector<oba::FrameInput> oba_frames_;
+};
+
+}  // namespace badet

@@ -1,0 +1,104 @@
+// Post-processing of tracklets (paper Sec. 4.5 "Post-processing" and appendix "Inference
+// details"): tracklet rescoring and interpolation of the frames a tracklet missed.
+#pragma once
+
+#include <algorithm>
+#include <cstddef>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "badet/common/error.hpp"
+#include "badet/geometry/box3d.hpp"
+#include "badet/geometry/box_transform.hpp"
+#include "badet/geometry/se3.hpp"
+
+namespace badet {
+
+/// One box of a tracklet in one frame, in that frame's camera coordinates.
+struct TrackletBox {
+  int frame{0};
+  Box3D<double> box{};
+  double score{0};
+  bool interpolated{false};  ///< made by interpolate_tracklet, not observed
+};
+
+/// Tracklet rescoring (Kang et al., T-CNN; the paper's appendix): every box takes the maximum
+/// score of its tracklet. A tracklet seen confidently once is confident everywhere.
+inline void rescore_tracklet(std::span<TrackletBox> boxes) {
+  if (boxes.empty()) return;
+  double best = boxes[0].score;
+  for (const auto& b : boxes) best = std::max(best, b.score);
+  for (auto& b : boxes) b.score = best;
+}
+
+struct InterpolationOptions {
+  /// Gaps of more than this many missing frames in a row are left empty: over a long gap the
+  /// linear motion model is not trustworthy.
+  int max_gap = 10;
+
+  bool is_valid(std::string* why = nullptr) const {
+    if (max_gap >= 0) return true;
+    if (why != nullptr) *why = "max_gap must be >= 0";
+    return false;
+  }
+};
+
+/// Fills the frames a tracklet missed between two observations (paper appendix: "only the
+/// nearest two observations are considered"): centre, size and yaw are interpolated linearly in
+/// the world frame between the observation before and the one after, yaw along the shorter way
+/// round (wrapped), and the box is moved back into the missed frame's camera coordinates. The
+/// score of a filled box is the lower of the two neighbours' scores.
+///
+/// `boxes` must be sorted by strictly increasing frame. `T_world_cam` holds one ego pose per frame
+/// of the sequence (indexed by frame number); pass an empty span to interpolate in camera
+/// coordinates (no ego motion). Returns the observed and the filled boxes, sorted by frame.
+/// Throws std::invalid_argument for unsorted frames, invalid boxes or missing poses.
+inline std::vector<TrackletBox> interpolate_tracklet(std::span<const TrackletBox> boxes,
+                                                     std::span<const SE3<double>> T_world_cam,
+                                                     const InterpolationOptions& options = {}) {
+  constexpr std::string_view where = "interpolate_tracklet";
+  std::string why;
+  const bool options_ok = options.is_valid(&why);
+  detail::require(options_ok, where, "options: " + why);
+  for (std::size_t k = 0; k < boxes.size(); ++k) {
+    const std::string name = "boxes[" + std::to_string(k) + "]";
+    boxes[k].box.validate(where, name + ".box.");
+    detail::require(boxes[k].frame >= 0, where, name + ".frame must be >= 0");
+    detail::require(k == 0 || boxes[k].frame > boxes[k - 1].frame, where,
+                    name + ".frame must be greater than the previous frame (sorted, unique)");
+    detail::require(T_world_cam.empty() || static_cast<std::size_t>(boxes[k].frame) < T_world_cam.size(), where,
+                    name + ".frame has no pose in T_world_cam (" + std::to_string(T_world_cam.size()) + " poses)");
+  }
+  const auto to_world = [&](const TrackletBox& b) {
+    return T_world_cam.empty() ? b.box : transform_box(T_world_cam[static_cast<std::size_t>(b.frame)], b.box);
+  };
+  std::vector<TrackletBox> out;
+  out.reserve(boxes.size());
+  for (std::size_t k = 0; k < boxes.size(); ++k) {
+    out.push_back(boxes[k]);
+    if (k + 1 == boxes.size()) break;
+    const TrackletBox& a = boxes[k];
+    const TrackletBox& b = boxes[k + 1];
+    const int missing = b.frame - a.frame - 1;
+    if (missing == 0 || missing > options.max_gap) continue;
+    const Box3D<double> wa = to_world(a);
+    const Box3D<double> wb = to_world(b);
+    const double dyaw = heading_difference(wb.yaw, wa.yaw);
+    for (int f = a.frame + 1; f < b.frame; ++f) {
+      const double s = static_cast<double>(f - a.frame) / static_cast<double>(b.frame - a.frame);
+      Box3D<double> w;
+      w.center = (1 - s) * wa.center + s * wb.center;
+      w.l = (1 - s) * wa.l + s * wb.l;
+      w.w = (1 - s) * wa.w + s * wb.w;
+      w.h = (1 - s) * wa.h + s * wb.h;
+      w.yaw = wrap_angle(wa.yaw + s * dyaw);
+      const Box3D<double> cam =
+          T_world_cam.empty() ? w : transform_box(T_world_cam[static_cast<std::size_t>(f)].inverse(), w);
+      out.push_back({f, cam, std::min(a.score, b.score), true});
+    }
+  }
+  return out;
+}
+
+}  // namespace badet

@@ -1,0 +1,16 @@
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import ArrayLike
+
+class Detector(Protocol):
+    def detect(self, index: int, image: npt.NDArray[np.float32] | None, T_world_cam: npt.NDArray[np.float64] | None) -> dict[str, ArrayLike]: ...
+    def roi_features(self, index: int, image: npt.NDArray[np.float32] | None, boxes2d: npt.NDArray[np.float64]) -> ArrayLike: ...
+
+class Pipeline:
+    def __init__(self, detector: Detector, camera: ArrayLike, options: dict[str, Any] | None = None, **options_kw: Any) -> None: ...
+    def push(self, image: ArrayLike | None = None, T_world_cam: ArrayLike | None = None) -> dict[str, npt.NDArray[Any]]: ...
+    def finish(self) -> dict[str, Any]: ...
+
+__all__ = ["Pipeline", "Detector"]

@@ -1,0 +1,108 @@
+"""Object-centric bundle adjustment from numpy arrays (badet.oba.solve_oba)."""
+
+import numpy as np
+import pytest
+
+from badet.oba import solve_oba
+
+FX, FY, CX, CY = 721.5, 721.5, 609.6, 172.9
+
+
+def rot_y(yaw):
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def project(p):
+    return np.array([FX * p[0] / p[2] + CX, FY * p[1] / p[2] + CY])
+
+
+def tracklet(T=15, m=30, noise=0.0, seed=0):
+    """A car moving away at constant velocity, keypoints on its box, each seen in every frame."""
+    rng = np.random.default_rng(seed)
+    size = np.array([4.2, 1.7, 1.5])  # l, w, h
+    half = np.array([size[0], size[2], size[1]]) / 2  # object x, y, z
+    kp = rng.uniform(-1, 1, (m, 3)) * half
+    face = rng.integers(0, 3, m)
+    kp[np.arange(m), face] = np.sign(rng.uniform(-1, 1, m)) * half[face]
+    truth = np.zeros((T, 7))
+    frame, keypoint, px = [], [], []
+    for t in range(T):
+        c = np.array([2.0, 0.8, 15.0 + 0.8 * t])
+        yaw = 0.3 + 0.01 * t
+        truth[t] = [*c, *size, yaw]
+        for i in range(m):
+            frame.append(t)
+            keypoint.append(i)
+            px.append(project(rot_y(yaw) @ kp[i] + c))
+    px = np.array(px) + noise * rng.standard_normal((len(px), 2))
+    return truth, np.array(frame), np.array(keypoint), px
+
+
+def test_noise_free_tracklet_is_a_fixed_point():
+    truth, frame, keypoint, px = tracklet()
+    sigma = np.tile([0.2, 0.2, 0.8, 0.1, 0.1, 0.1, 0.1], (len(truth), 1))
+    out = solve_oba(truth, frame, keypoint, px, [FX, FY, CX, CY], sigma=sigma, function_tolerance=1e-14,
+                    keypoint_prior=False)
+    assert out["refined"] and out["status"] == "refined"
+    assert out["boxes"].shape == (len(truth), 7)
+    np.testing.assert_allclose(out["boxes"], truth, atol=1e-6)
+    assert out["summary"]["final_cost"] < 1e-10
+    assert out["boxes_world"] is None
+
+
+def test_noisy_depth_is_corrected():
+    truth, frame, keypoint, px = tracklet(noise=0.5, seed=1)
+    rng = np.random.default_rng(2)
+    det = truth.copy()
+    det[:, 2] += rng.normal(0.0, 1.0, len(det))  # monocular depth error
+    sigma = np.tile([0.2, 0.2, 1.0, 0.1, 0.1, 0.1, 0.1], (len(truth), 1))
+    out = solve_oba(det, frame, keypoint, px, [FX, FY, CX, CY], sigma=sigma, compute_covariance=True)
+    err_det = np.abs(det[:, 2] - truth[:, 2]).mean()
+    err_oba = np.abs(out["boxes"][:, 2] - truth[:, 2]).mean()
+    assert err_oba < 0.6 * err_det
+    cov = out["pose_covariance"]
+    assert cov.shape == (len(truth), 4, 4)
+    assert np.all(np.linalg.eigvalsh(cov) > 0)
+    assert out["summary"]["iterations"] >= 1
+
+
+def test_world_boxes_and_pass_through():
+    truth, frame, keypoint, px = tracklet(T=15)
+    poses = np.tile(np.eye(4), (15, 1, 1))
+    poses[:, 2, 3] = np.arange(15) * 0.5
+    out = solve_oba(truth, frame, keypoint, px, [FX, FY, CX, CY], T_world_cam=poses)
+    assert out["boxes_world"].shape == (15, 7)
+    np.testing.assert_allclose(out["boxes_world"][:, 2] - out["boxes"][:, 2], poses[:, 2, 3], atol=1e-9)
+    short = solve_oba(truth[:5], frame[frame < 5], keypoint[frame < 5], px[frame < 5], [FX, FY, CX, CY])
+    assert not short["refined"] and short["status"] == "too_few_frames"
+    np.testing.assert_array_equal(short["boxes"], truth[:5])
+
+
+def test_bad_input_raises_value_error():
+    truth, frame, keypoint, px = tracklet(T=12, m=10)
+    cam = [FX, FY, CX, CY]
+    with pytest.raises(ValueError, match="detections"):
+        solve_oba(truth[:, :6], frame, keypoint, px, cam)
+    with pytest.raises(ValueError, match="px"):
+        solve_oba(truth, frame, keypoint, px[:, :1], cam)
+    with pytest.raises(ValueError, match="keypoint"):
+        solve_oba(truth, frame, keypoint[:-1], px, cam)
+    with pytest.raises(ValueError, match="frame"):
+        solve_oba(truth, frame + 100, keypoint, px, cam)
+    with pytest.raises(ValueError, match="camera"):
+        solve_oba(truth, frame, keypoint, px, cam[:3])
+    with pytest.raises(ValueError, match="sigma"):
+        solve_oba(truth, frame, keypoint, px, cam, sigma=np.ones((3, 7)))
+    with pytest.raises(ValueError, match="unknown name"):
+        solve_oba(truth, frame, keypoint, px, cam, nonsense=1)
+    with pytest.raises(ValueError, match="pose_model"):
+        solve_oba(truth, frame, keypoint, px, cam, pose_model="affine")
+    bad = truth.copy()
+    bad[3, 3] = -1.0
+    with pytest.raises(ValueError, match="l must be positive"):
+        solve_oba(bad, frame, keypoint, px, cam)
+    bad = px.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(ValueError, match="px.x"):
+        solve_oba(truth, frame, keypoint, bad, cam)

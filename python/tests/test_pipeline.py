@@ -1,0 +1,90 @@
+"""badet.Pipeline with Python detectors: the stages, determinism, and errors for bad detectors."""
+
+import numpy as np
+import pytest
+
+import badet
+
+CAMERA = (721.5, 721.5, 609.6, 172.9)
+
+
+class MovingCar:
+    """A car driving away at 10 m/s seen at 10 Hz, with fixed random unit features on 4 x 4 cells."""
+
+    def __init__(self, frames=12):
+        rng = np.random.default_rng(0)
+        self.features = rng.normal(size=(8, 4, 4)).astype(np.float32)
+        self.frames = frames
+
+    def detect(self, index, image, T_world_cam):
+        z = 20.0 + 1.0 * index
+        box = np.array([[0.5, 0.9, z, 4.0, 1.7, 1.5, 0.0]])
+        u = CAMERA[0] * 0.5 / z + CAMERA[2]
+        half = CAMERA[0] * 2.0 / z
+        return {"boxes3d": box, "boxes2d": np.array([[u - half, 150.0, u + half, 190.0]]), "scores": np.array([0.8])}
+
+    def roi_features(self, index, image, boxes2d):
+        return np.repeat(self.features[None], len(boxes2d), axis=0)
+
+
+def run(det, frames=12, **options):
+    p = badet.Pipeline(det, camera=CAMERA, **options)
+    online = [p.push() for _ in range(frames)]
+    return online, p.finish()
+
+
+def test_stages_and_tracklets():
+    online, r = run(MovingCar())
+    assert r["stage_names"][0] == "first stage"
+    assert len(r["stages"]) == 5
+    first, tracked = r["stages"][0], r["stages"][1]
+    assert len(first) == 12 and all(f["boxes"].shape == (1, 7) for f in first)
+    assert all((f["track_ids"] == 1).all() for f in tracked)
+    np.testing.assert_allclose(first[3]["boxes"][0, 2], 23.0)
+    assert len(r["tracklets"]) == 1 and r["tracklets"][0]["frames"] == list(range(12))
+    assert r["stats"]["frames"] == 12
+    # Online output: nothing for the first online_delay (5) frames, then frame t - 5.
+    assert all(len(o["boxes"]) == 0 for o in online[:5])
+    assert all(len(o["boxes"]) == 1 for o in online[5:])
+
+
+def test_deterministic():
+    _, a = run(MovingCar())
+    _, b = run(MovingCar())
+    for sa, sb in zip(a["stages"], b["stages"]):
+        for fa, fb in zip(sa, sb):
+            np.testing.assert_array_equal(fa["boxes"], fb["boxes"])
+
+
+def test_bad_detectors_and_options():
+    class NoFeatures:
+        def detect(self, index, image, pose):
+            return {}
+
+    with pytest.raises(ValueError, match="roi_features"):
+        badet.Pipeline(NoFeatures(), camera=CAMERA)
+
+    class BadShape(MovingCar):
+        def detect(self, index, image, pose):
+            d = super().detect(index, image, pose)
+            d["boxes3d"] = d["boxes3d"][:, :6]
+            return d
+
+    p = badet.Pipeline(BadShape(), camera=CAMERA)
+    with pytest.raises(ValueError, match=r"boxes3d.*\(N, 7\)"):
+        p.push()
+
+    class BadFeatures(MovingCar):
+        def roi_features(self, index, image, boxes2d):
+            return np.zeros((len(boxes2d), 8, 4))
+
+    p = badet.Pipeline(BadFeatures(), camera=CAMERA)
+    with pytest.raises(ValueError, match=r"\(M, C, H, W\)"):
+        p.push()
+
+    with pytest.raises(ValueError, match="unknown name 'tua'"):
+        badet.Pipeline(MovingCar(), camera=CAMERA, tua=3)
+    with pytest.raises(ValueError, match="camera"):
+        badet.Pipeline(MovingCar(), camera=(1.0, 2.0))
+    with pytest.raises(ValueError, match="T_world_cam"):
+        badet.Pipeline(MovingCar(), camera=CAMERA).push(T_world_cam=np.eye(3))

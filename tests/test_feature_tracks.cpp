@@ -1,0 +1,191 @@
+// Feature tracks: a hand-worked graph, a brute-force oracle of the greedy partition on random small
+// graphs (one feature per frame, descending-weight order), a 5 10^4-edge graph (10^6 with BADET_STRESS), bad input, and the
+// tracklet helper on a synthetic moving object.
+#include <algorithm>
+#include <map>
+#include <random>
+#include <set>
+#include <vector>
+
+#include <doctest/doctest.h>
+
+#include "badet/features/tracklet_tracks.hpp"
+#include "badet/features/tracks.hpp"
+#include "test_util.hpp"
+
+namespace bf = badet::features;
+
+namespace {
+
+struct E {
+  int fa, ca, fb, cb;
+  double w;
+};
+
+// The greedy partition done the slow way: components as explicit vertex sets.
+std::vector<std::vector<bf::TrackNode>> oracle(const std::vector<int>& cells, std::vector<E> edges, int min_length) {
+  std::vector<std::set<std::pair<int, int>>> comps;
+  std::map<std::pair<int, int>, int> comp_of;
+  for (int f = 0; f < static_cast<int>(cells.size()); ++f) {
+    for (int c = 0; c < cells[static_cast<std::size_t>(f)]; ++c) {
+      comp_of[{f, c}] = static_cast<int>(comps.size());
+      comps.push_back({{f, c}});
+    }
+  }
+  std::stable_sort(edges.begin(), edges.end(), [](const E& x, const E& y) { return x.w > y.w; });
+  for (const E& e : edges) {
+    const int a = comp_of[{e.fa, e.ca}], b = comp_of[{e.fb, e.cb}];
+    if (a == b) continue;
+    bool clash = false;
+    for (const auto& [f, c] : comps[static_cast<std::size_t>(a)]) {
+      for (const auto& [g, d] : comps[static_cast<std::size_t>(b)]) clash = clash || f == g;
+    }
+    if (clash) continue;
+    for (const auto& v : comps[static_cast<std::size_t>(b)]) {
+      comps[static_cast<std::size_t>(a)].insert(v);
+      comp_of[v] = a;
+    }
+    comps[static_cast<std::size_t>(b)].clear();
+  }
+  std::vector<std::vector<bf::TrackNode>> out;
+  for (const auto& s : comps) {
+    if (static_cast<int>(s.size()) < min_length || s.empty()) continue;
+    auto& t = out.emplace_back();
+    for (const auto& [f, c] : s) t.push_back({f, c});
+  }
+  std::sort(out.begin(), out.end(), [](const auto& x, const auto& y) {
+    return x.front().frame < y.front().frame || (x.front().frame == y.front().frame && x.front().cell < y.front().cell);
+  });
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("tracks: a hand-worked graph keeps the strongest edges and never two features of a frame") {
+  bf::FeatureTrackBuilder b;
+  for (int f = 0; f < 3; ++f) b.add_frame(2);
+  b.add_edge(0, 0, 1, 0, 0.9);
+  b.add_edge(1, 0, 2, 0, 0.8);
+  b.add_edge(0, 1, 2, 0, 0.7);  // (2, 0) is taken by the track of (0, 0): frame 0 would repeat
+  b.add_edge(0, 1, 1, 1, 0.6);
+  b.add_edge(2, 0, 0, 0, 0.5);  // inside the first track already
+  const auto t = b.build(2);
+  REQUIRE(t.tracks.size() == 2);
+  CHECK(t.tracks[0] == std::vector<bf::TrackNode>{{0, 0}, {1, 0}, {2, 0}});
+  CHECK(t.tracks[1] == std::vector<bf::TrackNode>{{0, 1}, {1, 1}});
+  CHECK(t.stats.edges_conflicting == 1);
+  CHECK(t.stats.edges_redundant == 1);
+  CHECK(t.stats.edges_merged == 3);
+  CHECK(t.stats.mean_length == doctest::Approx(2.5));
+  CHECK(t.stats.max_length == 3);
+  CHECK(b.build(3).tracks.size() == 1);
+  CHECK_THROWS_AS(b.add_edge(0, 0, 0, 1, 1.0), std::invalid_argument);
+  CHECK_THROWS_AS(b.add_edge(0, 2, 1, 0, 1.0), std::invalid_argument);
+  CHECK_THROWS_AS(b.add_edge(0, 0, 3, 0, 1.0), std::invalid_argument);
+  CHECK_THROWS_AS(b.add_edge(0, 0, 1, 0, std::nan("")), std::invalid_argument);
+  CHECK_THROWS_AS(b.build(0), std::invalid_argument);
+}
+
+TEST_CASE("tracks equal the brute-force greedy partition on random small graphs") {
+  std::mt19937 rng(5);
+  for (int trial = 0; trial < badet::test::num_cases(200); ++trial) {
+    const int F = 2 + static_cast<int>(rng() % 5);
+    std::vector<int> cells;
+    bf::FeatureTrackBuilder b;
+    for (int f = 0; f < F; ++f) {
+      cells.push_back(1 + static_cast<int>(rng() % 4));
+      CHECK(b.add_frame(cells.back()) == f);
+    }
+    std::vector<E> edges;
+    const int ne = static_cast<int>(rng() % 25);
+    for (int k = 0; k < ne; ++k) {
+      const int fa = static_cast<int>(rng() % F);
+      int fb = static_cast<int>(rng() % F);
+      if (fb == fa) fb = (fa + 1) % F;
+      const E e{fa, static_cast<int>(rng() % cells[static_cast<std::size_t>(fa)]), fb,
+                static_cast<int>(rng() % cells[static_cast<std::size_t>(fb)]), static_cast<double>(rng() % 7) / 7.0};
+      edges.push_back(e);
+      b.add_edge(e.fa, e.ca, e.fb, e.cb, e.w);
+    }
+    const int min_len = 1 + static_cast<int>(rng() % 3);
+    const auto got = b.build(min_len);
+    const auto want = oracle(cells, edges, min_len);
+    REQUIRE(got.tracks == want);
+    for (const auto& t : got.tracks) {
+      for (std::size_t i = 1; i < t.size(); ++i) CHECK(t[i - 1].frame < t[i].frame);
+    }
+  }
+}
+
+TEST_CASE("tracks at scale: 5 10^4 edges (10^6 with BADET_STRESS) over 100 frames of 2000 cells") {
+  const int F = 100, N = 2000, ne = badet::test::num_cases(1) > 1 ? 1000000 : 50000;
+  bf::FeatureTrackBuilder b;
+  for (int f = 0; f < F; ++f) b.add_frame(N);
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> uw(0, 1);
+  // Mostly true chains (cell c of frame f to cell c of f + 1..3) with a share of random edges.
+  for (int k = 0; k < ne; ++k) {
+    const int f = static_cast<int>(rng() % (F - 3));
+    const int c = static_cast<int>(rng() % N);
+    if (k % 4 == 0) b.add_edge(f, c, f + 1 + static_cast<int>(rng() % 3), static_cast<int>(rng() % N), 0.5 * uw(rng));
+    else b.add_edge(f, c, f + 1 + static_cast<int>(rng() % 3), c, 0.5 + 0.5 * uw(rng));
+  }
+  const auto t = b.build(2);
+  CHECK(t.stats.num_edges == ne);
+  CHECK(t.stats.edges_merged + t.stats.edges_conflicting + t.stats.edges_redundant == ne);
+  CHECK(t.stats.mean_length >= (ne >= 1000000 ? 5 : 2));
+  long long total = 0;
+  bool one_per_frame = true;
+  for (const auto& tr : t.tracks) {
+    total += static_cast<long long>(tr.size());
+    for (std::size_t i = 1; i < tr.size(); ++i) one_per_frame = one_per_frame && tr[i - 1].frame < tr[i].frame;
+  }
+  CHECK(one_per_frame);
+  CHECK(total <= static_cast<long long>(F) * N);
+}
+
+TEST_CASE("tracklet tracks of a translating object: every cell tracked through all frames") {
+  // A fronto-parallel object 10 m ahead moving right by 0.2 m and closer by 0.5 m per frame: its
+  // image is scaled about the principal point and shifted, so the RoI grid maps cell centres onto
+  // cell centres exactly, with the essential matrix of t = (0.2, 0, -0.5), R = I.
+  const badet::PinholeCamera<double> cam(700, 700, 320, 240);
+  const int rows = 4, cols = 6, C = 16;
+  std::mt19937 rng(2);
+  std::normal_distribution<float> g;
+  bf::FeatureMatrix feat(rows * cols, C);
+  for (int i = 0; i < feat.rows(); ++i) {
+    for (int j = 0; j < C; ++j) feat(i, j) = g(rng);
+    feat.row(i).normalize();
+  }
+  std::vector<bf::FeatureMatrix> feats(3, feat);
+  std::vector<bf::TrackletFrame> frames(3);
+  auto image_of = [&](double u, double v, int t) {
+    const double X = (u - cam.cx) * 10 / cam.fx, Y = (v - cam.cy) * 10 / cam.fy, Z = 10 - 0.5 * t;
+    return Eigen::Vector2d(cam.cx + cam.fx * (X + 0.2 * t) / Z, cam.cy + cam.fy * Y / Z);
+  };
+  for (int t = 0; t < 3; ++t) {
+    const Eigen::Vector2d lo = image_of(200, 150, t), hi = image_of(260, 190, t);
+    frames[static_cast<std::size_t>(t)] = {10 + t, bf::RoiGrid(badet::Box2D<double>{lo.x(), lo.y(), hi.x(), hi.y()}, rows, cols),
+                                           &feats[static_cast<std::size_t>(t)]};
+  }
+  bf::TrackletTrackOptions opt;
+  opt.tau = 2;
+  opt.keep_matches = true;
+  bf::TrackletTrackBuilder builder(opt);
+  const auto r = builder.run(frames, cam);
+  CHECK(r.stats.pairs == 3);
+  CHECK(r.stats.num_tracks == rows * cols);
+  CHECK(r.stats.mean_length == doctest::Approx(3));
+  for (const auto& tr : r.tracks) {
+    REQUIRE(tr.size() == 3);
+    for (const auto& o : tr) {
+      CHECK(o.cell == tr.front().cell);
+      CHECK(o.px.isApprox(frames[static_cast<std::size_t>(o.frame)].grid.cell_center(o.cell)));
+    }
+  }
+  for (const auto& p : r.stats.per_pair) CHECK(p.accepted.size() == static_cast<std::size_t>(rows * cols));
+  // A second run reuses the buffers and gives the same answer.
+  CHECK(builder.run(frames, cam).stats.num_tracks == rows * cols);
+  frames[1].features = nullptr;
+  CHECK_THROWS_AS(builder.run(frames, cam), std::invalid_argument);
+}

@@ -1,0 +1,437 @@
+// Object-centric bundle adjustment: derivatives against finite differences, exact recovery
+// without noise, the accuracy gain with noisy priors, the gauge, pass-through, input errors, no
+// allocation in the iteration loop, the covariance against a dense inverse Hessian, and the
+// keypoint initialisation measurement reported in docs/oba.md.
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <new>
+#include <stdexcept>
+#include <vector>
+
+#include <doctest/doctest.h>
+
+#include "badet/oba/solver.hpp"
+#include "badet/oba/synthetic.hpp"
+#include "test_util.hpp"
+
+namespace {
+std::atomic<long> g_allocations{0};
+}
+
+void* operator new(std::size_t n) {
+  ++g_allocations;
+  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+
+namespace {
+
+using namespace badet::oba;
+using badet::SE3d;
+
+SyntheticTracklet small_tracklet(unsigned seed, int T = 10, int m = 12, double noise = 1.0) {
+  SyntheticOptions so;
+  so.num_frames = T;
+  so.num_keypoints = m;
+  so.seed = seed;
+  so.noise_scale = noise;
+  return make_synthetic_tracklet(so);
+}
+
+// The state moved by the tangent vector d (poses, size, points).
+ObaState moved(const ObaState& s, const Eigen::VectorXd& d, PoseModel model) {
+  ObaState out = s;
+  const int D = model == PoseModel::yaw_only ? 4 : 6;
+  const auto T = s.T_cam_obj.size();
+  for (std::size_t t = 0; t < T; ++t) {
+    const auto& X = s.T_cam_obj[t];
+    const auto k = static_cast<Eigen::Index>(D * t);
+    if (D == 4) {
+      const double yaw = badet::YawPosed::from_se3(X).yaw + d[k + 3];
+      out.T_cam_obj[t] = SE3d(badet::SO3d::rot_y(yaw), X.translation() + d.segment<3>(k));
+    } else {
+      out.T_cam_obj[t] = X * SE3d::exp(d.segment<6>(k));
+    }
+  }
+  const auto na = static_cast<Eigen::Index>(D * T);
+  out.size = s.size + d.segment<3>(na);
+  for (std::size_t i = 0; i < s.points.size(); ++i) out.points[i] += d.segment<3>(na + 3 + 3 * static_cast<Eigen::Index>(i));
+  return out;
+}
+
+// A state away from the start (so that every Jacobian term is non-trivial).
+ObaState perturbed_start(ObaSolver& solver, unsigned seed, PoseModel model) {
+  ObaState s = solver.start();
+  const int D = model == PoseModel::yaw_only ? 4 : 6;
+  const auto n = static_cast<Eigen::Index>(D * s.T_cam_obj.size() + 3 + 3 * s.points.size());
+  std::srand(seed);
+  Eigen::VectorXd d = 0.05 * Eigen::VectorXd::Random(n);
+  return moved(s, d, model);
+}
+
+void check_derivatives(ObaOptions options, unsigned seed) {
+  const auto tr = small_tracklet(seed);
+  ObaSolver solver(options);
+  solver.prepare(tr.frames, tr.observations, tr.camera);
+  const ObaState s = perturbed_start(solver, seed, options.pose_model);
+  Eigen::VectorXd g;
+  Eigen::MatrixXd H;
+  REQUIRE(solver.linearize(s, g, H));
+  const auto n = g.size();
+  Eigen::VectorXd r0;
+  double c0 = 0;
+  REQUIRE(solver.evaluate(s, c0, &r0));
+  Eigen::MatrixXd J(r0.size(), n);
+  Eigen::VectorXd g_num(n);
+  const double h = 1e-6;
+  for (Eigen::Index k = 0; k < n; ++k) {
+    Eigen::VectorXd d = Eigen::VectorXd::Zero(n);
+    d[k] = h;
+    Eigen::VectorXd rp, rm;
+    double cp = 0, cm = 0;
+    REQUIRE(solver.evaluate(moved(s, d, options.pose_model), cp, &rp));
+    REQUIRE(solver.evaluate(moved(s, -d, options.pose_model), cm, &rm));
+    J.col(k) = (rp - rm) / (2 * h);
+    g_num[k] = (cp - cm) / (2 * h);
+  }
+  const double g_scale = 1.0 + g_num.cwiseAbs().maxCoeff();
+  CHECK((g - g_num).cwiseAbs().maxCoeff() / g_scale < 1e-5);
+  if (options.loss.kind == badet::solver::LossKind::trivial) {
+    const Eigen::MatrixXd H_num = J.transpose() * J;
+    CHECK((H - H_num).cwiseAbs().maxCoeff() / (1.0 + H_num.cwiseAbs().maxCoeff()) < 1e-5);
+    CHECK((g - J.transpose() * r0).cwiseAbs().maxCoeff() / g_scale < 1e-5);
+  }
+}
+
+double mean_center_error(const std::vector<badet::Box3D<double>>& boxes, const SyntheticTracklet& tr) {
+  double e = 0;
+  for (std::size_t t = 0; t < boxes.size(); ++t) e += (boxes[t].center - tr.truth[t].center).norm();
+  return e / static_cast<double>(boxes.size());
+}
+
+}  // namespace
+
+TEST_CASE("OBA gradient and Gauss-Newton Hessian match finite differences") {
+  ObaOptions o;
+  SUBCASE("yaw-only") { check_derivatives(o, 3); }
+  SUBCASE("yaw-only, no velocity prior, keypoints inside the box") {
+    o.constant_velocity = false;
+    o.keypoints_inside_box = true;
+    o.inside_box_sigma = 0.02;
+    check_derivatives(o, 4);
+  }
+  SUBCASE("se3") {
+    o.pose_model = PoseModel::se3;
+    check_derivatives(o, 5);
+  }
+  SUBCASE("yaw-only, Huber loss (gradient)") {
+    o.loss = badet::solver::Loss::huber(0.5);
+    check_derivatives(o, 6);
+  }
+}
+
+TEST_CASE("OBA recovers a noise-free tracklet exactly") {
+  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+    for (const auto init : {KeypointInit::ray_cast, KeypointInit::origin}) {
+      SyntheticOptions so;
+      so.num_frames = 15;
+      so.num_keypoints = 30;
+      so.seed = 21;
+      so.noise_scale = 0;
+      so.pixel_noise = 0;
+      auto tr = make_synthetic_tracklet(so);
+      // The start (detections, keypoints on the box) is away from the truth; the priors are exact.
+      ObaOptions o;
+      o.pose_model = model;
+      o.keypoint_init = init;
+      o.keypoint_prior = false;  // the one residual the truth does not zero
+      o.function_tolerance = 1e-14;
+      o.parameter_tolerance = 1e-14;
+      ObaSolver solver(o);
+      const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+      CAPTURE(static_cast<int>(model));
+      CAPTURE(static_cast<int>(init));
+      REQUIRE(res.refined);
+      CHECK(res.summary.final_cost < 1e-12);
+      for (std::size_t t = 0; t < res.boxes.size(); ++t) {
+        CHECK((res.boxes[t].center - tr.truth[t].center).norm() < 1e-5);
+        CHECK(std::abs(badet::heading_difference(res.boxes[t].yaw, tr.truth[t].yaw)) < 1e-6);
+        CHECK(std::abs(res.boxes[t].l - tr.truth[t].l) < 1e-5);
+      }
+      for (std::size_t i = 0; i < tr.keypoints.size(); ++i) {
+        CHECK((res.keypoints_obj[i] - tr.keypoints[i]).norm() < 1e-4);
+      }
+    }
+  }
+}
+
+TEST_CASE("with noisy priors OBA reduces the centre error of the detections") {
+  const int cases = badet::test::num_cases(16);
+  double e_det = 0, e_oba = 0;
+  int better = 0;
+  ObaSolver solver;
+  for (int c = 0; c < cases; ++c) {
+    SyntheticOptions so;
+    so.num_frames = 20;
+    so.num_keypoints = 40;
+    so.seed = static_cast<unsigned>(100 + c);
+    const auto tr = make_synthetic_tracklet(so);
+    const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+    REQUIRE(res.refined);
+    std::vector<badet::Box3D<double>> det;
+    for (const auto& f : tr.frames) det.push_back(f.detection);
+    const double a = mean_center_error(det, tr), b = mean_center_error(res.boxes, tr);
+    e_det += a;
+    e_oba += b;
+    better += b < a ? 1 : 0;
+  }
+  MESSAGE("mean centre error: detections " << e_det / cases << " m, OBA " << e_oba / cases << " m");
+  CHECK(e_oba < 0.7 * e_det);
+  CHECK(better >= 0.8 * cases);
+}
+
+TEST_CASE("the priors fix the gauge: scaling the whole solution raises the cost") {
+  auto tr = small_tracklet(8, 12, 20, 0.0);
+  for (auto& o : tr.observations) o.px = tr.camera.project(tr.truth[static_cast<std::size_t>(o.frame)].rotation() *
+                                                                 tr.keypoints[static_cast<std::size_t>(o.keypoint)] +
+                                                             tr.truth[static_cast<std::size_t>(o.frame)].center)
+                                             .value();
+  ObaOptions o;
+  o.keypoint_prior = false;  // the one residual the truth does not zero
+  ObaSolver solver(o);
+  solver.prepare(tr.frames, tr.observations, tr.camera);
+  ObaState truth = solver.start();
+  for (std::size_t t = 0; t < truth.T_cam_obj.size(); ++t) {
+    truth.T_cam_obj[t] = SE3d(badet::SO3d::rot_y(tr.truth[t].yaw), tr.truth[t].center);
+  }
+  truth.size = Eigen::Vector3d(tr.truth[0].l, tr.truth[0].w, tr.truth[0].h);
+  for (int i = 0; i < solver.problem().num_points(); ++i) {
+    truth.points[static_cast<std::size_t>(i)] = tr.keypoints[static_cast<std::size_t>(solver.problem().point_id[static_cast<std::size_t>(i)])];
+  }
+  double c_truth = 0;
+  Eigen::VectorXd r;
+  REQUIRE(solver.evaluate(truth, c_truth, &r));
+  const auto n_reproj = static_cast<Eigen::Index>(2 * solver.problem().num_observations());
+  CHECK(r.head(n_reproj).norm() < 1e-8);
+  CHECK(c_truth < 1e-12);
+  for (const double k : {0.9, 1.1}) {
+    ObaState scaled = truth;
+    for (auto& X : scaled.T_cam_obj) X = SE3d(X.so3(), k * X.translation());
+    scaled.size *= k;
+    for (auto& P : scaled.points) P *= k;
+    double c = 0;
+    REQUIRE(solver.evaluate(scaled, c, &r));
+    CHECK(r.head(n_reproj).norm() < 1e-8);  // reprojection alone cannot see the scale
+    CHECK(c > 1.0);                         // the priors can
+  }
+}
+
+TEST_CASE("short or sparse tracklets are passed through unchanged") {
+  ObaSolver solver;
+  const auto short_tr = small_tracklet(9, 9, 20);
+  auto res = solver.solve(short_tr.frames, short_tr.observations, short_tr.camera);
+  CHECK(res.status == ObaStatus::too_few_frames);
+  CHECK_FALSE(res.refined);
+  REQUIRE(res.boxes.size() == 9);
+  for (std::size_t t = 0; t < 9; ++t) CHECK(res.boxes[t].to_vector() == short_tr.frames[t].detection.to_vector());
+  CHECK(res.boxes_world.size() == 9);
+
+  auto sparse = small_tracklet(10, 12, 20);
+  sparse.observations.resize(static_cast<std::size_t>(5 * 12 - 1));
+  res = solver.solve(sparse.frames, sparse.observations, sparse.camera);
+  CHECK(res.status == ObaStatus::too_few_keypoints);
+  CHECK(res.boxes[3].to_vector() == sparse.frames[3].detection.to_vector());
+
+  ObaOptions o;
+  o.min_frames = 5;
+  ObaSolver loose(o);
+  res = loose.solve(short_tr.frames, short_tr.observations, short_tr.camera);
+  CHECK(res.status == ObaStatus::refined);
+}
+
+TEST_CASE("bad input throws std::invalid_argument") {
+  ObaSolver solver;
+  auto tr = small_tracklet(11);
+  auto expect_throw = [&](auto frames, auto obs) {
+    CHECK_THROWS_AS(solver.solve(frames, obs, tr.camera), std::invalid_argument);
+  };
+  expect_throw(std::vector<FrameInput>{}, tr.observations);
+  {
+    auto f = tr.frames;
+    f[2].detection.center.x() = std::nan("");
+    expect_throw(f, tr.observations);
+    f = tr.frames;
+    f[1].detection.l = 0;
+    expect_throw(f, tr.observations);
+    f = tr.frames;
+    f[1].detection.center.z() = -3;
+    expect_throw(f, tr.observations);
+    f = tr.frames;
+    (*f[0].sigma)[2] = 0;
+    expect_throw(f, tr.observations);
+    f = tr.frames;
+    f[4].T_world_cam.reset();
+    expect_throw(f, tr.observations);
+  }
+  {
+    auto o = tr.observations;
+    o[0].frame = 10;
+    expect_throw(tr.frames, o);
+    o = tr.observations;
+    o[0].keypoint = -1;
+    expect_throw(tr.frames, o);
+    o = tr.observations;
+    o[1].px.y() = std::numeric_limits<double>::infinity();
+    expect_throw(tr.frames, o);
+    o = tr.observations;
+    o.push_back(o[0]);
+    expect_throw(tr.frames, o);
+    o = tr.observations;
+    o[0].weight = -1;
+    expect_throw(tr.frames, o);
+  }
+  {
+    ObaOptions o;
+    o.pixel_sigma = 0;
+    CHECK_THROWS_AS(ObaSolver{o}, std::invalid_argument);
+    std::string why;
+    CHECK_FALSE(o.is_valid(&why));
+    CHECK(why.find("pixel_sigma") != std::string::npos);
+  }
+  // A ray-cast keypoint that starts behind the camera in a later frame.
+  {
+    auto f = tr.frames;
+    auto o = tr.observations;
+    f[5].detection.center = Eigen::Vector3d(0, 0, 1.0);
+    f[5].detection.l = f[5].detection.w = 4.0;
+    for (auto& ob : o) {
+      if (ob.frame == 5) ob.frame = 5;
+    }
+    ObaOptions opt;
+    opt.keypoint_init = KeypointInit::ray_cast;
+    ObaSolver s2(opt);
+    bool threw = false;
+    try {
+      (void)s2.solve(f, o, tr.camera);
+    } catch (const std::invalid_argument&) {
+      threw = true;
+    }
+    CHECK(threw);
+  }
+}
+
+TEST_CASE("points behind the camera during the solve are rejected steps, never NaN") {
+  // A far car with a tiny baseline and poor priors: large steps hit the camera plane.
+  SyntheticOptions so;
+  so.num_frames = 12;
+  so.num_keypoints = 20;
+  so.seed = 12;
+  so.min_depth = so.max_depth = 6;
+  so.noise_scale = 3;
+  const auto tr = make_synthetic_tracklet(so);
+  ObaOptions o;
+  o.min_depth = 2.0;
+  o.initial_trust_region_radius = 1e8;
+  ObaSolver solver(o);
+  const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+  CHECK(std::isfinite(res.summary.final_cost));
+  for (const auto& b : res.boxes) CHECK(b.is_valid());
+}
+
+TEST_CASE("no allocation inside the OBA iterations") {
+  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+    const auto tr = small_tracklet(13, 15, 25);
+    ObaOptions o;
+    o.pose_model = model;
+    o.loss = badet::solver::Loss::cauchy(2.0);
+    o.keypoints_inside_box = true;
+    o.function_tolerance = 1e-15;
+    o.parameter_tolerance = 1e-15;
+    o.gradient_tolerance = 0;
+    o.max_iterations = 12;
+    long first = -1, last = -1;
+    int calls = 0;
+    o.callback = [&](const badet::solver::IterationSummary&) {
+      const long now = g_allocations.load();
+      if (first < 0) first = now;
+      last = now;
+      ++calls;
+      return true;
+    };
+    ObaSolver solver(o);
+    const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+    CHECK(res.refined);
+    CHECK(calls >= 3);
+    CHECK(last == first);
+  }
+}
+
+TEST_CASE("the pose covariance is the pose block of the dense inverse Hessian") {
+  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+    const auto tr = small_tracklet(14, 10, 12);
+    ObaOptions o;
+    o.pose_model = model;
+    o.compute_covariance = true;
+    o.function_tolerance = 1e-12;
+    ObaSolver solver(o);
+    const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+    REQUIRE(res.refined);
+    ObaState s;
+    s.T_cam_obj = res.T_cam_obj;
+    s.size = res.size;
+    for (int i = 0; i < solver.problem().num_points(); ++i) {
+      s.points.push_back(res.keypoints_obj[static_cast<std::size_t>(solver.problem().point_id[static_cast<std::size_t>(i)])]);
+    }
+    Eigen::VectorXd g;
+    Eigen::MatrixXd H;
+    REQUIRE(solver.linearize(s, g, H));
+    const Eigen::MatrixXd Hinv = H.inverse();
+    const int D = model == PoseModel::yaw_only ? 4 : 6;
+    for (int t = 0; t < 10; ++t) {
+      const Eigen::MatrixXd block = Hinv.block(D * t, D * t, D, D);
+      const Eigen::MatrixXd ours = D == 4 ? Eigen::MatrixXd(res.pose_covariance[static_cast<std::size_t>(t)])
+                                          : Eigen::MatrixXd(res.pose_covariance_se3[static_cast<std::size_t>(t)]);
+      CHECK((ours - block).norm() <= 1e-8 * block.norm());
+    }
+  }
+}
+
+TEST_CASE("keypoint initialisation: ray cast against the object origin (docs/oba.md)") {
+  const int cases = badet::test::num_cases(20);  // BADET_STRESS: the 200 of docs/oba.md
+  struct Stat {
+    double iterations = 0, cost = 0;
+    int worse = 0, failed = 0;
+  } stat[2];
+  for (int c = 0; c < cases; ++c) {
+    SyntheticOptions so;
+    so.num_frames = c % 2 == 0 ? 10 : 20;
+    so.num_keypoints = c % 2 == 0 ? 20 : 50;
+    so.seed = static_cast<unsigned>(1000 + c);
+    const auto tr = make_synthetic_tracklet(so);
+    double cost[2] = {0, 0};
+    for (int k = 0; k < 2; ++k) {
+      ObaOptions o;
+      o.keypoint_init = k == 0 ? KeypointInit::origin : KeypointInit::ray_cast;
+      ObaSolver solver(o);
+      const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+      stat[k].iterations += res.summary.iterations;
+      cost[k] = res.summary.final_cost;
+      stat[k].cost += cost[k];
+      stat[k].failed += res.summary.converged() ? 0 : 1;
+    }
+    // A local minimum: the final cost exceeds the other start's by more than 1 %.
+    stat[0].worse += cost[0] > 1.01 * cost[1] ? 1 : 0;
+    stat[1].worse += cost[1] > 1.01 * cost[0] ? 1 : 0;
+  }
+  for (int k = 0; k < 2; ++k) {
+    MESSAGE((k == 0 ? "origin  " : "ray_cast") << ": mean iterations " << stat[k].iterations / cases << ", mean final cost "
+                                                << stat[k].cost / cases << ", worse minimum " << stat[k].worse << "/" << cases
+                                                << ", not converged " << stat[k].failed << "/" << cases);
+  }
+  CHECK(stat[1].iterations <= 1.05 * stat[0].iterations);
+  CHECK(stat[1].worse <= stat[0].worse + 1);
+  CHECK(ObaOptions{}.keypoint_init == KeypointInit::ray_cast);
+}
