@@ -16,53 +16,11 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "example_common.hpp"
 #include "badet/eval/ap3d.hpp"
 #include "badet/sim/detector.hpp"
 #include "badet/sim/render.hpp"
 
-namespace {
-
-bool parse_range(const std::string& text, std::uint64_t& a, std::uint64_t& b) {
-  try {
-    const auto dash = text.find('-');
-    if (dash == std::string::npos) {
-      a = b = std::stoull(text);
-    } else {
-      a = std::stoull(text.substr(0, dash));
-      b = std::stoull(text.substr(dash + 1));
-    }
-  } catch (const std::exception&) {
-    return false;
-  }
-  return a <= b;
-}
-
-nlohmann::json to_json(const badet::eval::BandResult& b) {
-  const auto num = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(nullptr); };
-  nlohmann::json j{{"lo", b.lo}, {"hi", num(b.hi)}, {"num_gt", b.num_gt}, {"tp", b.tp}, {"fp", b.fp}};
-  j["ap"] = nlohmann::json::array();
-  j["aph"] = nlohmann::json::array();
-  for (std::size_t t = 0; t < b.ap.size(); ++t) {
-    j["ap"].push_back(num(b.ap[t]));
-    j["aph"].push_back(num(b.aph[t]));
-  }
-  const auto& p = b.pose;
-  j["pose"] = {{"count", p.count},
-               {"depth_abs_mean", num(p.depth_abs_mean)},
-               {"depth_abs_median", num(p.depth_abs_median)},
-               {"depth_rel_mean", num(p.depth_rel_mean)},
-               {"depth_mean", num(p.depth_mean)},
-               {"lateral_abs_mean", num(p.lateral_abs_mean)},
-               {"yaw_abs_mean", num(p.yaw_abs_mean)},
-               {"yaw_abs_median", num(p.yaw_abs_median)},
-               {"flip_rate", num(p.flip_rate)},
-               {"l_abs_mean", num(p.l_abs_mean)},
-               {"w_abs_mean", num(p.w_abs_mean)},
-               {"h_abs_mean", num(p.h_abs_mean)}};
-  return j;
-}
-
-}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"badet simulated benchmark: render, simulated monocular detector, 3D AP/APH by distance"};
@@ -72,24 +30,22 @@ int main(int argc, char** argv) {
   bool no_render = false;
   bool quiet = false;
   std::uint64_t detector_seed = 0;
-  double ignore_visibility = 0.1;
-  int ignore_pixels = 20;
-  double max_distance = 80;
+  badet::examples::GroundTruthRule rule;
   app.add_option("--seeds", seeds, "seed range A-B (inclusive) or one seed");
   app.add_option("--frames", frames, "frames per sequence")->check(CLI::Range(1, 100000));
   app.add_option("--json", json_path, "write the results as JSON to this file");
   app.add_option("--detector-seed", detector_seed, "seed of the simulated detector");
-  app.add_option("--ignore-visibility", ignore_visibility, "ignore ground truth less visible than this")
+  app.add_option("--ignore-visibility", rule.min_visibility, "ignore ground truth less visible than this")
       ->check(CLI::Range(0.0, 1.0));
-  app.add_option("--ignore-pixels", ignore_pixels, "ignore ground truth with fewer visible pixels")
+  app.add_option("--ignore-pixels", rule.min_pixels, "ignore ground truth with fewer visible pixels")
       ->check(CLI::Range(0, 1000000));
-  app.add_option("--max-distance", max_distance, "ignore ground truth farther than this (m)")->check(CLI::PositiveNumber);
+  app.add_option("--max-distance", rule.max_distance, "ignore ground truth farther than this (m)")->check(CLI::PositiveNumber);
   app.add_flag("--no-render", no_render, "skip shading (ground truth and visibility only; no timing of images)");
   app.add_flag("--quiet", quiet, "no progress display");
   CLI11_PARSE(app, argc, argv);
 
   std::uint64_t first = 0, last = 0;
-  if (!parse_range(seeds, first, last)) {
+  if (!badet::examples::parse_range(seeds, first, last)) {
     std::cerr << "error: --seeds must be A-B with A <= B\n";
     return 1;
   }
@@ -118,12 +74,7 @@ int main(int argc, char** argv) {
         std::vector<badet::Detection> d;
         d.reserve(dets.size());
         for (const auto& sd : dets) d.push_back(sd.det);
-        std::vector<badet::eval::GroundTruthBox> g;
-        g.reserve(frame.objects.size());
-        for (const auto& o : frame.objects) {
-          g.push_back({o.box_cam, o.cls, o.visibility < ignore_visibility || o.visible_pixels < ignore_pixels ||
-                                                  o.distance() > max_distance});
-        }
+        const auto g = rule.boxes(frame);
         evaluator.add_frame(d, g);
       }
       if (seed == last) break;
@@ -143,14 +94,9 @@ int main(int argc, char** argv) {
     for (const auto& b : r.bands) rows.push_back(&b);
     rows.push_back(&r.overall);
     for (const auto* b : rows) {
-      char band[32];
-      if (std::isfinite(b->hi)) {
-        std::snprintf(band, sizeof band, "[%g, %g)", b->lo, b->hi);
-      } else {
-        std::snprintf(band, sizeof band, "[%g, inf)", b->lo);
-      }
       const auto& p = b->pose;
-      std::printf("%-11s %7d %7.2f %7.2f %7.2f %7.2f | %6d %7.2f %6.3f %7.2f %7.3f %6.3f\n", band, b->num_gt,
+      std::printf("%-11s %7d %7.2f %7.2f %7.2f %7.2f | %6d %7.2f %6.3f %7.2f %7.3f %6.3f\n",
+                  badet::examples::band_label(*b).c_str(), b->num_gt,
                   100 * b->ap[0], 100 * b->aph[0], 100 * b->ap[1], 100 * b->aph[1], p.count, p.depth_abs_mean,
                   p.depth_rel_mean, p.lateral_abs_mean, p.yaw_abs_mean, p.flip_rate);
     }
@@ -160,8 +106,8 @@ int main(int argc, char** argv) {
                        {"ms_per_frame", ms},            {"rendered", !no_render},
                        {"iou_thresholds", r.iou_thresholds}, {"num_detections", r.num_detections}};
       j["bands"] = nlohmann::json::array();
-      for (const auto& b : r.bands) j["bands"].push_back(to_json(b));
-      j["overall"] = to_json(r.overall);
+      for (const auto& b : r.bands) j["bands"].push_back(badet::examples::to_json(b));
+      j["overall"] = badet::examples::to_json(r.overall);
       std::ofstream(json_path) << j.dump(2) << "\n";
     }
   } catch (const std::exception& e) {
