@@ -1,7 +1,8 @@
 // The 27 NIST StRD nonlinear regression problems from both starting points (54 runs), solved by
 // badet's Levenberg-Marquardt with automatic derivatives. Prints per run the log relative error
 // (LRE, minimum over the parameters) against NIST's certified values, the iterations, the time and
-// the termination status, then the counts of runs with LRE >= 4 and >= 6. Progress goes to stderr.
+// the termination status, then the counts of runs with LRE >= 4 and >= 6. Progress goes to stderr
+// (with --trace, every iteration too).
 // Exit codes: 0 on a completed run (whatever the counts), 2 when the data folder is missing.
 // ctest: ../shared/data/nist --json
 #include <algorithm>
@@ -37,6 +38,7 @@ struct Run {
   double time_s = 0;       // problem set-up and solve
   std::string status;
   std::string message;
+  bool restarted = false;  // solved again with geodesic acceleration (Options::restart_on_vanished_column)
   std::vector<double> b;
 };
 
@@ -68,6 +70,7 @@ Run solve_native(const nist::Dataset& d, int start, const bs::Options& options) 
   run.time_s = std::chrono::duration<double>(t1 - t0).count();
   run.status = bs::to_string(summary.status);
   run.message = summary.message;
+  run.restarted = summary.restarted;
   run.b.assign(b.begin(), b.end());
   return run;
 }
@@ -97,6 +100,12 @@ int main(int argc, char** argv) {
   app.add_option("--min-lm-diagonal", options.min_lm_diagonal)->capture_default_str();
   app.add_option("--max-consecutive-invalid-steps", options.max_consecutive_invalid_steps)->capture_default_str();
   app.add_option("--jacobi-scaling", options.jacobi_scaling)->capture_default_str();
+  app.add_option("--geodesic-acceleration", options.geodesic_acceleration)->capture_default_str();
+  app.add_option("--geodesic-step", options.geodesic_step)->capture_default_str();
+  app.add_option("--max-acceleration-ratio", options.max_acceleration_ratio)->capture_default_str();
+  app.add_option("--restart-on-vanished-column", options.restart_on_vanished_column)->capture_default_str();
+  bool trace = false;
+  app.add_flag("--trace", trace, "print every iteration (cost, rho, step norm, radius) to stderr");
   CLI11_PARSE(app, argc, argv);
 
   if (tolerance) {
@@ -110,6 +119,14 @@ int main(int argc, char** argv) {
     return 1;
   }
   options.linear_solver = *linear_solver;
+  if (trace) {
+    options.callback = [](const bs::IterationSummary& it) {
+      std::fprintf(stderr, "  it %4d cost %.10e rho %+.3e |d| %.3e |g| %.3e mu %.3e damping %.9f %s\n", it.iteration,
+                   it.cost, it.relative_decrease, it.step_norm, it.gradient_max_norm, it.trust_region_radius,
+                   it.damping_share, it.step_accepted ? "accepted" : "rejected");
+      return true;
+    };
+  }
   if (!fs::is_directory(dir)) {
     std::cerr << "NIST data folder not found: " << dir << " (give DIR or set BADET_DATA_DIR)\n";
     return 2;
@@ -146,6 +163,8 @@ int main(int argc, char** argv) {
     nlohmann::json out;
     out["solver"] = std::string("native LM, ") + bs::to_string(options.linear_solver);
     out["options"] = {{"max_iterations", options.max_iterations},
+                      {"geodesic_acceleration", options.geodesic_acceleration},
+                      {"restart_on_vanished_column", options.restart_on_vanished_column},
                       {"function_tolerance", options.function_tolerance},
                       {"gradient_tolerance", options.gradient_tolerance},
                       {"parameter_tolerance", options.parameter_tolerance}};
@@ -160,6 +179,7 @@ int main(int argc, char** argv) {
                              {"time_s", r.time_s},
                              {"status", r.status},
                              {"message", r.message},
+                             {"restarted", r.restarted},
                              {"b", r.b}});
     }
     out["num_runs"] = runs.size();
@@ -173,8 +193,9 @@ int main(int argc, char** argv) {
                 options.gradient_tolerance, options.parameter_tolerance);
     std::printf("%-9s %5s %6s %12s %5s %9s  %s\n", "problem", "start", "LRE", "RSS/cert", "iter", "time_ms", "status");
     for (const auto& r : runs) {
-      std::printf("%-9s %5d %6.2f %12.6g %5d %9.3f  %s\n", r.problem.c_str(), r.start, r.lre,
-                  r.rss / r.certified_rss, r.iterations, 1e3 * r.time_s, r.status.c_str());
+      std::printf("%-9s %5d %6.2f %12.6g %5d %9.3f  %s%s\n", r.problem.c_str(), r.start, r.lre,
+                  r.rss / r.certified_rss, r.iterations, 1e3 * r.time_s, r.status.c_str(),
+                  r.restarted ? " (restarted)" : "");
     }
     std::printf("runs %zu: LRE >= 4: %d, LRE >= 6: %d; total %.3f s\n", runs.size(), solved4, solved6, total_time);
   }

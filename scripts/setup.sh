@@ -48,6 +48,11 @@ if ! "$PYTHON" -c 'import numpy, pytest, scikit_build_core, pybind11' 2>/dev/nul
 else
   say "Python packages already installed"
 fi
+# dask.distributed: the test of python/examples/distributed_dask.py (skipped where it is missing).
+if ! "$PYTHON" -c 'import dask.distributed' 2>/dev/null; then
+  say "installing Python packages: dask[distributed]"
+  "$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore "dask[distributed]"
+fi
 
 # Real data: ../shared/data beside the clone unless BADET_DATA_DIR says otherwise.
 if [ -z "${BADET_DATA_DIR:-}" ] && [ -d "$BADET_ROOT/../shared/data" ]; then

@@ -1,8 +1,9 @@
 // NIST StRD regression test of the native Levenberg-Marquardt: the 27 problems from both starting
 // points (54 runs), automatic derivatives, dense QR. The issue's target is LRE >= 4 (four correct
 // digits of every parameter) on all 54; Ceres 2.1 (LM, DENSE_QR, tolerances 1e-13) reaches 52.
-// Until the target is met, each case asserts the count measured as a floor (so that a regression
-// fails), lists the missed runs, and warns that the target is not reached.
+// With certified-accuracy tolerances the native LM reaches all 54 (with the restart of
+// Options::restart_on_vanished_column and the damping-aware function test); each case lists the
+// missed runs. With the default tolerances (function 1e-6) the count is a measured floor.
 #include <algorithm>
 #include <array>
 #include <filesystem>
@@ -94,9 +95,50 @@ TEST_CASE("nist: native LM, tolerances 1e-13 (as the Ceres reference), on the 54
   options.max_iterations = 1000;
   const Tally t = solve_all(*dir, options);
   CHECK(t.runs == 54);
-  // Measured 51: missed BoxBOD start 1, MGH10 start 1 (as Ceres) and MGH17 start 1.
-  CHECK(t.solved >= 51);
-  WARN_MESSAGE(t.solved == 54, "issue target (all 54 runs at LRE >= 4) not reached: " << t.solved << " of 54");
+  // Before the restart and the damping-aware function test: 52 (BoxBOD and MGH10 from start 1
+  // missed, as by Ceres).
+  CHECK(t.solved == 54);
+}
+
+TEST_CASE("nist: native LM, tolerances 1e-15, dense normal equations, on the 54 StRD runs") {
+  const auto dir = nist_dir();
+  if (!dir) {
+    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
+    return;
+  }
+  bs::Options options;
+  options.linear_solver = bs::LinearSolverType::dense_normal;
+  options.function_tolerance = 1e-15;
+  options.gradient_tolerance = 1e-15;
+  options.parameter_tolerance = 1e-15;
+  options.max_iterations = 1000;
+  const Tally t = solve_all(*dir, options);
+  CHECK(t.runs == 54);
+  CHECK(t.solved == 54);
+}
+
+TEST_CASE("nist: BoxBOD from start 1 needs the restart, and gets it") {
+  const auto dir = nist_dir();
+  if (!dir) {
+    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
+    return;
+  }
+  const auto d = nist::read_dataset(*dir / "BoxBOD.dat");
+  bs::Options options;
+  options.linear_solver = bs::LinearSolverType::dense_qr;
+  options.function_tolerance = options.gradient_tolerance = options.parameter_tolerance = 1e-13;
+  options.max_iterations = 1000;
+  bs::Summary with, without;
+  CHECK(solve<nist::BoxBOD>(d, 1, options, with) >= 4.0);
+  CHECK(with.restarted);
+  options.restart_on_vanished_column = false;
+  CHECK(solve<nist::BoxBOD>(d, 1, options, without) < 1.0);
+  CHECK_FALSE(without.restarted);
+  // Starting from start 2 nothing vanishes: no restart.
+  bs::Summary second;
+  options.restart_on_vanished_column = true;
+  CHECK(solve<nist::BoxBOD>(d, 2, options, second) >= 4.0);
+  CHECK_FALSE(second.restarted);
 }
 
 TEST_CASE("nist: native LM, default options, on the 54 StRD runs") {
@@ -109,7 +151,8 @@ TEST_CASE("nist: native LM, default options, on the 54 StRD runs") {
   options.linear_solver = bs::LinearSolverType::dense_qr;
   const Tally t = solve_all(*dir, options);
   CHECK(t.runs == 54);
-  // Measured 38: function_tolerance 1e-6 stops most runs at 2 to 4 correct digits.
-  CHECK(t.solved >= 38);
+  // Measured 39 (38 before the damping-aware function test): function_tolerance 1e-6 and 200
+  // iterations stop most runs at 2 to 4 correct digits.
+  CHECK(t.solved >= 39);
   WARN_MESSAGE(t.solved == 54, "issue target (all 54 runs at LRE >= 4) not reached: " << t.solved << " of 54");
 }

@@ -24,8 +24,14 @@ void* operator new(std::size_t n) {
   if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
   throw std::bad_alloc();
 }
+// GCC 12 inlines these into callers that allocate with the replaced operator new and then warns
+// that free() meets operator new's pointer; both are this file's malloc-based pair, so it is a
+// false positive (-Wmismatched-new-delete).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#pragma GCC diagnostic pop
 
 namespace {
 
@@ -168,6 +174,39 @@ TEST_CASE("OBA recovers a noise-free tracklet exactly") {
   }
 }
 
+TEST_CASE("missed frames: the velocity prior follows the frame times") {
+  SyntheticOptions so;
+  so.num_frames = 20;
+  so.num_keypoints = 30;
+  so.seed = 5;
+  so.noise_scale = 0;
+  so.pixel_noise = 0;
+  so.miss_probability = 0.35;
+  auto tr = make_synthetic_tracklet(so);
+  REQUIRE(tr.frames.size() < 18);  // frames were dropped
+  ObaOptions o;
+  o.keypoint_prior = false;
+  o.function_tolerance = 1e-14;
+  o.parameter_tolerance = 1e-14;
+  ObaSolver solver(o);
+  auto max_centre_error = [&](const ObaResult& r) {
+    double e = 0;
+    for (std::size_t t = 0; t < r.boxes.size(); ++t) e = std::max(e, (r.boxes[t].center - tr.truth[t].center).norm());
+    return e;
+  };
+  // With time stamps the truth zeroes every residual, as without missed frames.
+  const auto timed = solver.solve(tr.frames, tr.observations, tr.camera);
+  REQUIRE(timed.refined);
+  CHECK(timed.summary.final_cost < 1e-12);
+  CHECK(max_centre_error(timed) < 1e-5);
+  // Taken as equally spaced, the moving car's gaps bend the velocity prior away from the truth.
+  for (auto& f : tr.frames) f.time.reset();
+  const auto untimed = solver.solve(tr.frames, tr.observations, tr.camera);
+  REQUIRE(untimed.refined);
+  CHECK(untimed.summary.final_cost > 1e-6);
+  CHECK(max_centre_error(untimed) > 1e-3);
+}
+
 TEST_CASE("with noisy priors OBA reduces the centre error of the detections") {
   const int cases = badet::test::num_cases(16);
   double e_det = 0, e_oba = 0;
@@ -274,6 +313,15 @@ TEST_CASE("bad input throws std::invalid_argument") {
     expect_throw(f, tr.observations);
     f = tr.frames;
     f[4].T_world_cam.reset();
+    expect_throw(f, tr.observations);
+    f = tr.frames;
+    f[3].time.reset();  // time stamps for some frames only
+    expect_throw(f, tr.observations);
+    f = tr.frames;
+    f[3].time = *f[2].time;  // not increasing
+    expect_throw(f, tr.observations);
+    f = tr.frames;
+    f[3].time = std::nan("");
     expect_throw(f, tr.observations);
   }
   {

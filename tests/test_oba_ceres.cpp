@@ -53,6 +53,10 @@ TEST_CASE("native OBA and Ceres reach the same final cost") {
     robust.inside_box_sigma = 0.2;
     robust.constant_velocity = false;
     compare(robust, so);
+    SyntheticOptions missed = so;  // frames missed: unequal time steps in the velocity prior
+    missed.miss_probability = 0.3;
+    missed.num_frames = 24;  // leaves >= min_frames (10) frames
+    compare(o, missed);
     ObaOptions paper = o;  // origin start, no keypoint prior
     paper.keypoint_init = KeypointInit::origin;
     paper.keypoint_prior = false;

@@ -54,7 +54,7 @@ struct SimRun {
   std::vector<std::vector<badet::OutputBox>> online;
 };
 
-SimRun run_sim(std::uint64_t seed, int frames, bool online) {
+SimRun run_sim(std::uint64_t seed, int frames, bool online, badet::PipelineOptions options = {}) {
   badet::sim::SequenceOptions so;
   so.num_frames = frames;
   const auto scene = badet::sim::make_scene(seed, so);
@@ -73,7 +73,6 @@ SimRun run_sim(std::uint64_t seed, int frames, bool online) {
   };
   badet::reference::ReferenceDetector detector(source);
   static_assert(badet::Detector<decltype(detector)>);
-  badet::PipelineOptions options;
   options.online_delay = 4;
   options.online_window = 20;
   badet::Pipeline pipeline(detector, scene.camera, options);
@@ -130,8 +129,8 @@ TEST_CASE("pipeline stages are consistent and OBA improves the boxes it refines"
     for (const auto& b : frame) CHECK(b.score == best[b.track_id]);
   }
   // OBA against the ground truth, over the frames of the refined tracklets. With the reference
-  // (classical) features OBA does not yet improve the centre error on this benchmark (the
-  // pipeline issue's notes); this guards against divergence and reports the figures.
+  // (classical) features OBA improves the centre error only a little on this benchmark (1.10 ->
+  // 1.02 m here; docs/pipeline.md), so this guards against divergence and reports the figures.
   double err_first = 0, err_oba = 0;
   int n = 0, refined = 0;
   for (const auto& t : r.tracklets) {
@@ -154,6 +153,66 @@ TEST_CASE("pipeline stages are consistent and OBA improves the boxes it refines"
   CHECK(std::isfinite(err_oba));
   CHECK(err_oba < 2.5 * err_first);
   CHECK(r.stats.mean_keypoint_track_length >= 3);
+}
+
+TEST_CASE("the acceptance test keeps the tracked boxes of the tracklets it rejects") {
+  constexpr int kFrames = 24;
+  badet::PipelineOptions strict;
+  strict.acceptance_chi2 = 1e-9;  // no solution is that close to every detection
+  for (const double threshold : {badet::PipelineOptions{}.acceptance_chi2, strict.acceptance_chi2}) {
+    badet::PipelineOptions o;
+    o.acceptance_chi2 = threshold;
+    const SimRun run = run_sim(3, kFrames, false, o);
+    long solved = 0, rejected = 0;
+    for (const auto& t : run.result.tracklets) {
+      if (t.status != badet::oba::ObaStatus::refined) {
+        CHECK_FALSE(t.accepted);
+        continue;
+      }
+      ++solved;
+      CHECK(t.prior_chi2 > 0);
+      CHECK(t.accepted == (t.prior_chi2 <= threshold));
+      if (t.accepted) continue;
+      ++rejected;
+      for (const auto& e : t.frames) CHECK((e.refined.center - e.tracked.center).norm() == 0);
+    }
+    CAPTURE(threshold);
+    REQUIRE(solved > 0);
+    CHECK(run.result.stats.rejected_tracklets == rejected);
+    if (threshold == strict.acceptance_chi2) CHECK(rejected == solved);
+  }
+}
+
+TEST_CASE("cell masks: the detected box's silhouette without the cells an occluder covers") {
+  // A car at 20 m straight ahead and a second one at 10 m covering the left half of its image.
+  FrameDetections dets(2);
+  dets[0].box3d = badet::Box3D<double>{Eigen::Vector3d(0, 1, 20), 4, 1.7, 1.5, 0};
+  dets[1].box3d = badet::Box3D<double>{Eigen::Vector3d(-2.5, 1, 10), 4, 2.0, 1.5, 0};
+  const badet::Box2D<double> roi{kCamera.cx - 80, kCamera.cy - 20, kCamera.cx + 80, kCamera.cy + 80};
+  const badet::features::RoiGrid grid(roi, 10, 16);
+  std::vector<std::uint8_t> plain, occluded;
+  badet::cell_box_mask(kCamera, dets, 0, grid, false, plain);
+  badet::cell_box_mask(kCamera, dets, 0, grid, true, occluded);
+  int on_plain = 0, on_occluded = 0, removed_right = 0;
+  for (int c = 0; c < grid.size(); ++c) {
+    const Eigen::Vector2d px = grid.cell_center(c);
+    // The oracle: does the cell's ray meet box 0, and box 1 first?
+    const Eigen::Vector3d d((px.x() - kCamera.cx) / kCamera.fx, (px.y() - kCamera.cy) / kCamera.fy, 1.0);
+    const auto s0 = badet::ray_box_span(dets[0].box3d, Eigen::Vector3d::Zero(), d);
+    const auto s1 = badet::ray_box_span(dets[1].box3d, Eigen::Vector3d::Zero(), d);
+    const bool sees0 = s0 && s0->t_far > 0;
+    CHECK((plain[static_cast<std::size_t>(c)] == 1) == sees0);
+    CHECK((occluded[static_cast<std::size_t>(c)] == 1) == (sees0 && !(s1 && s1->t_near < s0->t_near)));
+    on_plain += plain[static_cast<std::size_t>(c)];
+    on_occluded += occluded[static_cast<std::size_t>(c)];
+    if (px.x() > kCamera.cx + 40 && plain[static_cast<std::size_t>(c)] != occluded[static_cast<std::size_t>(c)]) {
+      ++removed_right;
+    }
+  }
+  CHECK(on_plain > 20);
+  CHECK(on_occluded < on_plain);  // the occluder removes cells
+  CHECK(on_occluded > 0);         // but not all
+  CHECK(removed_right == 0);      // the occluder is on the left
 }
 
 TEST_CASE("online mode emits the boxes of frame t - delay") {

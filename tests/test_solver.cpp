@@ -51,6 +51,17 @@ std::vector<std::pair<double, double>> exp_data() {
   return d;
 }
 
+// y = b1 (1 - exp(-b2 x)) (NIST BoxBOD).
+struct BoxResidual {
+  double x, y;
+  template <class T>
+  bool operator()(const T* b, T* r) const {
+    using std::exp;
+    r[0] = T(y) - b[0] * (1.0 - exp(-b[1] * x));
+    return true;
+  }
+};
+
 }  // namespace
 
 TEST_CASE("LM fits an exponential with autodiff and analytic Jacobians to the same optimum") {
@@ -112,4 +123,84 @@ TEST_CASE("Schur solvers give the same step and optimum as the dense solver on b
   }
   // Noise of 0.5 px on 300 observations: the optimum is near (m - n) sigma^2 / 2.
   CHECK(final_costs[0] < 0.5 * 300 * 0.25 * 1.5);
+}
+
+TEST_CASE("geodesic acceleration: every linear solver takes the same accelerated steps to the same optimum") {
+  // The acceleration reuses each solver's factorisation for a second right-hand side
+  // (LinearSolver::resolve); a wrong Schur back-substitution would change the steps.
+  std::vector<std::vector<double>> steps;
+  std::vector<double> final_costs, plain_costs;
+  for (const auto solver : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::dense_qr,
+                            bs::LinearSolverType::schur_dense, bs::LinearSolverType::schur_sparse,
+                            bs::LinearSolverType::schur_pcg}) {
+    CAPTURE(bs::to_string(solver));
+    for (const bool geodesic : {false, true}) {
+      badet::test::SyntheticBA ba(5, 30, 3);
+      bs::Problem problem;
+      ba.add_to(problem);
+      bs::Options options;
+      options.linear_solver = solver;
+      options.function_tolerance = 1e-12;
+      options.parameter_tolerance = 1e-12;
+      options.linear_tolerance = 1e-12;
+      options.geodesic_acceleration = geodesic;
+      std::vector<double> trace;
+      options.callback = [&](const bs::IterationSummary& it) {
+        if (it.iteration <= 4) {
+          trace.push_back(it.step_norm);
+          trace.push_back(it.cost);
+        }
+        return true;
+      };
+      const auto s = bs::solve(options, problem);
+      CAPTURE(s.message);
+      CHECK(s.converged());
+      CHECK_FALSE(s.restarted);
+      if (geodesic) {
+        // One extra residual evaluation per iteration (the second directional derivative).
+        CHECK(s.residual_evaluations >= s.iterations);
+        steps.push_back(trace);
+        final_costs.push_back(s.final_cost);
+      } else {
+        plain_costs.push_back(s.final_cost);
+      }
+    }
+  }
+  REQUIRE(steps.size() == 5);
+  for (std::size_t k = 1; k < steps.size(); ++k) {
+    REQUIRE(steps[k].size() == steps[0].size());
+    for (std::size_t i = 0; i < steps[0].size(); ++i) CHECK(steps[k][i] == doctest::Approx(steps[0][i]).epsilon(1e-6));
+    CHECK(final_costs[k] == doctest::Approx(final_costs[0]).epsilon(1e-6));
+  }
+  // The same minimum as plain LM.
+  CHECK(final_costs[0] == doctest::Approx(plain_costs[0]).epsilon(1e-6));
+}
+
+TEST_CASE("a parameter that runs off to infinity triggers the restart with geodesic acceleration") {
+  // y = b1 (1 - exp(-b2 x)) from b = (1, 1): plain LM sends b2 to infinity, where the model is the
+  // constant b1 (NIST BoxBOD, start 1); b2's Jacobian column vanishes there.
+  const std::array<double, 6> xs{1, 2, 3, 5, 7, 10}, ys{109, 149, 149, 191, 213, 224};
+  for (const bool restart : {false, true}) {
+    CAPTURE(restart);
+    std::array<double, 2> b{1.0, 1.0};
+    bs::Problem problem;
+    for (std::size_t i = 0; i < xs.size(); ++i) problem.add_autodiff_residual<1, 2>(BoxResidual{xs[i], ys[i]}, bs::Loss::trivial(), b.data());
+    bs::Options options;
+    options.linear_solver = bs::LinearSolverType::dense_qr;
+    options.function_tolerance = options.gradient_tolerance = options.parameter_tolerance = 1e-13;
+    options.max_iterations = 1000;
+    options.restart_on_vanished_column = restart;
+    const auto s = bs::solve(options, problem);
+    CAPTURE(s.message);
+    CHECK(s.restarted == restart);
+    CHECK(s.is_usable());
+    if (restart) {
+      // NIST's certified values.
+      CHECK(b[0] == doctest::Approx(2.1380940889E+02).epsilon(1e-6));
+      CHECK(b[1] == doctest::Approx(5.4723748542E-01).epsilon(1e-6));
+      CHECK(2.0 * s.final_cost == doctest::Approx(1.1680088766E+03).epsilon(1e-8));
+    } else {
+      CHECK(b[1] > 10.0);  // ran off: the model is the constant mean
+    }
+  }
 }

@@ -21,12 +21,14 @@ void* operator new(std::size_t n) {
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
-TEST_CASE("no allocation inside the LM iterations, for every linear solver") {
+TEST_CASE("no allocation inside the LM iterations, for every linear solver, with and without geodesic acceleration") {
   namespace bs = badet::solver;
+  for (const bool geodesic : {false, true})
   for (const auto type : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::dense_qr,
                           bs::LinearSolverType::schur_dense, bs::LinearSolverType::schur_sparse,
                           bs::LinearSolverType::schur_pcg}) {
     CAPTURE(bs::to_string(type));
+    CAPTURE(geodesic);
     badet::test::SyntheticBA ba(6, 40, 11);
     bs::Problem problem;
     ba.add_to(problem, bs::Loss::huber(2.0));
@@ -35,6 +37,7 @@ TEST_CASE("no allocation inside the LM iterations, for every linear solver") {
     options.function_tolerance = 1e-14;
     options.parameter_tolerance = 1e-14;
     options.max_iterations = 15;
+    options.geodesic_acceleration = geodesic;
     long first = -1, last = -1;
     int calls = 0;
     options.callback = [&](const bs::IterationSummary&) {

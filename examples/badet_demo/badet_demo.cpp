@@ -15,6 +15,7 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <numbers>
 #include <string>
 #include <vector>
 
@@ -106,6 +107,37 @@ badet::KittiLabel to_label(const badet::sim::GroundTruthObject& o, int frame, bo
   return l;
 }
 
+/// Errors of the boxes a stage made from detections of a ground-truth object, against that
+/// object's box in the same frame (boxes matched by detection, not by the AP evaluator's greedy
+/// assignment): the component view of what changes from stage to stage.
+struct ComponentErrors {
+  std::vector<double> dx, dy, dz, dl, dw, dh, dyaw, iou;
+
+  void add(const badet::Box3D<double>& b, const badet::Box3D<double>& g) {
+    dx.push_back(std::abs(b.center.x() - g.center.x()));
+    dy.push_back(std::abs(b.center.y() - g.center.y()));
+    dz.push_back(std::abs(b.center.z() - g.center.z()));
+    dl.push_back(std::abs(b.l - g.l));
+    dw.push_back(std::abs(b.w - g.w));
+    dh.push_back(std::abs(b.h - g.h));
+    // Heading modulo pi: a box turned by pi has the same IoU.
+    const double d = std::abs(badet::heading_difference(b.yaw, g.yaw));
+    dyaw.push_back(std::min(d, std::numbers::pi - d));
+    iou.push_back(badet::iou_3d(b, g));
+  }
+
+  static double median(std::vector<double> v) {
+    if (v.empty()) return std::nan("");
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  }
+  static double share_above(const std::vector<double>& v, double t) {
+    if (v.empty()) return std::nan("");
+    return static_cast<double>(std::count_if(v.begin(), v.end(), [t](double x) { return x >= t; })) /
+           static_cast<double>(v.size());
+  }
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -126,8 +158,31 @@ int main(int argc, char** argv) {
   app.add_option("--grid-rows", ref_options.rows, "RoI grid rows of the reference features")->check(CLI::Range(2, 128));
   app.add_option("--grid-cols", ref_options.cols, "RoI grid columns")->check(CLI::Range(2, 128));
   app.add_option("--tau", options.tracks.tau, "also match tracklet entries k and k + tau")->check(CLI::Range(1, 100));
+  // OBA variants, for measuring the choices behind the defaults (docs/pipeline.md).
+  std::string loss_name = "cauchy";
+  double loss_scale = 1.0;
+  app.add_option("--pixel-sigma", options.oba.pixel_sigma, "OBA reprojection std dev, pixels")->check(CLI::PositiveNumber);
+  app.add_option("--loss", loss_name, "OBA robust loss on the reprojection residuals")
+      ->check(CLI::IsMember({"none", "huber", "cauchy", "soft_l1", "arctan", "tukey"}));
+  app.add_option("--loss-scale", loss_scale, "scale of the robust loss, whitened units")->check(CLI::PositiveNumber);
+  app.add_option("--velocity-sigma", options.oba.velocity_sigma, "OBA constant-velocity prior std dev, metres")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--min-frames", options.oba.min_frames, "tracklets shorter than this are not refined")
+      ->check(CLI::Range(1, 100000));
+  bool no_cell_weights = false, no_frame_times = false;
+  app.add_flag("--no-cell-weights", no_cell_weights, "weight every observation alike (not by its cell's quantisation error)");
+  app.add_flag("--equal-spacing", no_frame_times, "velocity prior as if a tracklet's frames were equally spaced");
+  bool no_occlusion_mask = false;
+  app.add_flag("--no-occlusion-mask", no_occlusion_mask, "keep cells whose ray meets another detection first");
+  app.add_option("--acceptance-chi2", options.acceptance_chi2,
+                 "OBA boxes replace the tracked ones when their mean prior chi-square is at most this (0: always)")
+      ->check(CLI::NonNegativeNumber);
   app.add_flag("--quiet", quiet, "no progress display");
   CLI11_PARSE(app, argc, argv);
+  options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
+  options.cell_quantisation_weights = !no_cell_weights;
+  options.oba_frame_times = !no_frame_times;
+  options.mask_occluded = !no_occlusion_mask;
 
   std::uint64_t first_seed = 0, last_seed = 0;
   if (!badet::examples::parse_range(seeds, first_seed, last_seed)) {
@@ -144,6 +199,9 @@ int main(int argc, char** argv) {
     double render_s = 0, track_length_sum = 0;
     long sequences = 0;
     std::vector<PictureTrack> picture;
+    constexpr std::size_t kBands = 3;
+    const double band_edges[kBands + 1] = {0, 30, 50, 1e300};
+    std::array<std::array<ComponentErrors, kBands>, 3> comp;  // first stage, tracking, OBA
     const auto wall0 = Clock::now();
 
     for (std::uint64_t seed = first_seed; seed <= last_seed; ++seed) {
@@ -163,6 +221,7 @@ int main(int argc, char** argv) {
       badet::Pipeline pipeline(detector, scene.camera, options);
       std::vector<std::vector<badet::eval::GroundTruthBox>> gt(static_cast<std::size_t>(frames));
       std::vector<std::map<int, badet::Box3D<double>>> gt_world(static_cast<std::size_t>(frames));
+      std::vector<std::map<int, badet::Box3D<double>>> gt_cam(static_cast<std::size_t>(frames));
       std::vector<badet::SE3<double>> poses;
       badet::MotSequence truth;
       truth.name = std::to_string(seed);
@@ -179,6 +238,7 @@ int main(int argc, char** argv) {
         gt[static_cast<std::size_t>(f)] = rule.boxes(frame);
         for (const auto& o : frame.objects) {
           gt_world[static_cast<std::size_t>(f)][o.id] = o.box_world;
+          gt_cam[static_cast<std::size_t>(f)][o.id] = o.box_cam;
           truth.ground_truth.push_back(to_label(o, f, rule.ignored(o)));
         }
         poses.push_back(frame.T_world_cam);
@@ -208,6 +268,21 @@ int main(int argc, char** argv) {
           ap[s].add_frame(dets, gt[static_cast<std::size_t>(f)]);
         }
         if (s > 0) mot[s].push_back(std::move(seq));
+      }
+
+      for (std::size_t s = 0; s < comp.size(); ++s) {
+        for (int f = 0; f < frames; ++f) {
+          for (const auto& b : result.stages[s][static_cast<std::size_t>(f)]) {
+            if (b.detection < 0) continue;
+            const int g = det_gt[static_cast<std::size_t>(f)][static_cast<std::size_t>(b.detection)];
+            const auto it = gt_cam[static_cast<std::size_t>(f)].find(g);
+            if (g < 0 || it == gt_cam[static_cast<std::size_t>(f)].end()) continue;
+            const double r = it->second.center.norm();
+            std::size_t band = 0;
+            while (band + 1 < kBands && r >= band_edges[band + 1]) ++band;
+            comp[s][band].add(b.box, it->second);
+          }
+        }
       }
 
       // The picture: the longest refined tracklets of the first sequence, in the world frame.
@@ -250,6 +325,7 @@ int main(int argc, char** argv) {
       total.inliers += st.inliers;
       total.tracklets += st.tracklets;
       total.refined_tracklets += st.refined_tracklets;
+      total.rejected_tracklets += st.rejected_tracklets;
       total.keypoint_tracks += st.keypoint_tracks;
       track_length_sum += st.mean_keypoint_track_length * static_cast<double>(st.keypoint_tracks);
       ++sequences;
@@ -292,20 +368,41 @@ int main(int argc, char** argv) {
                   100 * r.overall.ap[0], 100 * r.overall.aph[0], 100 * r.overall.ap[1], b70, b50, mota, motp);
     }
     std::printf("(bands [0, 30), [30, 50), [50, inf) m)\n");
-    std::printf("\npose errors of matched boxes, first stage -> after OBA\n");
-    std::printf("%-11s %16s %16s %16s %16s\n", "band", "|dz| m", "|dz|/z", "|dx| m", "|dyaw| rad");
+    std::printf("\npose errors of matched boxes: first stage / + tracking / + OBA\n");
+    std::printf("%-11s %22s %22s %22s %22s\n", "band", "|dz| m", "|dz|/z", "|dx| m", "|dyaw| rad");
     const auto& p0 = res[0];
+    const auto& p1 = res[static_cast<std::size_t>(PipelineStage::tracking)];
     const auto& p2 = res[static_cast<std::size_t>(PipelineStage::oba)];
     for (std::size_t b = 0; b <= p0.bands.size(); ++b) {
-      const auto& x = b < p0.bands.size() ? p0.bands[b] : p0.overall;
-      const auto& y = b < p2.bands.size() ? p2.bands[b] : p2.overall;
-      std::printf("%-11s %7.2f -> %5.2f %7.3f -> %5.3f %7.2f -> %5.2f %7.3f -> %5.3f\n",
-                  badet::examples::band_label(x).c_str(), x.pose.depth_abs_mean, y.pose.depth_abs_mean,
-                  x.pose.depth_rel_mean, y.pose.depth_rel_mean, x.pose.lateral_abs_mean, y.pose.lateral_abs_mean,
-                  x.pose.yaw_abs_mean, y.pose.yaw_abs_mean);
+      const auto pick = [&](const badet::eval::ApResult& r) -> const auto& {
+        return b < r.bands.size() ? r.bands[b].pose : r.overall.pose;
+      };
+      const auto &x = pick(p0), &y = pick(p1), &z = pick(p2);
+      std::printf("%-11s %6.2f / %5.2f / %5.2f %6.3f / %5.3f / %5.3f %6.2f / %5.2f / %5.2f %6.3f / %5.3f / %5.3f\n",
+                  badet::examples::band_label(b < p0.bands.size() ? p0.bands[b] : p0.overall).c_str(),
+                  x.depth_abs_mean, y.depth_abs_mean, z.depth_abs_mean, x.depth_rel_mean, y.depth_rel_mean,
+                  z.depth_rel_mean, x.lateral_abs_mean, y.lateral_abs_mean, z.lateral_abs_mean, x.yaw_abs_mean,
+                  y.yaw_abs_mean, z.yaw_abs_mean);
     }
-    std::printf("\ntracklets %ld, refined by OBA %ld; frame pairs %ld, matches %ld, RANSAC inliers %ld\n",
-                total.tracklets, total.refined_tracklets, total.frame_pairs, total.matches, total.inliers);
+    std::printf("\nmedian errors of boxes against the ground truth of their detection: first stage / + tracking / + OBA\n");
+    std::printf("%-10s %19s %19s %19s %19s %19s %22s %19s\n", "band", "|dx| m", "|dy| m", "|dz| m", "|dl| m", "|dh| m",
+                "|dyaw mod pi| rad", "IoU>=0.7 share");
+    for (std::size_t b = 0; b < kBands; ++b) {
+      const auto& e0 = comp[0][b];
+      const auto& e1 = comp[1][b];
+      const auto& e2 = comp[2][b];
+      const auto m = [](const std::vector<double>& v) { return ComponentErrors::median(v); };
+      std::printf("%-10s %5.2f/%5.2f/%5.2f   %5.2f/%5.2f/%5.2f   %5.2f/%5.2f/%5.2f   %5.2f/%5.2f/%5.2f   "
+                  "%5.2f/%5.2f/%5.2f   %6.3f/%6.3f/%6.3f   %5.3f/%5.3f/%5.3f\n",
+                  b == 0 ? "[0, 30)" : b == 1 ? "[30, 50)" : "[50, inf)", m(e0.dx), m(e1.dx), m(e2.dx), m(e0.dy),
+                  m(e1.dy), m(e2.dy), m(e0.dz), m(e1.dz), m(e2.dz), m(e0.dl), m(e1.dl), m(e2.dl), m(e0.dh), m(e1.dh),
+                  m(e2.dh), m(e0.dyaw), m(e1.dyaw), m(e2.dyaw), ComponentErrors::share_above(e0.iou, 0.7),
+                  ComponentErrors::share_above(e1.iou, 0.7), ComponentErrors::share_above(e2.iou, 0.7));
+    }
+    std::printf("\ntracklets %ld, solved by OBA %ld (rejected by the acceptance test %ld); frame pairs %ld, matches %ld, "
+                "RANSAC inliers %ld\n",
+                total.tracklets, total.refined_tracklets, total.rejected_tracklets, total.frame_pairs, total.matches,
+                total.inliers);
     std::printf("keypoint tracks %ld, mean keypoint-track length %.2f frames\n", total.keypoint_tracks,
                 total.mean_keypoint_track_length);
     std::printf("\ntime per frame (ms, one thread; %.1f detections per frame)\n",
@@ -340,6 +437,7 @@ int main(int argc, char** argv) {
       }
       j["tracklets"] = total.tracklets;
       j["refined_tracklets"] = total.refined_tracklets;
+      j["rejected_tracklets"] = total.rejected_tracklets;
       j["frame_pairs"] = total.frame_pairs;
       j["matches"] = total.matches;
       j["inliers"] = total.inliers;

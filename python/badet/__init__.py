@@ -3,11 +3,12 @@
 Boxes are (x, y, z, l, w, h, yaw) in the camera frame (x right, y down, z forward), with
 (x, y, z) the geometric centre and yaw about the camera y axis; see docs/conventions.md.
 Areas: ``badet.ransac``, ``badet.solver``, ``badet.tracking``, ``badet.sim``, ``badet.evaluation``,
-``badet.features``, ``badet.oba`` and ``badet.Pipeline``.
+``badet.features``, ``badet.oba``, ``badet.Pipeline`` and ``badet.batch`` (many sequences on a
+thread pool).
 """
 
 from ._core import Box3D, giou_3d, iou_3d, iou_bev, pairwise_iou, se3_exp, se3_log
-from . import evaluation, features, oba, pipeline, ransac, sim, solver, tracking
+from . import batch, evaluation, features, oba, pipeline, ransac, sim, solver, tracking
 from .pipeline import Pipeline
 from .tracking import Tracker
 
@@ -15,6 +16,7 @@ __all__ = [
     "Box3D",
     "Pipeline",
     "Tracker",
+    "batch",
     "evaluation",
     "features",
     "giou_3d",

@@ -2,6 +2,7 @@
 // raise ValueError naming the argument, and the per-area bind functions module.cpp calls.
 #pragma once
 
+#include <cmath>
 #include <initializer_list>
 #include <string>
 #include <vector>
@@ -10,9 +11,19 @@
 #include <pybind11/pybind11.h>
 
 #include "badet/geometry/box3d.hpp"
+#include "badet/geometry/se3.hpp"
 
 namespace badet {
 struct TrackerOptions;
+struct PipelineOptions;
+struct PipelineResult;
+namespace eval {
+struct ApResult;
+}  // namespace eval
+namespace sim {
+struct SequenceOptions;
+struct DetectorOptions;
+}  // namespace sim
 }  // namespace badet
 
 namespace badet::python {
@@ -34,7 +45,8 @@ inline std::string shape_of(const py::array& a) {
 inline Array as_float64(const py::handle& obj, const char* name) {
   if (py::isinstance<py::array>(obj)) {
     const auto a = py::reinterpret_borrow<py::array>(obj);
-    if (!a.dtype().is(py::dtype::of<double>())) {
+    // Equality, not identity: an unpickled array (multiprocessing, Dask) has its own dtype object.
+    if (!a.dtype().equal(py::dtype::of<double>())) {
       value_error(std::string(name) + ": expected dtype float64, got " + std::string(py::str(a.dtype())));
     }
   }
@@ -83,7 +95,7 @@ T get_as(const py::handle& v, const std::string& name) {
   }
 }
 
-/// An (N, 7) array of boxes (x, y, z, l, w, h, yaw), checked and converted.
+/// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted.
 inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* name) {
   const Array a = as_float64(obj, name);
   check_shape(a, name, {7}, 1, "(N, 7)");
@@ -91,6 +103,9 @@ inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* 
   out.reserve(static_cast<std::size_t>(a.shape(0)));
   for (py::ssize_t i = 0; i < a.shape(0); ++i) {
     const double* r = a.data() + 7 * i;
+    for (int k = 0; k < 7; ++k) {
+      if (!std::isfinite(r[k])) value_error(std::string(name) + ": must be finite, row " + std::to_string(i) + " is not");
+    }
     out.push_back(Box3D<double>{Eigen::Vector3d(r[0], r[1], r[2]), r[3], r[4], r[5], r[6]});
   }
   return out;
@@ -120,8 +135,34 @@ inline Array box2d_to_array(const std::vector<Box2D<double>>& boxes) {
   return out;
 }
 
+/// A rigid (4, 4) pose T_world_cam: finite, last row (0, 0, 0, 1), orthonormal rotation with
+/// determinant +1 (tolerance 1e-6); ValueError naming `name` otherwise.
+inline SE3<double> pose_from(const py::handle& obj, const char* name) {
+  const Array T = as_float64(obj, name);
+  check_shape(T, name, {4, 4}, 0, "(4, 4)");
+  Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> M(T.data());
+  if (!M.allFinite()) value_error(std::string(name) + ": must be finite");
+  if ((M.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9) {
+    value_error(std::string(name) + ": last row must be (0, 0, 0, 1)");
+  }
+  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() < 0) {
+    value_error(std::string(name) + ": rotation block must be orthonormal with determinant +1 (tolerance 1e-6)");
+  }
+  return SE3<double>::from_matrix(M);
+}
+
 /// Tracker options from a dict (tracking.cpp); unknown names raise ValueError listing the known ones.
 TrackerOptions tracker_options_from(const py::dict& d);
+/// Pipeline options from a dict (pipeline.cpp), the names badet.Pipeline takes.
+PipelineOptions pipeline_options_from(const py::dict& d);
+/// The dict badet.Pipeline.finish() returns (pipeline.cpp).
+py::dict pipeline_result_dict(const PipelineResult& r);
+/// The dict badet.evaluation.ApEvaluator.result() returns (eval.cpp).
+py::dict ap_result_dict(const eval::ApResult& r);
+/// Simulator sequence options from a dict and keywords, and detector options from a dict (sim.cpp).
+sim::SequenceOptions sequence_options_from(const py::object& options, const py::kwargs& kwargs);
+sim::DetectorOptions detector_options_from(const py::object& options);
 
 /// Each area of badet registers its bindings on the module (or a submodule of it).
 void bind_geometry(py::module_& m);
@@ -133,5 +174,6 @@ void bind_eval(py::module_& m);
 void bind_features(py::module_& m);
 void bind_oba(py::module_& m);
 void bind_pipeline(py::module_& m);
+void bind_batch(py::module_& m);
 
 }  // namespace badet::python

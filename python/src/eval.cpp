@@ -115,6 +115,18 @@ badet::eval::ApOptions ap_options(const py::object& thresholds, const py::object
 
 namespace badet::python {
 
+py::dict ap_result_dict(const eval::ApResult& r) {
+  py::dict d;
+  d["iou_thresholds"] = r.iou_thresholds;
+  py::list bands;
+  for (const auto& b : r.bands) bands.append(band_dict(b));
+  d["bands"] = bands;
+  d["overall"] = band_dict(r.overall);
+  d["num_frames"] = r.num_frames;
+  d["num_detections"] = r.num_detections;
+  return d;
+}
+
 void bind_eval(py::module_& m) {
   using badet::eval::ApEvaluator;
   py::class_<ApEvaluator>(m, "ApEvaluator",
@@ -154,19 +166,7 @@ void bind_eval(py::module_& m) {
           "(M, 7) with an optional (M,) ignore mask; optional class name lists (default 'car'). ValueError on "
           "bad shapes or non-finite boxes.")
       .def(
-          "result",
-          [](const ApEvaluator& ev) {
-            const auto r = ev.result();
-            py::dict d;
-            d["iou_thresholds"] = r.iou_thresholds;
-            py::list bands;
-            for (const auto& b : r.bands) bands.append(band_dict(b));
-            d["bands"] = bands;
-            d["overall"] = band_dict(r.overall);
-            d["num_frames"] = r.num_frames;
-            d["num_detections"] = r.num_detections;
-            return d;
-          },
+          "result", [](const ApEvaluator& ev) { return ap_result_dict(ev.result()); },
           "AP, APH (fractions in [0, 1], NaN without ground truth), tp / fp counts and pose errors per band and "
           "overall, as a dict.")
       .def("reset", &ApEvaluator::reset, "Forget every frame.");

@@ -14,4 +14,5 @@ PYBIND11_MODULE(_core, m) {
   badet::python::bind_features(m);
   badet::python::bind_oba(m);
   badet::python::bind_pipeline(m);
+  badet::python::bind_batch(m);
 }

@@ -152,7 +152,8 @@ class PyDetector {
 badet::PipelineOptions pipeline_options(const py::dict& d) {
   static const std::vector<std::string> names{"tau",          "k",           "min_track_length", "refine",
                                               "online_delay", "online_window", "max_gap",        "tracker",
-                                              "oba_min_frames", "oba_max_iterations", "pixel_sigma"};
+                                              "oba_min_frames", "oba_max_iterations", "pixel_sigma",
+                                              "acceptance_chi2", "mask_occluded", "cell_quantisation_weights"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -189,6 +190,12 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.oba.max_iterations = get_as<int>(v, name);
     } else if (name == "pixel_sigma") {
       o.oba.pixel_sigma = get_as<double>(v, name);
+    } else if (name == "acceptance_chi2") {
+      o.acceptance_chi2 = get_as<double>(v, name);
+    } else if (name == "mask_occluded") {
+      o.mask_occluded = get_as<bool>(v, name);
+    } else if (name == "cell_quantisation_weights") {
+      o.cell_quantisation_weights = get_as<bool>(v, name);
     } else {
       value_error("options: unknown name '" + name + "', expected one of " + joined(names));
     }
@@ -236,6 +243,7 @@ py::dict stats_dict(const badet::PipelineStats& s) {
   d["inliers"] = s.inliers;
   d["tracklets"] = s.tracklets;
   d["refined_tracklets"] = s.refined_tracklets;
+  d["rejected_tracklets"] = s.rejected_tracklets;
   d["keypoint_tracks"] = s.keypoint_tracks;
   d["mean_keypoint_track_length"] = s.mean_keypoint_track_length;
   return d;
@@ -283,40 +291,7 @@ class PyPipeline {
       py::gil_scoped_release release;
       r = pipeline_.finish();
     }
-    py::dict d;
-    py::list stages;
-    for (std::size_t s = 0; s < badet::kNumPipelineStages; ++s) {
-      py::list frames;
-      for (const auto& f : r.stages[s]) frames.append(boxes_dict(f));
-      stages.append(frames);
-    }
-    d["stages"] = stages;
-    py::list names;
-    for (std::size_t s = 0; s < badet::kNumPipelineStages; ++s) names.append(badet::to_string(static_cast<badet::PipelineStage>(s)));
-    d["stage_names"] = names;
-    py::list tracklets;
-    for (const auto& t : r.tracklets) {
-      py::dict td;
-      td["id"] = t.id;
-      td["status"] = badet::oba::to_string(t.status);
-      std::vector<int> frames;
-      std::vector<badet::Box3D<double>> first, refined;
-      for (const auto& e : t.frames) {
-        frames.push_back(e.frame);
-        first.push_back(e.first_stage.box3d);
-        refined.push_back(e.refined);
-      }
-      td["frames"] = frames;
-      td["first_stage"] = boxes_to_array(first);
-      td["refined"] = boxes_to_array(refined);
-      td["keypoint_tracks"] = t.keypoint_tracks;
-      td["mean_track_length"] = t.mean_track_length;
-      td["iterations"] = t.iterations;
-      tracklets.append(td);
-    }
-    d["tracklets"] = tracklets;
-    d["stats"] = stats_dict(r.stats);
-    return d;
+    return badet::python::pipeline_result_dict(r);
   }
 
  private:
@@ -328,6 +303,47 @@ class PyPipeline {
 }  // namespace
 
 namespace badet::python {
+
+PipelineOptions pipeline_options_from(const py::dict& d) { return pipeline_options(d); }
+
+py::dict pipeline_result_dict(const PipelineResult& r) {
+  py::dict d;
+  py::list stages;
+  for (std::size_t s = 0; s < badet::kNumPipelineStages; ++s) {
+    py::list frames;
+    for (const auto& f : r.stages[s]) frames.append(boxes_dict(f));
+    stages.append(frames);
+  }
+  d["stages"] = stages;
+  py::list names;
+  for (std::size_t s = 0; s < badet::kNumPipelineStages; ++s) names.append(badet::to_string(static_cast<badet::PipelineStage>(s)));
+  d["stage_names"] = names;
+  py::list tracklets;
+  for (const auto& t : r.tracklets) {
+    py::dict td;
+    td["id"] = t.id;
+    td["status"] = badet::oba::to_string(t.status);
+    std::vector<int> frames;
+    std::vector<badet::Box3D<double>> first, refined;
+    for (const auto& e : t.frames) {
+      frames.push_back(e.frame);
+      first.push_back(e.first_stage.box3d);
+      refined.push_back(e.refined);
+    }
+    td["frames"] = frames;
+    td["first_stage"] = boxes_to_array(first);
+    td["refined"] = boxes_to_array(refined);
+    td["keypoint_tracks"] = t.keypoint_tracks;
+    td["mean_track_length"] = t.mean_track_length;
+    td["iterations"] = t.iterations;
+    td["prior_chi2"] = t.prior_chi2;
+    td["accepted"] = t.accepted;
+    tracklets.append(td);
+  }
+  d["tracklets"] = tracklets;
+  d["stats"] = stats_dict(r.stats);
+  return d;
+}
 
 void bind_pipeline(py::module_& m) {
   py::class_<PyPipeline>(m, "Pipeline",
@@ -347,7 +363,7 @@ void bind_pipeline(py::module_& m) {
            py::arg("detector"), py::arg("camera"), py::arg("options") = py::none(),
            "Pipeline(detector, camera=(fx, fy, cx, cy), options=None, **options). Options: tau, k, "
            "min_track_length, refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
-           "oba_max_iterations, pixel_sigma.")
+           "oba_max_iterations, pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights.")
       .def("push", &PyPipeline::push, py::arg("image") = py::none(), py::arg("T_world_cam") = py::none(),
            "Processes the next frame (image (H, W) grey, T_world_cam (4, 4) or None for every frame). Returns "
            "the online output, the boxes of frame t - online_delay: dict of boxes (N, 7), scores, track_ids, "

@@ -260,6 +260,12 @@ py::dict camera_dict(const badet::sim::Scene& sc) {
 
 namespace badet::python {
 
+sim::SequenceOptions sequence_options_from(const py::object& options, const py::kwargs& kwargs) {
+  return sequence_options(options, kwargs);
+}
+
+sim::DetectorOptions detector_options_from(const py::object& options) { return detector_options(options); }
+
 void bind_sim(py::module_& m) {
   m.def(
       "generate_sequence",

@@ -131,18 +131,7 @@ py::array_t<T> vec_to_array(const std::vector<T>& v) {
   return out;
 }
 
-badet::SE3<double> pose_from(const py::handle& obj) {
-  const Array T = as_float64(obj, "T_world_cam");
-  check_shape(T, "T_world_cam", {4, 4}, 0, "(4, 4)");
-  Eigen::Map<const Eigen::Matrix<double, 4, 4, Eigen::RowMajor>> M(T.data());
-  if (!M.allFinite()) value_error("T_world_cam: must be finite");
-  if ((M.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9) value_error("T_world_cam: last row must be (0, 0, 0, 1)");
-  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
-  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() < 0) {
-    value_error("T_world_cam: rotation block must be orthonormal with determinant +1 (tolerance 1e-6)");
-  }
-  return badet::SE3<double>::from_matrix(M);
-}
+badet::SE3<double> pose_from(const py::handle& obj) { return badet::python::pose_from(obj, "T_world_cam"); }
 
 class PyTracker {
  public:

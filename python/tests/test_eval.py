@@ -58,7 +58,7 @@ def test_bad_input():
         ev.add_frame(gt, np.ones(1), gt, gt_ignore=np.zeros(2, dtype=bool))
     bad = gt.copy()
     bad[0, 0] = np.nan
-    with pytest.raises(ValueError, match=r"detections\[0\].box3d.center.x"):
+    with pytest.raises(ValueError, match=r"boxes: must be finite, row 0 "):
         ev.add_frame(bad, np.ones(1), gt)
     with pytest.raises(ValueError, match="iou_thresholds"):
         evaluation.ApEvaluator(iou_thresholds=[1.5])

@@ -88,3 +88,21 @@ def test_bad_detectors_and_options():
         badet.Pipeline(MovingCar(), camera=(1.0, 2.0))
     with pytest.raises(ValueError, match="T_world_cam"):
         badet.Pipeline(MovingCar(), camera=CAMERA).push(T_world_cam=np.eye(3))
+
+
+def test_pipeline_acceptance_option_and_unknown_names():
+    import badet
+
+    class Empty:
+        def detect(self, index, image, T_world_cam):
+            return []
+
+        def roi_features(self, index, image, boxes):
+            return []
+
+    p = badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=0.0, mask_occluded=False)
+    assert p is not None
+    with pytest.raises(ValueError, match="acceptance_chi2"):
+        badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=-1.0)
+    with pytest.raises(ValueError, match="unknown name 'mask_ocluded'"):
+        badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), mask_ocluded=True)

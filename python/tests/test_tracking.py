@@ -82,8 +82,8 @@ def test_tracker_rejects_bad_options_and_input():
     bad[1, 4] = -1.0
     with pytest.raises(ValueError, match=r"boxes\[1\]\.w"):
         tr.update(bad, np.ones(2))
-    bad[1, 4] = np.nan
-    with pytest.raises(ValueError, match=r"boxes\[1\]\.w"):
+    bad[1, 4] = np.nan  # the argument and the row
+    with pytest.raises(ValueError, match=r"boxes: must be finite, row 1 "):
         tr.update(bad, np.ones(2))
     with pytest.raises(ValueError, match=r"scores\[0\]"):
         tr.update(np.array([car(0, 0)]), np.array([np.nan]))

@@ -71,17 +71,18 @@ struct SizePrior {
   }
 };
 
-/// w_v (c_w[t-1] - 2 c_w[t] + c_w[t+1]).
+/// w_v (a c_w[t-1] + b c_w[t] + c c_w[t+1]), (a, b, c) = coeff.
 struct Velocity {
   Eigen::Matrix3d R[3];
   Eigen::Vector3d t[3];
+  Eigen::Vector3d coeff{1, -2, 1};
   double w;
   template <class T>
   bool operator()(const T* a, const T* b, const T* c, T* r) const {
     const T* p[3] = {a, b, c};
     for (int k = 0; k < 3; ++k) r[k] = T(0);
     for (int j = 0; j < 3; ++j) {
-      const double f = j == 1 ? -2.0 : 1.0;
+      const double f = coeff[j];
       for (int k = 0; k < 3; ++k) {
         r[k] += T(f * w) * (T(R[j](k, 0)) * p[j][0] + T(R[j](k, 1)) * p[j][1] + T(R[j](k, 2)) * p[j][2] + T(t[j][k]));
       }
@@ -155,6 +156,7 @@ class CeresOba {
           v->t[k] = pb.T_world_cam[t - 1 + k].translation();
         }
         v->w = pb.w_velocity;
+        v->coeff = pb.velocity_coeffs[t - 1];
         problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<Velocity, 3, 4, 4, 4>(v), nullptr, poses_[t - 1].data(),
                                    poses_[t].data(), poses_[t + 1].data());
       }

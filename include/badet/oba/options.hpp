@@ -24,6 +24,10 @@ struct FrameInput {
   Box3D<double> detection;                           ///< camera frame of this frame
   std::optional<Eigen::Matrix<double, 7, 1>> sigma;  ///< std dev of (x, y, z, l, w, h, yaw); default prior otherwise
   std::optional<SE3<double>> T_world_cam;            ///< ego pose; all frames or none
+  /// Time stamp (any unit, strictly increasing over the frames; all frames or none). The
+  /// constant-velocity prior needs it when frames are missing from a tracklet; without time
+  /// stamps the frames are taken as equally spaced.
+  std::optional<double> time;
 };
 
 /// One feature-track observation: keypoint `keypoint` seen at pixel `px` in frame `frame`
@@ -86,7 +90,9 @@ struct ObaOptions {
   double yaw_sigma_a{0.1}, yaw_sigma_b{0.002};
   double tilt_sigma{0.02};           ///< roll / pitch prior (se3 only), radians
   bool constant_velocity{true};      ///< used when every frame has T_world_cam
-  double velocity_sigma{0.05};       ///< std dev of c[t-1] - 2 c[t] + c[t+1] (world centre), metres
+  /// Std dev of the second difference c[t-1] - 2 c[t] + c[t+1] of the world centre at the
+  /// tracklet's typical frame spacing, metres; unequal spacings use divided differences (solver.hpp).
+  double velocity_sigma{0.05};
   /// A weak Gaussian prior P_i ~ N(0, sigma_P^2 I) on every keypoint, sigma_P =
   /// keypoint_prior_scale times the half diagonal of the starting box: keypoints lie on the
   /// object, and without it a keypoint seen with little parallax can drift far along its ray.

@@ -52,6 +52,9 @@ struct ObaProblem {
   std::vector<SE3<double>> T_world_cam;  ///< empty without ego poses
   bool velocity_prior{false};
   double w_velocity{1};
+  /// Per frame triple (t - 1, t, t + 1), t = 1 .. T - 2: the coefficients of the whitened
+  /// second divided difference, (1, -2, 1) for equal spacing (see velocity_coefficients).
+  std::vector<Eigen::Vector3d> velocity_coeffs;
   bool inside_box{false};
   double w_inside{1};
   double w_point{0};  ///< keypoint prior weight 1 / sigma_P (0: none)
@@ -67,6 +70,26 @@ struct ObaProblem {
   std::vector<int> order;                   ///< scratch
 
   int num_points() const { return static_cast<int>(point_id.size()); }
+
+  /// The constant-velocity residual of frames (a, b, c) at times with gaps h1 = t_b - t_a and
+  /// h2 = t_c - t_b is h0^2 times the second divided difference,
+  ///   2 h0^2 / (h1 + h2) ((c_c - c_b) / h2 - (c_b - c_a) / h1),
+  /// with h0 the median gap (the frame period). Equal gaps give c_a - 2 c_b + c_c; a tracklet with
+  /// missed frames keeps a prior that is right for motion at constant velocity.
+  void velocity_coefficients(std::span<const FrameInput> frames, bool timed) {
+    velocity_coeffs.assign(frames.size() > 2 ? frames.size() - 2 : 0, Eigen::Vector3d(1, -2, 1));
+    if (!timed || frames.size() < 3) return;
+    std::vector<double> gaps;
+    for (std::size_t t = 1; t < frames.size(); ++t) gaps.push_back(*frames[t].time - *frames[t - 1].time);
+    std::vector<double> sorted = gaps;
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
+    const double h0 = sorted[sorted.size() / 2];
+    for (std::size_t t = 1; t + 1 < frames.size(); ++t) {
+      const double h1 = gaps[t - 1], h2 = gaps[t];
+      const double a = 2 * h0 * h0 / (h1 * (h1 + h2)), c = 2 * h0 * h0 / (h2 * (h1 + h2));
+      velocity_coeffs[t - 1] = Eigen::Vector3d(a, -(a + c), c);
+    }
+  }
   int num_observations() const { return static_cast<int>(obs.size()); }
 
   /// Validates the inputs and fills the problem, reusing this object's storage. Throws
@@ -82,6 +105,7 @@ struct ObaProblem {
     loss = options.loss;
     num_frames = static_cast<int>(frames.size());
     const bool first_has_pose = frames[0].T_world_cam.has_value();
+    const bool first_has_time = frames[0].time.has_value();
     priors.clear();
     T_world_cam.clear();
     T_cam_obj0.clear();
@@ -102,6 +126,14 @@ struct ObaProblem {
                         name + ".T_world_cam must be finite");
         T_world_cam.push_back(*f.T_world_cam);
       }
+      detail::require(f.time.has_value() == first_has_time, where,
+                      "time must be given for every frame or for none (" + name + ")");
+      if (f.time) {
+        detail::require_finite(*f.time, where, name + ".time");
+        if (t > 0) {
+          detail::require(*f.time > *frames[t - 1].time, where, "frame times must increase strictly (" + name + ")");
+        }
+      }
       FramePrior p;
       p.center = f.detection.center;
       p.w_center = sigma.head<3>().cwiseInverse();
@@ -118,6 +150,7 @@ struct ObaProblem {
     size0 = size_sum.cwiseQuotient(size_w);
     velocity_prior = options.constant_velocity && first_has_pose && num_frames >= 3;
     w_velocity = 1.0 / options.velocity_sigma;
+    velocity_coefficients(frames, first_has_time);
     inside_box = options.keypoints_inside_box;
     w_inside = 1.0 / options.inside_box_sigma;
     w_point = options.keypoint_prior ? 1.0 / (options.keypoint_prior_scale * 0.5 * size0.norm()) : 0.0;

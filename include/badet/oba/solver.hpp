@@ -7,7 +7,8 @@
 //   pose prior    w_c .* (t_t - c_det,t), w_yaw wrap(yaw_t - yaw_det,t)
 //                 (se3: diag(w_tilt, w_yaw, w_tilt) Log(R_y(yaw_det,t)^T R_t))
 //   size prior    w_s,t .* (s - s_det,t) per frame
-//   velocity      w_v (c_w[t-1] - 2 c_w[t] + c_w[t+1]), c_w[t] = T_world_cam[t] t_t   (optional)
+//   velocity      w_v (a c_w[t-1] + b c_w[t] + c c_w[t+1]), c_w[t] = T_world_cam[t] t_t,      (optional)
+//                 (a, b, c) = (1, -2, 1) at equal frame spacing (ObaProblem::velocity_coefficients)
 //   keypoint      w_P P_i (a weak prior: keypoints lie on the object)                 (default on)
 //   inside box    w_in max(0, |P_ik| - s_k / 2) per axis                            (optional)
 //
@@ -354,7 +355,7 @@ class ObaSolver {
         Mat3D J[3];
         for (int k = 0; k < 3; ++k) {
           const auto u = static_cast<std::size_t>(t - 1 + k);
-          const double c = k == 1 ? -2.0 : 1.0;
+          const double c = pb.velocity_coeffs[static_cast<std::size_t>(t - 1)][k];
           const Eigen::Matrix3d R_wc = pb.T_world_cam[u].rotation_matrix();
           r += c * pb.w_velocity * (pb.T_world_cam[u] * t_[u]);
           if constexpr (Jac) {

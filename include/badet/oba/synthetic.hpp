@@ -7,6 +7,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -34,6 +35,9 @@ struct SyntheticOptions {
   double yaw_a{0.05}, yaw_b{0.001};         ///< detection noise, radians
   double noise_scale{1};                   ///< multiplies every detection noise (0: exact detections)
   bool with_ego_poses{true};
+  /// Share of the frames the detector misses (never the first or the last): they are left out
+  /// of the tracklet, whose frames carry their time stamps (0.1 s per frame).
+  double miss_probability{0};
 };
 
 /// A tracklet with its ground truth.
@@ -101,6 +105,7 @@ inline SyntheticTracklet make_synthetic_tracklet(const SyntheticOptions& o) {
     f.detection.yaw = wrap_angle(f.detection.yaw);
     f.sigma = sigma;
     if (o.with_ego_poses) f.T_world_cam = T_world_cam;
+    f.time = dt * t;
     out.frames.push_back(f);
   }
   // Visibility: each keypoint in one contiguous run of frames.
@@ -119,6 +124,24 @@ inline SyntheticTracklet make_synthetic_tracklet(const SyntheticOptions& o) {
       ob.px = *px + o.pixel_noise * Eigen::Vector2d(N(rng), N(rng));
       out.observations.push_back(ob);
     }
+  }
+  if (o.miss_probability > 0 && T > 2) {
+    // Drop missed frames and renumber the observations' frames.
+    std::vector<int> new_index(static_cast<std::size_t>(T), -1);
+    SyntheticTracklet kept;
+    kept.camera = out.camera;
+    kept.keypoints = out.keypoints;
+    for (int t = 0; t < T; ++t) {
+      if (t > 0 && t + 1 < T && U(rng) < o.miss_probability) continue;
+      new_index[static_cast<std::size_t>(t)] = static_cast<int>(kept.frames.size());
+      kept.frames.push_back(out.frames[static_cast<std::size_t>(t)]);
+      kept.truth.push_back(out.truth[static_cast<std::size_t>(t)]);
+    }
+    for (auto ob : out.observations) {
+      ob.frame = new_index[static_cast<std::size_t>(ob.frame)];
+      if (ob.frame >= 0) kept.observations.push_back(ob);
+    }
+    out = std::move(kept);
   }
   return out;
 }

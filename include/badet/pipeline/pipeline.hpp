@@ -83,10 +83,23 @@ struct PipelineOptions {
   features::TrackletTrackOptions tracks = default_track_options();
   oba::ObaOptions oba = default_oba_options();  ///< min_frames, min keypoints, priors, loss, LM limits
   bool refine = true;           ///< run OBA (false: the tracking stage is passed on)
-  bool keep_observations = false;
+  bool keep_observations = false;  ///< keep each tracklet's OBA observations in its TrackletRecord
   /// Match only cells whose ray meets the detected 3D box: a 2D box also holds background (road,
   /// other objects), which moves differently and would pull OBA off the object.
-  bool mask_to_box = true;  ///< keep each tracklet's OBA observations in its TrackletRecord
+  bool mask_to_box = true;
+  /// Weight each observation by its cell's quantisation error (see refine_tracklet).
+  bool cell_quantisation_weights = true;
+  /// Give OBA the frame indices as time stamps, so that the constant-velocity prior is right
+  /// across missed frames (false: frames taken as equally spaced, for comparison).
+  bool oba_frame_times = true;
+  /// With mask_to_box, also drop the cells whose ray meets another detection's 3D box before
+  /// this one's: an occluder inside the RoI moves on its own and would pull OBA off the object.
+  bool mask_occluded = true;
+  /// Acceptance test of an OBA solution: it replaces the tracked boxes only when the mean over
+  /// the tracklet's frames of the squared whitened prior residual (x, y, z, l, w, h, yaw against
+  /// the detection and its sigma; chi-square with 7 degrees of freedom for a consistent solution)
+  /// is at most this. 18.48 is the chi2(7) 99% quantile; 0 accepts every solution.
+  double acceptance_chi2 = 18.48;
   InterpolationOptions interpolation{};
   /// Online mode: boxes of frame t are emitted when frame t + delay has been pushed, refined by
   /// OBA over the tracklet's entries in [t - window, t + delay].
@@ -106,6 +119,7 @@ struct PipelineOptions {
     if (tracks.min_track_length < 2) return fail("tracks.min_track_length must be >= 2");
     if (online_delay < 0) return fail("online_delay must be >= 0");
     if (online_window < 1) return fail("online_window must be >= 1");
+    if (!(acceptance_chi2 >= 0) || !std::isfinite(acceptance_chi2)) return fail("acceptance_chi2 must be finite and >= 0");
     return true;
   }
 };
@@ -141,6 +155,8 @@ struct TrackletRecord {
   int observations{0};
   int iterations{0};
   double initial_cost{0}, final_cost{0};
+  double prior_chi2{0};   ///< mean squared whitened prior residual per frame of the OBA solution
+  bool accepted{false};   ///< the OBA boxes passed the acceptance test and replaced the tracked ones
   std::vector<oba::Observation> kept_observations;  ///< when PipelineOptions::keep_observations
 };
 
@@ -160,6 +176,7 @@ struct PipelineStats {
   long inliers{0};         ///< accepted by RANSAC
   long tracklets{0};
   long refined_tracklets{0};
+  long rejected_tracklets{0};  ///< solved by OBA but failing the acceptance test (tracked boxes kept)
   long keypoint_tracks{0};
   double mean_keypoint_track_length{0};  ///< over the kept feature tracks of refined-or-not tracklets
 
@@ -180,6 +197,30 @@ struct PipelineResult {
     return stages[static_cast<std::size_t>(s)];
   }
 };
+
+/// Flags the cells of `grid` whose ray from the camera centre meets detection `self`'s 3D box in
+/// front of the camera and, when `occlusion`, meets no other detection's box before it (1: the
+/// cell sees the object, 0: background or an occluder).
+inline void cell_box_mask(const PinholeCamera<double>& camera, std::span<const Detection> dets, int self,
+                          const features::RoiGrid& grid, bool occlusion, std::vector<std::uint8_t>& mask) {
+  const Box3D<double>& box = dets[static_cast<std::size_t>(self)].box3d;
+  mask.resize(static_cast<std::size_t>(grid.size()));
+  for (int c = 0; c < grid.size(); ++c) {
+    const Eigen::Vector2d px = grid.cell_center(c);
+    const Eigen::Vector3d d((px.x() - camera.cx) / camera.fx, (px.y() - camera.cy) / camera.fy, 1.0);
+    const auto span = ray_box_span(box, Eigen::Vector3d::Zero(), d);
+    bool on = span && span->t_far > 0;
+    if (on && occlusion) {
+      const double t_hit = std::max(0.0, span->t_near);
+      for (std::size_t k = 0; on && k < dets.size(); ++k) {
+        if (static_cast<int>(k) == self) continue;
+        const auto other = ray_box_span(dets[k].box3d, Eigen::Vector3d::Zero(), d);
+        on = !(other && other->t_far > 0 && std::max(0.0, other->t_near) < t_hit);
+      }
+    }
+    mask[static_cast<std::size_t>(c)] = on ? 1 : 0;
+  }
+}
 
 /// The pipeline over one sequence. Push frames in order (indices 0, 1, 2, ...), then call
 /// finish() for the offline result; in online use, push() returns the boxes of frame t - delay.
@@ -258,7 +299,7 @@ class Pipeline {
       s.frames.push_back({frame.index, t.detection, d, t.box, t.box, f.grid});
       const int entry = static_cast<int>(s.frames.size()) - 1;
       s.recent.push_back({entry, std::move(f), {}});
-      if (options_.mask_to_box) box_mask(d.box3d, s.recent.back().roi.grid, s.recent.back().on_box);
+      if (options_.mask_to_box) box_mask(dets, t.detection, s.recent.back().roi.grid, s.recent.back().on_box);
       const auto& cur = s.recent.back();
       // Pairs (entry - 1, entry) and (entry - tau, entry) (paper Sec. 4.5 "Dense feature matching").
       for (const auto& prev : s.recent) {
@@ -387,15 +428,27 @@ class Pipeline {
     for (const auto& m : accepted_) s.edges.push_back({a.entry, m.cell_a, b.entry, m.cell_b, m.similarity});
   }
 
-  /// Flags the cells of `grid` whose ray from the camera centre meets `box` in front of it.
-  void box_mask(const Box3D<double>& box, const features::RoiGrid& grid, std::vector<std::uint8_t>& mask) const {
-    mask.resize(static_cast<std::size_t>(grid.size()));
-    for (int c = 0; c < grid.size(); ++c) {
-      const Eigen::Vector2d px = grid.cell_center(c);
-      const Eigen::Vector3d d((px.x() - camera_.cx) / camera_.fx, (px.y() - camera_.cy) / camera_.fy, 1.0);
-      const auto span = ray_box_span(box, Eigen::Vector3d::Zero(), d);
-      mask[static_cast<std::size_t>(c)] = span && span->t_far > 0 ? 1 : 0;
+  void box_mask(const FrameDetections& dets, int self, const features::RoiGrid& grid,
+                std::vector<std::uint8_t>& mask) const {
+    cell_box_mask(camera_, dets, self, grid, options_.mask_occluded, mask);
+  }
+
+  /// Mean over frames of the squared whitened prior residual of `boxes` against the OBA inputs.
+  double prior_chi2(std::span<const oba::FrameInput> frames, std::span<const Box3D<double>> boxes) const {
+    double sum = 0;
+    for (std::size_t t = 0; t < frames.size(); ++t) {
+      const auto& det = frames[t].detection;
+      const Eigen::Matrix<double, 7, 1> sigma =
+          frames[t].sigma ? *frames[t].sigma : options_.oba.default_sigma(det.center.z());
+      Eigen::Matrix<double, 7, 1> r;
+      r.head<3>() = boxes[t].center - det.center;
+      r[3] = boxes[t].l - det.l;
+      r[4] = boxes[t].w - det.w;
+      r[5] = boxes[t].h - det.h;
+      r[6] = wrap_angle(boxes[t].yaw - det.yaw);
+      sum += r.cwiseQuotient(sigma).squaredNorm();
     }
+    return frames.empty() ? 0 : sum / static_cast<double>(frames.size());
   }
 
   /// Builds the feature tracks of entries [begin, end) of a tracklet and solves its OBA; `count`
@@ -416,11 +469,18 @@ class Pipeline {
       builder_.add_edge(ed.entry_a - b, ed.cell_a, ed.entry_b - b, ed.cell_b, ed.similarity);
     }
     const features::FeatureTracks ft = builder_.build(options_.tracks.min_track_length);
+    // An observation is the centre of its matched cell: the point it stands for lies anywhere in
+    // the cell, a uniform error of variance (cell_width^2 + cell_height^2) / 24 per axis. Its
+    // weight sigma_px^2 / (sigma_px^2 + that variance) whitens by the total std dev, so that big
+    // (near) boxes with coarse cells do not count as more precise than they are.
     observations_.clear();
+    const double s2 = options_.oba.pixel_sigma * options_.oba.pixel_sigma;
     for (std::size_t t = 0; t < ft.tracks.size(); ++t) {
       for (const auto& v : ft.tracks[t]) {
         const auto& g = rec.frames[static_cast<std::size_t>(v.frame)].grid;
-        observations_.push_back({v.frame, static_cast<int>(t), g.cell_center(v.cell), 1.0});
+        const double q2 = (g.cell_width() * g.cell_width() + g.cell_height() * g.cell_height()) / 24.0;
+        const double weight = options_.cell_quantisation_weights ? s2 / (s2 + q2) : 1.0;
+        observations_.push_back({v.frame, static_cast<int>(t), g.cell_center(v.cell), weight});
       }
     }
     rec.keypoint_tracks = ft.stats.num_tracks;
@@ -442,7 +502,10 @@ class Pipeline {
       if (std::abs(heading_difference(det.yaw, f.tracked.yaw)) > std::numbers::pi / 2) {
         det.yaw = wrap_angle(det.yaw + std::numbers::pi);
       }
-      oba_frames_.push_back({det, f.first_stage.sigma, frames_[static_cast<std::size_t>(f.frame)].T_world_cam});
+      // Frame indices as time stamps: a tracklet with missed frames keeps a correct velocity prior.
+      oba_frames_.push_back(
+          {det, f.first_stage.sigma, frames_[static_cast<std::size_t>(f.frame)].T_world_cam,
+           options_.oba_frame_times ? std::optional<double>(f.frame) : std::nullopt});
     }
     oba::ObaResult r;
     try {
@@ -456,10 +519,16 @@ class Pipeline {
     rec.status = r.status;
     if (r.refined) {
       if (count) ++stats_.refined_tracklets;
-      for (std::size_t e = 0; e < rec.frames.size(); ++e) rec.frames[e].refined = r.boxes[e];
       rec.iterations = r.summary.iterations;
       rec.initial_cost = r.summary.initial_cost;
       rec.final_cost = r.summary.final_cost;
+      rec.prior_chi2 = prior_chi2(oba_frames_, r.boxes);
+      rec.accepted = options_.acceptance_chi2 == 0 || rec.prior_chi2 <= options_.acceptance_chi2;
+      if (rec.accepted) {
+        for (std::size_t e = 0; e < rec.frames.size(); ++e) rec.frames[e].refined = r.boxes[e];
+      } else if (count) {
+        ++stats_.rejected_tracklets;
+      }
     }
     if (count) stats_.oba_s += seconds_since(t0);
     return rec;

@@ -6,6 +6,9 @@
 // D = clamp(diag(J^T J), min_lm_diagonal, max_lm_diagonal), takes x' = P(x (+) d) (P projects
 // onto the bounds) and accepts it when rho = (F(x) - F(x')) / (L(0) - L(d)) > min_relative_decrease.
 // Then mu <- mu / max(1/3, 1 - (2 rho - 1)^3), nu <- 2; else mu <- mu / nu, nu <- 2 nu.
+// The function tolerance only ends the solve on a step that is not almost all damping; optional
+// geodesic acceleration (Transtrum & Sethna 2012); a solve that ends with a vanished Jacobian
+// column is repeated from the start with geodesic acceleration (docs/solver.md).
 //
 // All buffers are allocated by the constructor; with num_threads = 1 an iteration allocates
 // nothing (tests/test_solver_no_alloc.cpp proves it).
@@ -58,20 +61,61 @@ class LevenbergMarquardt {
     };
     if (!setup_error_.empty()) return finish(Status::invalid_problem, setup_error_);
 
-    eval_.read_state(x_);
-    if (!x_.allFinite()) return finish(Status::invalid_problem, "a parameter block holds a NaN or infinite value");
-    eval_.project(x_);
+    eval_.read_state(x_start_);
+    if (!x_start_.allFinite()) return finish(Status::invalid_problem, "a parameter block holds a NaN or infinite value");
+    eval_.project(x_start_);
 
+    Run run = iterate(s, options_.geodesic_acceleration, options_.max_iterations);
+    if (run.started && !options_.geodesic_acceleration && options_.restart_on_vanished_column && vanished_column_ &&
+        run.status != Status::user_abort && s.iterations < options_.max_iterations) {
+      // A coordinate whose Jacobian column vanished (a parameter that ran off to where the model no
+      // longer depends on it, such as a decay rate to infinity) usually marks a step that left the
+      // basin of the minimum. Solve again from the start with geodesic acceleration, whose
+      // curvature test rejects such steps, and keep the better of the two results.
+      x_best_ = x_;
+      const Run first = run;
+      s.restarted = true;
+      run = iterate(s, true, options_.max_iterations - s.iterations);
+      if (!run.started || !(run.cost < first.cost)) {
+        x_.swap(x_best_);
+        run = first;
+      }
+    }
+    if (run.started) eval_.write_state(x_);
+    s.final_cost = run.cost;
+    return finish(run.status, run.message);
+  }
+
+  const JacobianLayout& layout() const { return eval_.layout(); }
+
+ private:
+  struct Run {
+    bool started{false};  ///< the start point could be evaluated
+    Status status{Status::max_iterations};
+    const char* message{""};
+    double cost{0};
+  };
+
+  // The LM iterations from x_start_ into x_ (at most max_iterations of them, counted in s), with or
+  // without geodesic acceleration.
+  Run iterate(Summary& s, bool geodesic, int max_iterations) {
+    using Clock = std::chrono::steady_clock;
+    Run run;
+    x_ = x_start_;
     double cost = 0;
     bool user_ok = true;
+    const bool first_run = s.iterations == 0 && !s.restarted;
     if (!evaluate(x_, true, cost, user_ok, s)) {
-      s.initial_cost = cost;
-      return finish(user_ok ? Status::numerical_failure : Status::user_failure,
-                    user_ok ? "residuals or Jacobians are not finite at the starting point"
-                            : "a cost functor failed at the starting point");
+      if (first_run) s.initial_cost = cost;
+      run.status = user_ok ? Status::numerical_failure : Status::user_failure;
+      run.message = user_ok ? "residuals or Jacobians are not finite at the starting point"
+                            : "a cost functor failed at the starting point";
+      run.cost = cost;
+      return run;
     }
-    s.initial_cost = cost;
-    s.final_cost = cost;
+    run.started = true;
+    if (first_run) s.initial_cost = cost;
+    vanished_column_ = false;
     prepare_jacobian(true);
     double gradient_norm = projected_gradient_max_norm();
 
@@ -79,25 +123,55 @@ class LevenbergMarquardt {
     double nu = 2.0;
     int invalid_steps = 0;
     Status status = Status::max_iterations;
-    std::string message = "maximum number of iterations reached";
+    const char* message = "maximum number of iterations reached";
     if (gradient_norm <= options_.gradient_tolerance) {
       status = Status::converged_gradient;
       message = "gradient tolerance reached at the starting point";
     }
 
-    while (status == Status::max_iterations && s.iterations < options_.max_iterations) {
+    for (int iteration = 0; status == Status::max_iterations && iteration < max_iterations; ++iteration) {
       ++s.iterations;
       IterationSummary it;
       it.iteration = s.iterations;
+      const Eigen::VectorXd& D = eval_.has_bounds() ? D_active_ : D_;
       const auto t_lin = Clock::now();
-      const bool solved = linear_.solve(eval_.has_bounds() ? D_active_ : D_, mu, step_scaled_, it.linear_iterations);
+      bool valid = linear_.solve(D, mu, step_scaled_, it.linear_iterations);
       s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_lin).count();
       s.linear_iterations += it.linear_iterations;
 
-      bool valid = solved;
+      bool too_curved = false;
       double model_change = 0;
+      double damping_change = 0;
       double new_cost = 0;
-      if (valid) {
+      if (valid) jacobian_times(step_scaled_, Jd_);
+      if (valid && geodesic) {
+        // Geodesic acceleration (Transtrum & Sethna 2012): the second directional derivative
+        // r_vv = (2 / h) ((r(x (+) h v) - r(x)) / h - J v) by one residual evaluation, the
+        // acceleration a = -(J^T J + D / mu)^-1 J^T r_vv with the same factorisation, and the
+        // step v + a / 2, rejected as too curved when 2 |a|_D / |v|_D > max_acceleration_ratio.
+        const double h = options_.geodesic_step;
+        step_ = (h * step_scaled_).cwiseProduct(scale_);
+        eval_.plus(x_, step_, x_trial_);
+        const auto t_acc = Clock::now();
+        if (evaluate_residuals(x_trial_, accel_residuals_, s)) {
+          accel_residuals_ = (2.0 / h) * ((accel_residuals_ - residuals_) / h - Jd_);
+          eval_.gradient(accel_residuals_, accel_gradient_);
+          int lin = 0;
+          valid = linear_.resolve(accel_residuals_, accel_gradient_, accel_, lin);
+          it.linear_iterations += lin;
+          s.linear_iterations += lin;
+          if (valid) {
+            const double vn = step_scaled_.cwiseProduct(D.cwiseSqrt()).norm();
+            const double an = accel_.cwiseProduct(D.cwiseSqrt()).norm();
+            too_curved = !(2.0 * an <= options_.max_acceleration_ratio * vn);
+            step_scaled_ += 0.5 * accel_;
+          }
+        } else {
+          too_curved = true;  // the probe point itself is not evaluable: the step is far too long
+        }
+        s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_acc).count();
+      }
+      if (valid && !too_curved) {
         step_ = step_scaled_.cwiseProduct(scale_);
         it.step_norm = step_.norm();
         if (it.step_norm <= options_.parameter_tolerance * (x_.norm() + options_.parameter_tolerance)) {
@@ -110,16 +184,23 @@ class LevenbergMarquardt {
           eval_.project(x_trial_);
           eval_.minus(x_trial_, x_, step_);
           step_scaled_ = step_.cwiseQuotient(scale_);
+          jacobian_times(step_scaled_, Jd_);
         }
-        model_change = model_cost_change();
+        // L(0) - L(d) = -r^T J d - 1/2 |J d|^2, of the velocity v alone under geodesic
+        // acceleration (as GSL does: the acceleration is not part of the linear model).
+        model_change = -residuals_.dot(Jd_) - 0.5 * Jd_.squaredNorm();
         valid = model_change > 0 && std::isfinite(model_change);
+        // For an LM step that decrease is 1/2 |J d|^2 + d^T (D / mu) d: the second term is the part
+        // the damping bought. (With geodesic acceleration this uses v + a / 2, an estimate.)
+        damping_change = step_scaled_.cwiseProduct(step_scaled_).dot(D) / mu;
       }
-      bool evaluated = valid;
-      if (valid) {
-        bool ok = true;
-        evaluated = evaluate(x_trial_, false, new_cost, ok, s);
-      }
-      if (valid && !evaluated) {
+      bool evaluated = valid && !too_curved;
+      if (evaluated) evaluated = evaluate(x_trial_, false, new_cost, user_ok, s);
+      if (too_curved) {
+        ++s.unsuccessful_steps;
+        mu /= nu;
+        nu *= 2.0;
+      } else if (valid && !evaluated) {
         // A trial point where a functor fails or the cost overflows is an ordinary rejected step
         // (as in Ceres): the radius shrinks and the solve goes on.
         invalid_steps = 0;
@@ -140,12 +221,19 @@ class LevenbergMarquardt {
         it.cost_change = cost - new_cost;
         it.model_cost_change = model_change;
         it.relative_decrease = it.cost_change / model_change;
+        it.damping_share = damping_change / model_change;
         if (it.relative_decrease > options_.min_relative_decrease) {
           it.step_accepted = true;
           ++s.successful_steps;
           const double old_cost = cost;
           x_.swap(x_trial_);
-          if (std::abs(it.cost_change) <= options_.function_tolerance * old_cost) {
+          // A small decrease proves convergence only when the damping did not make the step small:
+          // a step whose own (Gauss-Newton) model decrease 1/2 |J d|^2 is below kMinModelShare of
+          // the predicted decrease is a short gradient-like step (on a plateau, MGH10 from start 1:
+          // below 1e-9) that says nothing about the minimum, so the solve goes on. (The last steps
+          // of ladybug-49 have a share of 1.5e-2 and still end the solve, as before.)
+          const bool gauss_newton_like = model_change - damping_change >= kMinModelShare * model_change;
+          if (std::abs(it.cost_change) <= options_.function_tolerance * old_cost && gauss_newton_like) {
             // Converged: keep the better point without paying for its Jacobian.
             cost = new_cost;
             status = Status::converged_function;
@@ -187,15 +275,12 @@ class LevenbergMarquardt {
         message = "stopped by the iteration callback";
       }
     }
-
-    eval_.write_state(x_);
-    s.final_cost = cost;
-    return finish(status, message);
+    run.status = status;
+    run.message = message;
+    run.cost = cost;
+    return run;
   }
 
-  const JacobianLayout& layout() const { return eval_.layout(); }
-
- private:
   std::string setup() {
     const bool schur = options_.linear_solver == LinearSolverType::schur_dense ||
                        options_.linear_solver == LinearSolverType::schur_sparse ||
@@ -216,9 +301,17 @@ class LevenbergMarquardt {
     scale_.setOnes(L.num_cols);
     D_.setOnes(L.num_cols);
     D_active_.setOnes(L.num_cols);
+    D_first_.setOnes(L.num_cols);
+    x_start_.setZero(problem_.state_size());
+    x_best_.setZero(problem_.state_size());
     step_.setZero(L.num_cols);
     step_scaled_.setZero(L.num_cols);
     Jd_.setZero(L.num_rows);
+    if (options_.geodesic_acceleration || options_.restart_on_vanished_column) {
+      accel_residuals_.setZero(L.num_rows);
+      accel_gradient_.setZero(L.num_cols);
+      accel_.setZero(L.num_cols);
+    }
     linear_.setup(options_.linear_solver, L, eval_.e_index(), options_);
     return {};
   }
@@ -245,6 +338,14 @@ class LevenbergMarquardt {
         const LinearSolver::ConstBlock J(eval_.jacobians().data() + e.value, rows, e.cols);
         D_.segment(e.col, e.cols) += J.colwise().squaredNorm().transpose();
       }
+    }
+    // A column whose norm fell below kVanishedColumn times its first one: the model no longer
+    // depends on that coordinate (see restart_on_vanished_column).
+    if (first_jacobian) {
+      D_first_ = D_;
+      vanished_column_ = false;
+    } else {
+      vanished_column_ = ((D_.array() < kVanishedColumn * kVanishedColumn * D_first_.array()) && (D_first_.array() > 0)).any();
     }
     if (options_.jacobi_scaling) {
       // The scaling is fixed by the first Jacobian (as Ceres does), so that the trust region keeps
@@ -280,19 +381,28 @@ class LevenbergMarquardt {
     }
   }
 
-  // L(0) - L(d) = -r^T J d - 1/2 |J d|^2 on the scaled Jacobian and step.
-  double model_cost_change() {
+  // out = J v on the scaled Jacobian.
+  void jacobian_times(const Eigen::VectorXd& v, Eigen::VectorXd& out) {
     const auto& L = eval_.layout();
-    Jd_.setZero();
+    out.setZero();
     for (int b = 0; b < L.num_residual_blocks(); ++b) {
       const int rows = L.rows[static_cast<std::size_t>(b)];
-      auto seg = Jd_.segment(L.row[static_cast<std::size_t>(b)], rows);
+      auto seg = out.segment(L.row[static_cast<std::size_t>(b)], rows);
       for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
         const auto& e = L.entries[static_cast<std::size_t>(i)];
-        seg.noalias() += LinearSolver::ConstBlock(eval_.jacobians().data() + e.value, rows, e.cols).lazyProduct(step_scaled_.segment(e.col, e.cols));
+        seg.noalias() += LinearSolver::ConstBlock(eval_.jacobians().data() + e.value, rows, e.cols).lazyProduct(v.segment(e.col, e.cols));
       }
     }
-    return -residuals_.dot(Jd_) - 0.5 * Jd_.squaredNorm();
+  }
+
+  // Residuals only at x into r (the geodesic-acceleration probe); false when not evaluable.
+  bool evaluate_residuals(const Eigen::VectorXd& x, Eigen::VectorXd& r, Summary& s) {
+    const auto t0 = std::chrono::steady_clock::now();
+    ++s.residual_evaluations;
+    double cost = 0;
+    const EvalResult result = eval_.evaluate(x, false, cost, r);
+    s.evaluation_time_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return result == EvalResult::ok;
   }
 
   // max_i |x (-) P(x (+) -g)|_i; for unbounded blocks that is |g|_inf (unscaled gradient).
@@ -315,12 +425,16 @@ class LevenbergMarquardt {
   }
 
   static constexpr int kMaxDenseColumns = 5000;
+  static constexpr double kVanishedColumn = 1e-8;
+  static constexpr double kMinModelShare = 1e-3;
 
   Problem& problem_;
   Options options_;
   std::string setup_error_;
   Evaluator eval_;
-  Eigen::VectorXd x_, x_trial_, residuals_, trial_residuals_, g_, scale_, D_, D_active_, step_, step_scaled_, Jd_;
+  Eigen::VectorXd x_, x_trial_, residuals_, trial_residuals_, g_, scale_, D_, D_active_, D_first_, step_, step_scaled_, Jd_;
+  Eigen::VectorXd accel_residuals_, accel_gradient_, accel_, x_start_, x_best_;
+  bool vanished_column_{false};
   LinearSolver linear_;
 };
 

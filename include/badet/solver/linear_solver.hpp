@@ -171,6 +171,32 @@ class LinearSolver {
     }
   }
 
+  /// Solves the system of the last successful solve() (same Jacobian, D and mu, its factorisation
+  /// reused) for another residual vector r2 with gradient g2 = J^T r2: d = -(J^T J + D / mu)^-1 g2.
+  /// Used for the geodesic acceleration. Returns false when the step is not finite.
+  bool resolve(const Eigen::VectorXd& r2, const Eigen::VectorXd& g2, Eigen::VectorXd& d, int& iterations) {
+    iterations = 0;
+    switch (type_) {
+      case LinearSolverType::dense_normal: {
+        d = -g2;
+        llt_.solveInPlace(d);
+        return d.allFinite();
+      }
+      case LinearSolverType::dense_qr: {
+        const int m = L_->num_rows;
+        const int n = L_->num_cols;
+        bqr_.head(m) = -r2;
+        bqr_.tail(n).setZero();
+        qr_.householderQ().adjoint().applyThisOnTheLeft(bqr_, workspace_);
+        qr_.matrixQR().topLeftCorner(n, n).triangularView<Eigen::Upper>().solveInPlace(bqr_.head(n));
+        for (int i = 0; i < n; ++i) d[qr_.colsPermutation().indices()[i]] = bqr_[i];
+        return d.allFinite();
+      }
+      default:
+        return resolve_schur(g2, d, iterations);
+    }
+  }
+
  private:
   struct Slot {
     int row_block{0}, col_block{0};  ///< c-block indices, row_block >= col_block
@@ -528,6 +554,48 @@ class LinearSolver {
     for (int k = 0; k < num_e_; ++k) {
       const auto uk = static_cast<std::size_t>(k);
       Eigen::Vector3d v = -ge_[uk];
+      for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
+        const int cs = f_cblock_[static_cast<std::size_t>(s)];
+        const ConstFMap Fs(f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
+        v.noalias() -= Fs.lazyProduct(dc_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]));
+      }
+      d.segment<3>(e_col_[uk]).noalias() = Hee_inv_[uk] * v;
+    }
+    return d.allFinite();
+  }
+
+  // The reduced right-hand side and the back-substitution for gradient g2, with the damped H_ee
+  // inverses, F blocks and reduced factorisation of the last solve_schur().
+  bool resolve_schur(const Eigen::VectorXd& g2, Eigen::VectorXd& d, int& iterations) {
+    rhs_ = -g2.head(nc_);
+    for (int k = 0; k < num_e_; ++k) {
+      const auto uk = static_cast<std::size_t>(k);
+      const int begin = f_begin_[uk], end = f_begin_[uk + 1];
+      if (begin == end) continue;
+      const Eigen::Vector3d Hg = Hee_inv_[uk] * g2.segment<3>(e_col_[uk]);
+      for (int s = begin; s < end; ++s) {
+        const int cs = f_cblock_[static_cast<std::size_t>(s)];
+        const int ns = c_cols_[static_cast<std::size_t>(cs)];
+        const ConstFMap Fs(f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, ns);
+        rhs_.segment(c_col_[static_cast<std::size_t>(cs)], ns).noalias() += Fs.transpose() * Hg;
+      }
+    }
+    if (nc_ > 0) {
+      if (type_ == LinearSolverType::schur_dense) {
+        dc_ = rhs_;
+        llt_.solveInPlace(dc_);
+      } else if (type_ == LinearSolverType::schur_sparse) {
+        for (int i = 0; i < nc_; ++i) rhs_perm_[perm_.indices()[i]] = rhs_[i];
+        sparse_ldlt_._solve_impl(rhs_perm_, sol_perm_);
+        for (int i = 0; i < nc_; ++i) dc_[i] = sol_perm_[perm_.indices()[i]];
+      } else if (!conjugate_gradients(iterations)) {
+        return false;
+      }
+    }
+    d.head(nc_) = dc_;
+    for (int k = 0; k < num_e_; ++k) {
+      const auto uk = static_cast<std::size_t>(k);
+      Eigen::Vector3d v = -g2.segment<3>(e_col_[uk]);
       for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
         const int cs = f_cblock_[static_cast<std::size_t>(s)];
         const ConstFMap Fs(f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);

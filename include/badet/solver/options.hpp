@@ -76,6 +76,7 @@ struct IterationSummary {
   double cost_change{0};          ///< actual decrease of the trial step
   double model_cost_change{0};    ///< decrease predicted by the linear model
   double relative_decrease{0};    ///< cost_change / model_cost_change
+  double damping_share{0};        ///< part of model_cost_change due to the damping, d^T (D / mu) d / (L(0) - L(d))
   double gradient_max_norm{0};
   double step_norm{0};
   double trust_region_radius{0};  ///< mu after the update
@@ -97,6 +98,18 @@ struct Options {
   double min_relative_decrease{1e-3};           ///< a step is accepted when rho exceeds this
   double min_lm_diagonal{1e-6};                 ///< D = clamp(diag(J^T J), min, max)
   double max_lm_diagonal{1e32};
+  /// Geodesic acceleration (Transtrum & Sethna 2012): each step v gets the second-order correction
+  /// a / 2 along the geodesic, a = -(J^T J + D / mu)^-1 J^T r_vv with r_vv the second directional
+  /// derivative by finite differences (one more residual evaluation and one more back-substitution
+  /// per iteration); a step with 2 |a|_D / |v|_D > max_acceleration_ratio is rejected as too curved.
+  bool geodesic_acceleration{false};
+  double geodesic_step{0.1};                    ///< h of r_vv = 2/h ((r(x (+) h v) - r(x)) / h - J v)
+  double max_acceleration_ratio{0.75};          ///< alpha of the curvature test
+  /// When a solve without geodesic acceleration ends with a coordinate whose Jacobian column has
+  /// vanished (its norm below 1e-8 of its first value: a parameter that ran off to where the model
+  /// no longer depends on it), solve again from the start with geodesic acceleration, with the
+  /// iterations left, and keep the result of lower cost (Summary::restarted).
+  bool restart_on_vanished_column{true};
   int max_consecutive_invalid_steps{5};         ///< failed linear solves / evaluations in a row
   bool jacobi_scaling{true};                    ///< scale columns by 1 / (1 + |J_col|)
   LinearSolverType linear_solver{LinearSolverType::dense_normal};
@@ -127,6 +140,7 @@ struct Options {
     if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
     if (max_linear_iterations < 1 || !(linear_tolerance > 0)) return fail("need max_linear_iterations >= 1, linear_tolerance > 0");
     if (num_threads < 1) return fail("num_threads must be >= 1");
+    if (!(geodesic_step > 0) || !(max_acceleration_ratio > 0)) return fail("need geodesic_step > 0, max_acceleration_ratio > 0");
     return true;
   }
 };
@@ -138,7 +152,8 @@ struct Summary {
   LinearSolverType linear_solver{LinearSolverType::dense_normal};
   double initial_cost{std::numeric_limits<double>::quiet_NaN()};
   double final_cost{std::numeric_limits<double>::quiet_NaN()};
-  int iterations{0};
+  int iterations{0};               ///< of both solves when restarted
+  bool restarted{false};           ///< solved again with geodesic acceleration (Options::restart_on_vanished_column)
   int successful_steps{0};
   int unsuccessful_steps{0};
   int residual_evaluations{0};
