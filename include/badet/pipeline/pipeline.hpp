@@ -433,22 +433,19 @@ class Pipeline {
     cell_box_mask(camera_, dets, self, grid, options_.mask_occluded, mask);
   }
 
-  /// Mean over frames of the squared whitened prior residual of `boxes` against the OBA inputs.
-  double prior_chi2(std::span<const oba::FrameInput> frames, std::span<const Box3D<double>> boxes) const {
+  /// Mean over frames of the squared whitened prior residual of `boxes` against the priors of
+  /// the problem OBA just solved (its detections and weights 1 / sigma, oba/problem.hpp).
+  double prior_chi2(std::span<const Box3D<double>> boxes) const {
+    const auto& priors = oba_.problem().priors;
     double sum = 0;
-    for (std::size_t t = 0; t < frames.size(); ++t) {
-      const auto& det = frames[t].detection;
-      const Eigen::Matrix<double, 7, 1> sigma =
-          frames[t].sigma ? *frames[t].sigma : options_.oba.default_sigma(det.center.z());
-      Eigen::Matrix<double, 7, 1> r;
-      r.head<3>() = boxes[t].center - det.center;
-      r[3] = boxes[t].l - det.l;
-      r[4] = boxes[t].w - det.w;
-      r[5] = boxes[t].h - det.h;
-      r[6] = wrap_angle(boxes[t].yaw - det.yaw);
-      sum += r.cwiseQuotient(sigma).squaredNorm();
+    for (std::size_t t = 0; t < priors.size(); ++t) {
+      const auto& p = priors[t];
+      const Eigen::Vector3d size(boxes[t].l, boxes[t].w, boxes[t].h);
+      sum += p.w_center.cwiseProduct(boxes[t].center - p.center).squaredNorm() +
+             p.w_size.cwiseProduct(size - p.size).squaredNorm() +
+             std::pow(p.w_yaw * wrap_angle(boxes[t].yaw - p.yaw), 2);
     }
-    return frames.empty() ? 0 : sum / static_cast<double>(frames.size());
+    return priors.empty() ? 0 : sum / static_cast<double>(priors.size());
   }
 
   /// Builds the feature tracks of entries [begin, end) of a tracklet and solves its OBA; `count`
@@ -522,7 +519,7 @@ class Pipeline {
       rec.iterations = r.summary.iterations;
       rec.initial_cost = r.summary.initial_cost;
       rec.final_cost = r.summary.final_cost;
-      rec.prior_chi2 = prior_chi2(oba_frames_, r.boxes);
+      rec.prior_chi2 = prior_chi2(r.boxes);
       rec.accepted = options_.acceptance_chi2 == 0 || rec.prior_chi2 <= options_.acceptance_chi2;
       if (rec.accepted) {
         for (std::size_t e = 0; e < rec.frames.size(); ++e) rec.frames[e].refined = r.boxes[e];
