@@ -95,6 +95,8 @@ int main(int argc, char** argv) {
   app.add_option("--threshold-cells", threshold_cells, "RANSAC threshold in cells (at least)");
   app.add_option("--tau", tau, "frame offset of the second pairs (0: every pair of frames)");
   app.add_option("--top-k-after-ransac", top_k_after, "apply k to the RANSAC inliers (else to the matches)");
+  bool no_subcell = false;
+  app.add_flag("--no-subcell", no_subcell, "score matches at the cell centres (default: with their sub-cell offsets)");
   app.add_option("--min-height", min_height, "box height in pixels (both frames) for a pair to count in the target");
   CLI11_PARSE(app, argc, argv);
 
@@ -145,6 +147,7 @@ int main(int argc, char** argv) {
     topt.threshold_cells = threshold_cells;
     topt.top_k_after_ransac = top_k_after;
     topt.keep_matches = true;
+    topt.subcell = !no_subcell;
     topt.tau = tau > 0 ? tau : static_cast<int>(frame_ids.size()) - 1;
     bf::TrackletTrackBuilder builder(topt);
 
@@ -203,8 +206,10 @@ int main(int argc, char** argv) {
         std::vector<double> err;
         const auto& ga = frames[static_cast<std::size_t>(ps.frame_a)].grid;
         const auto& gb = frames[static_cast<std::size_t>(ps.frame_b)].grid;
+        // The point at cell_a's centre lies `offset` cells off cell_b's centre (FeatureMatch).
         for (const auto& m : ps.accepted) {
-          err.push_back(bf::epipolar_distance(F, ga.cell_center(m.cell_a), gb.cell_center(m.cell_b)));
+          const Eigen::Vector2d xb = gb.cell_point(m.cell_b, m.offset.cast<double>());
+          err.push_back(bf::epipolar_distance(F, ga.cell_center(m.cell_a), xb));
         }
         const double med = median(err);
         const double frac = err.empty() ? 0.0

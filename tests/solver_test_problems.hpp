@@ -2,6 +2,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <random>
 #include <tuple>
 #include <vector>
@@ -13,6 +14,17 @@
 #include "badet/solver/problem.hpp"
 
 namespace badet::test {
+
+/// y = a exp(b x) + c, one residual per sample: parameters [a, b, c].
+struct ExpResidual {
+  double x, y;
+  template <class T>
+  bool operator()(const T* p, T* r) const {
+    using std::exp;
+    r[0] = T(y) - (p[0] * exp(p[1] * x) + p[2]);
+    return true;
+  }
+};
 
 /// Pinhole reprojection of a point through a pose stored as SE3 [qx, qy, qz, qw, tx, ty, tz].
 struct PoseReprojection {

@@ -2,21 +2,17 @@
 // then least total cost; greedy: a naive reimplementation), hand-worked cases, bad input, and no
 // allocation once the buffers have grown.
 #include <algorithm>
-#include <atomic>
-#include <cstdlib>
 #include <limits>
-#include <new>
 #include <random>
 #include <vector>
 
 #include <doctest/doctest.h>
 
 #include "badet/tracking/assignment.hpp"
+#include "alloc_counter.hpp"
 #include "test_util.hpp"
 
 namespace {
-
-std::atomic<long> g_allocations{0};
 
 using Mat = Eigen::MatrixXd;
 using badet::AssignmentMethod;
@@ -82,14 +78,6 @@ bool is_matching(const Mat& C, double max_cost, const std::vector<AssignmentPair
 }
 
 }  // namespace
-
-void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 TEST_CASE("optimal and greedy assignment match brute force on random rectangular matrices") {
   std::mt19937_64 rng(11);
@@ -184,7 +172,7 @@ TEST_CASE("a reused solver allocates nothing once its buffers have grown") {
     solver.solve(C, 0.5, method, pairs);
     solver.solve(Ct, 0.5, method, pairs);
   }
-  const long before = g_allocations.load();
+  const badet::test::AllocationScope allocs;
   double sink = 0;
   for (int k = 0; k < 50; ++k) {
     for (auto method : {AssignmentMethod::optimal, AssignmentMethod::greedy}) {
@@ -194,6 +182,6 @@ TEST_CASE("a reused solver allocates nothing once its buffers have grown") {
       sink += static_cast<double>(pairs.size());
     }
   }
-  CHECK(g_allocations.load() == before);
+  CHECK(allocs.count() == 0);
   CHECK(sink > 0);
 }

@@ -16,16 +16,7 @@ namespace {
 using badet::Box2D;
 using badet::Box3D;
 
-/// The message of the std::invalid_argument that f throws, or "" when it throws nothing.
-template <class F>
-std::string invalid_argument_message(F&& f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  }
-  return {};
-}
+using badet::test::invalid_argument_message;
 
 template <class T>
 T tol() {

@@ -2,11 +2,14 @@
 // graphs (one feature per frame, descending-weight order), a 5 10^4-edge graph (10^6 with BADET_STRESS), bad input, and the
 // tracklet helper on a synthetic moving object.
 #include <algorithm>
+#include <array>
+#include <cmath>
 #include <map>
 #include <random>
 #include <set>
 #include <vector>
 
+#include <Eigen/QR>
 #include <doctest/doctest.h>
 
 #include "badet/features/tracklet_tracks.hpp"
@@ -142,6 +145,73 @@ TEST_CASE("tracks at scale: 5 10^4 edges (10^6 with BADET_STRESS) over 100 frame
   }
   CHECK(one_per_frame);
   CHECK(total <= static_cast<long long>(F) * N);
+}
+
+TEST_CASE("track offsets: the minimum-norm least-squares fit of the offsets of the edges inside each track") {
+  // Random small graphs with random edge offsets: each track's node offsets must equal the
+  // minimum-norm solution (sum zero) of the stacked equations o_b - o_a = offset over the edges
+  // whose two ends ended in that track, solved independently by a complete orthogonal
+  // decomposition.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> uw(0, 1);
+  for (int trial = 0; trial < 30; ++trial) {
+    const int F = 3 + static_cast<int>(rng() % 4), N = 2 + static_cast<int>(rng() % 3);
+    bf::FeatureTrackBuilder b;
+    for (int f = 0; f < F; ++f) b.add_frame(N);
+    struct OE {
+      int fa, ca, fb, cb;
+      Eigen::Vector2f d;
+    };
+    std::vector<OE> edges;
+    const int E = 2 + static_cast<int>(rng() % 12);
+    for (int e = 0; e < E; ++e) {
+      const int fa = static_cast<int>(rng() % static_cast<unsigned>(F));
+      const int fb = (fa + 1 + static_cast<int>(rng() % static_cast<unsigned>(F - 1))) % F;
+      const OE oe{fa, static_cast<int>(rng() % static_cast<unsigned>(N)), fb, static_cast<int>(rng() % static_cast<unsigned>(N)),
+                  Eigen::Vector2f(static_cast<float>(uw(rng) - 0.5), static_cast<float>(uw(rng) - 0.5))};
+      edges.push_back(oe);
+      b.add_edge(oe.fa, oe.ca, oe.fb, oe.cb, uw(rng), oe.d);
+    }
+    const auto ft = b.build(1);
+    for (const auto& t : ft.tracks) {
+      auto pos = [&](int f, int c) {
+        for (std::size_t i = 0; i < t.size(); ++i) {
+          if (t[i].frame == f && t[i].cell == c) return static_cast<int>(i);
+        }
+        return -1;
+      };
+      std::vector<std::array<int, 2>> rows;
+      std::vector<Eigen::Vector2d> rhs;
+      for (const auto& e : edges) {
+        const int u = pos(e.fa, e.ca), v = pos(e.fb, e.cb);
+        if (u < 0 || v < 0) continue;
+        rows.push_back({u, v});
+        rhs.push_back(e.d.cast<double>());
+      }
+      const auto m = static_cast<Eigen::Index>(t.size());
+      Eigen::MatrixXd A = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(rows.size()), m);
+      Eigen::MatrixX2d B(static_cast<Eigen::Index>(rows.size()), 2);
+      for (std::size_t k = 0; k < rows.size(); ++k) {
+        A(static_cast<Eigen::Index>(k), rows[k][0]) -= 1;
+        A(static_cast<Eigen::Index>(k), rows[k][1]) += 1;
+        B.row(static_cast<Eigen::Index>(k)) = rhs[k].transpose();
+      }
+      Eigen::MatrixX2d o = Eigen::MatrixX2d::Zero(m, 2);
+      if (!rows.empty()) o = A.completeOrthogonalDecomposition().solve(B);
+      for (Eigen::Index i = 0; i < m; ++i) CHECK((t[static_cast<std::size_t>(i)].offset - o.row(i).transpose()).norm() < 1e-9);
+    }
+  }
+  // Consistent offsets along a chain are reproduced exactly.
+  bf::FeatureTrackBuilder b;
+  for (int f = 0; f < 3; ++f) b.add_frame(1);
+  b.add_edge(0, 0, 1, 0, 0.9, Eigen::Vector2f(0.2f, 0.0f));
+  b.add_edge(1, 0, 2, 0, 0.8, Eigen::Vector2f(0.1f, 0.1f));
+  b.add_edge(0, 0, 2, 0, 0.7, Eigen::Vector2f(0.3f, 0.1f));
+  const auto t = b.build().tracks.at(0);
+  CHECK((t[1].offset - t[0].offset - Eigen::Vector2d(0.2, 0)).norm() < 1e-6);
+  CHECK((t[2].offset - t[1].offset - Eigen::Vector2d(0.1, 0.1)).norm() < 1e-6);
+  CHECK((t[0].offset + t[1].offset + t[2].offset).norm() < 1e-9);
+  CHECK_THROWS_AS(b.add_edge(0, 0, 1, 0, 0.5, Eigen::Vector2f(std::nanf(""), 0.0f)), std::invalid_argument);
 }
 
 TEST_CASE("tracklet tracks of a translating object: every cell tracked through all frames") {

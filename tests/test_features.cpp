@@ -170,6 +170,61 @@ TEST_CASE("matcher: mutual nearest neighbours, top-k, and the softmax of paper E
   CHECK_THROWS_AS(bf::Matcher(bf::MatchOptions{.k = -1}), std::invalid_argument);
 }
 
+TEST_CASE("sub-cell offsets: the similarity peak of smooth features recovers a sub-cell shift") {
+  // Features of a continuous position p (cells): Gaussian bumps on a lattice of spacing 0.5
+  // cells, L2-normalised, so that similarity falls off smoothly with the distance of two cells'
+  // contents. Grid a's cell (r, c) sees p = (c, r), grid b's sees p = (c, r) + shift: the point
+  // at a's centre lies -shift off the centre of the same cell in b, the point at b's centre
+  // +shift off it in a, so every interior match estimates o_b - o_a = -shift.
+  const int rows = 8, cols = 10;
+  auto features = [&](const Eigen::Vector2d& shift) {
+    std::vector<Eigen::Vector2d> centres;
+    for (double y = -2; y <= rows + 1; y += 0.5) {
+      for (double x = -2; x <= cols + 1; x += 0.5) centres.emplace_back(x, y);
+    }
+    bf::FeatureMatrix f(rows * cols, static_cast<Eigen::Index>(centres.size()));
+    for (int r = 0; r < rows; ++r) {
+      for (int c = 0; c < cols; ++c) {
+        const Eigen::Vector2d p = Eigen::Vector2d(c, r) + shift;
+        for (std::size_t k = 0; k < centres.size(); ++k) {
+          f(r * cols + c, static_cast<Eigen::Index>(k)) = static_cast<float>(std::exp(-(p - centres[k]).squaredNorm() / (2 * 0.8 * 0.8)));
+        }
+        f.row(r * cols + c).normalize();
+      }
+    }
+    return f;
+  };
+  const bf::RoiGrid ga(badet::Box2D<double>{100, 100, 200, 180}, rows, cols);
+  const bf::RoiGrid gb(badet::Box2D<double>{110, 105, 210, 185}, rows, cols);
+  bf::Matcher matcher(bf::MatchOptions{.k = 0});
+  std::vector<bf::FeatureMatch> m;
+  for (const Eigen::Vector2d& shift : {Eigen::Vector2d(0.3, -0.2), Eigen::Vector2d(-0.15, 0.4), Eigen::Vector2d(0, 0)}) {
+    CAPTURE(shift.transpose());
+    const bf::FeatureMatrix fa = features(Eigen::Vector2d::Zero()), fb = features(shift);
+    matcher.match(fa, fb, m);
+    REQUIRE(m.size() >= static_cast<std::size_t>((rows - 2) * (cols - 2)));
+    bf::subcell_offsets(matcher.similarity(), ga, gb, m);
+    double err_subcell = 0, err_centres = 0;
+    int interior = 0;
+    for (const auto& x : m) {
+      const int ra = x.cell_a / cols, ca = x.cell_a % cols, rb = x.cell_b / cols, cb = x.cell_b % cols;
+      if (ra == 0 || ra == rows - 1 || ca == 0 || ca == cols - 1 || rb == 0 || rb == rows - 1 || cb == 0 || cb == cols - 1) continue;
+      REQUIRE(x.cell_a == x.cell_b);  // |shift| < 1/2: the same cell is nearest
+      const Eigen::Vector2d truth = -shift;
+      err_subcell = std::max(err_subcell, (x.offset.cast<double>() - truth).norm());
+      err_centres = std::max(err_centres, truth.norm());
+      ++interior;
+    }
+    REQUIRE(interior >= (rows - 2) * (cols - 2) / 2);
+    // The parabola through three samples of a smooth peak is within a few hundredths of a cell.
+    CHECK(err_subcell < 0.05);
+    if (shift.norm() > 0) CHECK(err_subcell < 0.2 * err_centres);
+  }
+  CHECK_THROWS_AS(bf::subcell_offsets(matcher.similarity(), ga, bf::RoiGrid(gb.box, rows, cols + 1), m), std::invalid_argument);
+  m.front().cell_b = rows * cols;
+  CHECK_THROWS_AS(bf::subcell_offsets(matcher.similarity(), ga, gb, m), std::invalid_argument);
+}
+
 TEST_CASE("filter_matches_essential keeps the true matches of a rigid motion and rejects outliers") {
   const badet::PinholeCamera<double> cam(700, 700, 320, 240);
   // An object 10 m ahead moving right and turning: p_b = R p_a + t.

@@ -1,9 +1,6 @@
 // KalmanFilter: hand-worked scalar steps, the Joseph form against the textbook formulas on
 // random systems (float and double), failure on an indefinite innovation covariance, and no
 // allocation (every global allocation in this executable is counted).
-#include <atomic>
-#include <cstdlib>
-#include <new>
 #include <random>
 
 #include <doctest/doctest.h>
@@ -11,19 +8,8 @@
 #include <Eigen/Dense>
 
 #include "badet/tracking/kalman.hpp"
+#include "alloc_counter.hpp"
 #include "test_util.hpp"
-
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 TEST_CASE("one-dimensional filter: predict and update worked by hand") {
   using KF = badet::KalmanFilter<double, 1, 1>;
@@ -152,7 +138,7 @@ TEST_CASE("predict, gate and update allocate nothing") {
   const KF::MeasMatrix R = KF::MeasMatrix::Identity();
   KF kf(KF::StateVector::Zero(), KF::StateMatrix::Identity() * 10);
   double sink = 0;
-  const long before = g_allocations.load();
+  const badet::test::AllocationScope allocs;
   for (int k = 0; k < 200; ++k) {
     kf.predict(F, Q);
     KF::MeasVector z = KF::MeasVector::Constant(0.5 * k);
@@ -160,7 +146,7 @@ TEST_CASE("predict, gate and update allocate nothing") {
     sink += kf.update(z, H, R) ? 1.0 : 0.0;
     sink += kf.update_head(z - kf.state().head<7>(), R) ? 1.0 : 0.0;
   }
-  CHECK(g_allocations.load() == before);
+  CHECK(allocs.count() == 0);
   CHECK(sink > 0);
   // The velocity converges to the measured 0.5 per frame.
   CHECK(kf.state()(7) == doctest::Approx(0.5).epsilon(1e-3));

@@ -73,26 +73,32 @@ Tally solve_all(const fs::path& dir, const bs::Options& options) {
   return t;
 }
 
+/// The NIST data folder; nullopt, with a message that the test is skipped, where it is missing.
 std::optional<fs::path> nist_dir() {
   const auto data = badet::test::data_dir();
-  if (!data || !fs::is_directory(*data / "nist")) return std::nullopt;
+  if (!data || !fs::is_directory(*data / "nist")) {
+    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
+    return std::nullopt;
+  }
   return *data / "nist";
+}
+
+/// LM with the given linear solver, the function, gradient and parameter tolerances all `tol`,
+/// and up to 1000 iterations.
+bs::Options tight_options(bs::LinearSolverType solver, double tol) {
+  bs::Options options;
+  options.linear_solver = solver;
+  options.function_tolerance = options.gradient_tolerance = options.parameter_tolerance = tol;
+  options.max_iterations = 1000;
+  return options;
 }
 
 }  // namespace
 
 TEST_CASE("nist: native LM, tolerances 1e-13 (as the Ceres reference), on the 54 StRD runs") {
   const auto dir = nist_dir();
-  if (!dir) {
-    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
-    return;
-  }
-  bs::Options options;
-  options.linear_solver = bs::LinearSolverType::dense_qr;
-  options.function_tolerance = 1e-13;
-  options.gradient_tolerance = 1e-13;
-  options.parameter_tolerance = 1e-13;
-  options.max_iterations = 1000;
+  if (!dir) return;
+  const bs::Options options = tight_options(bs::LinearSolverType::dense_qr, 1e-13);
   const Tally t = solve_all(*dir, options);
   CHECK(t.runs == 54);
   // Before the restart and the damping-aware function test: 52 (BoxBOD and MGH10 from start 1
@@ -102,16 +108,8 @@ TEST_CASE("nist: native LM, tolerances 1e-13 (as the Ceres reference), on the 54
 
 TEST_CASE("nist: native LM, tolerances 1e-15, dense normal equations, on the 54 StRD runs") {
   const auto dir = nist_dir();
-  if (!dir) {
-    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
-    return;
-  }
-  bs::Options options;
-  options.linear_solver = bs::LinearSolverType::dense_normal;
-  options.function_tolerance = 1e-15;
-  options.gradient_tolerance = 1e-15;
-  options.parameter_tolerance = 1e-15;
-  options.max_iterations = 1000;
+  if (!dir) return;
+  const bs::Options options = tight_options(bs::LinearSolverType::dense_normal, 1e-15);
   const Tally t = solve_all(*dir, options);
   CHECK(t.runs == 54);
   CHECK(t.solved == 54);
@@ -119,15 +117,9 @@ TEST_CASE("nist: native LM, tolerances 1e-15, dense normal equations, on the 54 
 
 TEST_CASE("nist: BoxBOD from start 1 needs the restart, and gets it") {
   const auto dir = nist_dir();
-  if (!dir) {
-    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
-    return;
-  }
+  if (!dir) return;
   const auto d = nist::read_dataset(*dir / "BoxBOD.dat");
-  bs::Options options;
-  options.linear_solver = bs::LinearSolverType::dense_qr;
-  options.function_tolerance = options.gradient_tolerance = options.parameter_tolerance = 1e-13;
-  options.max_iterations = 1000;
+  bs::Options options = tight_options(bs::LinearSolverType::dense_qr, 1e-13);
   bs::Summary with, without;
   CHECK(solve<nist::BoxBOD>(d, 1, options, with) >= 4.0);
   CHECK(with.restarted);
@@ -143,10 +135,7 @@ TEST_CASE("nist: BoxBOD from start 1 needs the restart, and gets it") {
 
 TEST_CASE("nist: native LM, default options, on the 54 StRD runs") {
   const auto dir = nist_dir();
-  if (!dir) {
-    MESSAGE("skipped: NIST data not found (set BADET_DATA_DIR to the shared data folder)");
-    return;
-  }
+  if (!dir) return;
   bs::Options options;
   options.linear_solver = bs::LinearSolverType::dense_qr;
   const Tally t = solve_all(*dir, options);

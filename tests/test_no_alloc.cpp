@@ -1,8 +1,5 @@
 // The geometry hot paths allocate nothing: every global allocation in this executable is
 // counted, and the calls below must leave the count unchanged.
-#include <atomic>
-#include <cstdlib>
-#include <new>
 #include <random>
 
 #include <doctest/doctest.h>
@@ -11,18 +8,7 @@
 #include "badet/geometry/iou.hpp"
 #include "badet/geometry/se3.hpp"
 #include "badet/geometry/yaw_pose.hpp"
-
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#include "alloc_counter.hpp"
 
 TEST_CASE("Lie-group, camera and IoU calls do not allocate") {
   using Vector6d = Eigen::Matrix<double, 6, 1>;
@@ -35,7 +21,7 @@ TEST_CASE("Lie-group, camera and IoU calls do not allocate") {
   const auto b = badet::Box3D<double>::from_kitti(1.6, 1.7, 3.9, 1.3, 1.6, 20.5, 0.5);
   double sink = 0;
 
-  const long before = g_allocations.load();
+  const badet::test::AllocationScope allocs;
   for (int rep = 0; rep < 100; ++rep) {
     Eigen::Matrix<double, 6, 6> J6, J6b;
     Eigen::Matrix<double, 3, 6> J36;
@@ -50,6 +36,6 @@ TEST_CASE("Lie-group, camera and IoU calls do not allocate") {
     if (const auto px = cam.project(pose.to_se3(), Eigen::Vector3d(0.5, 0.2, 1.0), &J26)) sink += px->sum();
     sink += badet::iou_3d(a, b) + badet::giou_3d(a, b) + badet::iou_bev(a, b);
   }
-  CHECK(g_allocations.load() == before);
+  CHECK(allocs.count() == 0);
   CHECK(sink != 0.0);
 }

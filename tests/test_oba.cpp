@@ -2,10 +2,7 @@
 // without noise, the accuracy gain with noisy priors, the gauge, pass-through, input errors, no
 // allocation in the iteration loop, the covariance against a dense inverse Hessian, and the
 // keypoint initialisation measurement reported in docs/oba.md.
-#include <atomic>
 #include <cmath>
-#include <cstdlib>
-#include <new>
 #include <stdexcept>
 #include <vector>
 
@@ -13,25 +10,8 @@
 
 #include "badet/oba/solver.hpp"
 #include "badet/oba/synthetic.hpp"
+#include "alloc_counter.hpp"
 #include "test_util.hpp"
-
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-// GCC 12 inlines these into callers that allocate with the replaced operator new and then warns
-// that free() meets operator new's pointer; both are this file's malloc-based pair, so it is a
-// false positive (-Wmismatched-new-delete).
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-#pragma GCC diagnostic pop
 
 namespace {
 
@@ -232,6 +212,40 @@ TEST_CASE("with noisy priors OBA reduces the centre error of the detections") {
   CHECK(better >= 0.8 * cases);
 }
 
+TEST_CASE("the constant-yaw-rate prior pools the noisy detected headings of a tracklet") {
+  const int cases = badet::test::num_cases(16);
+  double e_det = 0, e_with = 0, e_without = 0;
+  ObaOptions without;
+  without.constant_yaw_rate = false;
+  ObaSolver with_prior, without_prior(without);
+  auto yaw_error = [](const std::vector<badet::Box3D<double>>& boxes, const SyntheticTracklet& tr) {
+    double e = 0;
+    for (std::size_t t = 0; t < boxes.size(); ++t) e += std::abs(badet::heading_difference(boxes[t].yaw, tr.truth[t].yaw));
+    return e / static_cast<double>(boxes.size());
+  };
+  for (int c = 0; c < cases; ++c) {
+    SyntheticOptions so;
+    so.num_frames = 20;
+    so.num_keypoints = 20;
+    so.seed = static_cast<unsigned>(300 + c);
+    so.yaw_a = 0.15;  // a monocular detector's heading noise
+    const auto tr = make_synthetic_tracklet(so);
+    const auto a = with_prior.solve(tr.frames, tr.observations, tr.camera);
+    const auto b = without_prior.solve(tr.frames, tr.observations, tr.camera);
+    REQUIRE(a.refined);
+    REQUIRE(b.refined);
+    std::vector<badet::Box3D<double>> det;
+    for (const auto& f : tr.frames) det.push_back(f.detection);
+    e_det += yaw_error(det, tr);
+    e_with += yaw_error(a.boxes, tr);
+    e_without += yaw_error(b.boxes, tr);
+  }
+  MESSAGE("mean |yaw error|: detections " << e_det / cases << ", OBA without the yaw-rate prior " << e_without / cases
+                                          << ", with it " << e_with / cases << " rad");
+  CHECK(e_with < 0.8 * e_without);
+  CHECK(e_with < 0.5 * e_det);
+}
+
 TEST_CASE("the priors fix the gauge: scaling the whole solution raises the cost") {
   auto tr = small_tracklet(8, 12, 20, 0.0);
   for (auto& o : tr.observations) o.px = tr.camera.project(tr.truth[static_cast<std::size_t>(o.frame)].rotation() *
@@ -403,7 +417,7 @@ TEST_CASE("no allocation inside the OBA iterations") {
     long first = -1, last = -1;
     int calls = 0;
     o.callback = [&](const badet::solver::IterationSummary&) {
-      const long now = g_allocations.load();
+      const long now = badet::test::allocations();
       if (first < 0) first = now;
       last = now;
       ++calls;

@@ -75,6 +75,7 @@ SimRun run_sim(std::uint64_t seed, int frames, bool online, badet::PipelineOptio
   static_assert(badet::Detector<decltype(detector)>);
   options.online_delay = 4;
   options.online_window = 20;
+  options.online = online;
   badet::Pipeline pipeline(detector, scene.camera, options);
   for (int f = 0; f < frames; ++f) {
     const auto frame = badet::sim::render_frame(scene, f);

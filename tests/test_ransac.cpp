@@ -59,6 +59,18 @@ struct Problem {
   Points x1, x2;
   Points clean1, clean2;   // noise-free inlier positions (for scoring the estimate)
   std::vector<int> is_inlier;
+
+  /// Adds the correspondence a -> b with noise of std dev sigma, or for an outlier a -> a
+  /// random point of the 640 x 480 image.
+  void add(std::mt19937_64& rng, const Vec2& a, const Vec2& b, bool inlier, double sigma) {
+    x1.push_back(noisy(rng, a, sigma));
+    x2.push_back(inlier ? noisy(rng, b, sigma) : Vec2(uniform(rng, 0, 640), uniform(rng, 0, 480)));
+    if (inlier) {
+      clean1.push_back(a);
+      clean2.push_back(b);
+    }
+    is_inlier.push_back(inlier ? 1 : 0);
+  }
 };
 
 Problem homography_problem(std::mt19937_64& rng, const Mat3& H, int n, double outlier_ratio, double sigma) {
@@ -68,13 +80,7 @@ Problem homography_problem(std::mt19937_64& rng, const Mat3& H, int n, double ou
     const Vec2 a(uniform(rng, 0, 640), uniform(rng, 0, 480));
     const Vec2 b = apply_h(H, a);
     const bool inlier = i >= outliers;
-    p.x1.push_back(noisy(rng, a, sigma));
-    p.x2.push_back(inlier ? noisy(rng, b, sigma) : Vec2(uniform(rng, 0, 640), uniform(rng, 0, 480)));
-    if (inlier) {
-      p.clean1.push_back(a);
-      p.clean2.push_back(b);
-    }
-    p.is_inlier.push_back(inlier ? 1 : 0);
+    p.add(rng, a, b, inlier, sigma);
   }
   return p;
 }
@@ -121,13 +127,7 @@ Problem scene_problem(std::mt19937_64& rng, const Scene& s, double outlier_ratio
     const Vec2 a = project(camera, s.points[i]);
     const Vec2 b = project(camera, s.R * s.points[i] + s.t);
     const bool inlier = static_cast<int>(i) >= outliers;
-    p.x1.push_back(noisy(rng, a, sigma));
-    p.x2.push_back(inlier ? noisy(rng, b, sigma) : Vec2(uniform(rng, 0, 640), uniform(rng, 0, 480)));
-    if (inlier) {
-      p.clean1.push_back(a);
-      p.clean2.push_back(b);
-    }
-    p.is_inlier.push_back(inlier ? 1 : 0);
+    p.add(rng, a, b, inlier, sigma);
   }
   return p;
 }
@@ -167,15 +167,7 @@ std::pair<double, double> recall_precision(const std::vector<std::uint8_t>& mask
   return {static_cast<double>(tp) / truth_pos, pos > 0 ? static_cast<double>(tp) / pos : 0.0};
 }
 
-template <class F>
-std::string invalid_argument_message(F&& f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  }
-  return {};
-}
+using badet::test::invalid_argument_message;
 
 }  // namespace
 

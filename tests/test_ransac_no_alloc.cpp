@@ -1,9 +1,6 @@
 // The RANSAC loop allocates nothing: every global allocation in this executable is counted, and a
 // second run on data of the same size (buffers sized by the first) must leave the count
 // unchanged, for each estimator, with and without PROSAC, with both scorings.
-#include <atomic>
-#include <cstdlib>
-#include <new>
 #include <random>
 #include <vector>
 
@@ -12,18 +9,7 @@
 #include "badet/ransac/essential.hpp"
 #include "badet/ransac/fundamental.hpp"
 #include "badet/ransac/homography.hpp"
-
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#include "alloc_counter.hpp"
 
 namespace {
 
@@ -50,11 +36,11 @@ template <class E>
 long allocations_of_second_run(const E& est, RansacOptions o, const std::vector<int>& order, bool& ok) {
   Ransac<E> ransac(o);
   ransac.run(est, order);  // sizes the buffers
-  const long before = g_allocations.load();
+  const badet::test::AllocationScope allocs;
   const auto r = ransac.run(est, order);
-  const long after = g_allocations.load();
+  const long n = allocs.count();
   ok = r.ok();
-  return after - before;
+  return n;
 }
 
 }  // namespace

@@ -15,16 +15,7 @@ using Eigen::Vector3d;
 
 namespace {
 
-// y = a exp(b x) + c, one residual per sample.
-struct ExpResidual {
-  double x, y;
-  template <class T>
-  bool operator()(const T* p, T* r) const {
-    using std::exp;
-    r[0] = T(y) - (p[0] * exp(p[1] * x) + p[2]);
-    return true;
-  }
-};
+using badet::test::ExpResidual;
 
 struct ExpAnalytic {
   double x, y;
@@ -62,6 +53,17 @@ struct BoxResidual {
   }
 };
 
+/// LM with `solver` and the function, parameter and linear tolerances all 1e-12: the solvers
+/// compared below then meet at the same optimum.
+bs::Options tight_options(bs::LinearSolverType solver) {
+  bs::Options options;
+  options.linear_solver = solver;
+  options.function_tolerance = 1e-12;
+  options.parameter_tolerance = 1e-12;
+  options.linear_tolerance = 1e-12;
+  return options;
+}
+
 }  // namespace
 
 TEST_CASE("LM fits an exponential with autodiff and analytic Jacobians to the same optimum") {
@@ -97,11 +99,7 @@ TEST_CASE("Schur solvers give the same step and optimum as the dense solver on b
     badet::test::SyntheticBA ba(5, 30, 3);
     bs::Problem problem;
     ba.add_to(problem);
-    bs::Options options;
-    options.linear_solver = solver;
-    options.function_tolerance = 1e-12;
-    options.parameter_tolerance = 1e-12;
-    options.linear_tolerance = 1e-12;
+    const bs::Options options = tight_options(solver);
     std::vector<double> first_step;
     const auto s = bs::solve(options, problem);
     CAPTURE(bs::to_string(solver));
@@ -138,11 +136,7 @@ TEST_CASE("geodesic acceleration: every linear solver takes the same accelerated
       badet::test::SyntheticBA ba(5, 30, 3);
       bs::Problem problem;
       ba.add_to(problem);
-      bs::Options options;
-      options.linear_solver = solver;
-      options.function_tolerance = 1e-12;
-      options.parameter_tolerance = 1e-12;
-      options.linear_tolerance = 1e-12;
+      bs::Options options = tight_options(solver);
       options.geodesic_acceleration = geodesic;
       std::vector<double> trace;
       options.callback = [&](const bs::IterationSummary& it) {

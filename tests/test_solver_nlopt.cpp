@@ -12,19 +12,7 @@
 namespace bs = badet::solver;
 namespace nb = badet::nlopt_backend;
 
-namespace {
-
-struct ExpResidual {
-  double x, y;
-  template <class T>
-  bool operator()(const T* p, T* r) const {
-    using std::exp;
-    r[0] = T(y) - (p[0] * exp(p[1] * x) + p[2]);
-    return true;
-  }
-};
-
-}  // namespace
+using badet::test::ExpResidual;
 
 TEST_CASE("NLopt L-BFGS and BOBYQA reach the LM optimum of a curve fit") {
   std::mt19937_64 rng(5);

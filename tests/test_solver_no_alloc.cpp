@@ -1,25 +1,11 @@
 // The LM iteration loop allocates nothing: every global allocation is counted, and the count
 // must not change between the first and the last iteration callback.
-#include <atomic>
-#include <cstdlib>
-#include <new>
 
 #include <doctest/doctest.h>
 
 #include "badet/solver/levenberg_marquardt.hpp"
+#include "alloc_counter.hpp"
 #include "solver_test_problems.hpp"
-
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-void* operator new(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 TEST_CASE("no allocation inside the LM iterations, for every linear solver, with and without geodesic acceleration") {
   namespace bs = badet::solver;
@@ -41,7 +27,7 @@ TEST_CASE("no allocation inside the LM iterations, for every linear solver, with
     long first = -1, last = -1;
     int calls = 0;
     options.callback = [&](const bs::IterationSummary&) {
-      const long now = g_allocations.load();
+      const long now = badet::test::allocations();
       if (first < 0) first = now;
       last = now;
       ++calls;

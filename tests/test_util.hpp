@@ -1,10 +1,13 @@
-// Helpers shared by the tests: seeded random elements, numeric differentiation, data location.
+// Helpers shared by the tests: seeded random elements, numeric differentiation, data location,
+// messages of thrown std::invalid_argument.
 #pragma once
 
 #include <cstdlib>
 #include <filesystem>
 #include <optional>
 #include <random>
+#include <stdexcept>
+#include <string>
 
 #include <Eigen/Core>
 
@@ -34,6 +37,17 @@ Eigen::Matrix<double, M, N> numeric_jacobian(F&& f, const Eigen::Matrix<double, 
     J.col(i) = (f(xp) - f(xm)) / (2 * h);
   }
   return J;
+}
+
+/// The message of the std::invalid_argument that f throws, or "" when it throws nothing.
+template <class F>
+std::string invalid_argument_message(F&& f) {
+  try {
+    f();
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return {};
 }
 
 }  // namespace badet::test

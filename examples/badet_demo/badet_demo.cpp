@@ -167,12 +167,17 @@ int main(int argc, char** argv) {
   app.add_option("--loss-scale", loss_scale, "scale of the robust loss, whitened units")->check(CLI::PositiveNumber);
   app.add_option("--velocity-sigma", options.oba.velocity_sigma, "OBA constant-velocity prior std dev, metres")
       ->check(CLI::PositiveNumber);
+  app.add_option("--yaw-rate-sigma", options.oba.yaw_rate_sigma, "OBA constant-yaw-rate prior std dev, radians")
+      ->check(CLI::PositiveNumber);
+  bool no_yaw_rate = false;
+  app.add_flag("--no-yaw-rate", no_yaw_rate, "no constant-yaw-rate prior in OBA");
   app.add_option("--min-frames", options.oba.min_frames, "tracklets shorter than this are not refined")
       ->check(CLI::Range(1, 100000));
   bool no_cell_weights = false, no_frame_times = false;
   app.add_flag("--no-cell-weights", no_cell_weights, "weight every observation alike (not by its cell's quantisation error)");
   app.add_flag("--equal-spacing", no_frame_times, "velocity prior as if a tracklet's frames were equally spaced");
-  bool no_occlusion_mask = false;
+  bool no_occlusion_mask = false, no_subcell = false;
+  app.add_flag("--no-subcell", no_subcell, "observations at the matched cells' centres (no sub-cell peaks)");
   app.add_flag("--no-occlusion-mask", no_occlusion_mask, "keep cells whose ray meets another detection first");
   app.add_option("--acceptance-chi2", options.acceptance_chi2,
                  "OBA boxes replace the tracked ones when their mean prior chi-square is at most this (0: always)")
@@ -183,6 +188,9 @@ int main(int argc, char** argv) {
   options.cell_quantisation_weights = !no_cell_weights;
   options.oba_frame_times = !no_frame_times;
   options.mask_occluded = !no_occlusion_mask;
+  options.tracks.subcell = !no_subcell;
+  options.oba.constant_yaw_rate = !no_yaw_rate;
+  options.online = false;  // the offline result (finish()) is evaluated; no per-frame window solves
 
   std::uint64_t first_seed = 0, last_seed = 0;
   if (!badet::examples::parse_range(seeds, first_seed, last_seed)) {

@@ -40,6 +40,7 @@ using badet::python::get_as;
 using badet::python::joined;
 using badet::python::merged;
 using badet::python::value_error;
+using badet::python::vec_to_array;
 using IntArray = py::array_t<long long, py::array::c_style>;
 
 /// Threads for `num_tasks` tasks: `requested` (0: the hardware's), at most one per task.
@@ -172,7 +173,9 @@ SimRun run_sim_sequence(std::uint64_t seed, const SimSetup& setup) {
     return out;
   };
   badet::reference::ReferenceDetector detector(source, setup.reference);
-  badet::Pipeline pipeline(detector, scene.camera, setup.pipeline);
+  badet::PipelineOptions options = setup.pipeline;
+  options.online = false;  // offline: finish() gives the result, push()'s output is not used
+  badet::Pipeline pipeline(detector, scene.camera, options);
   for (int f = 0; f < num_frames; ++f) {
     const auto frame = badet::sim::render_frame(scene, f);
     current = &frame;
@@ -202,13 +205,6 @@ SimRun run_sim_sequence(std::uint64_t seed, const SimSetup& setup) {
     }
   }
   return run;
-}
-
-template <class T>
-py::array_t<T> vec_to_array(const std::vector<T>& v) {
-  py::array_t<T> a(static_cast<py::ssize_t>(v.size()));
-  std::copy(v.begin(), v.end(), a.mutable_data());
-  return a;
 }
 
 py::dict sim_run_dict(std::uint64_t seed, const SimRun& run) {

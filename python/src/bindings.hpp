@@ -1,7 +1,9 @@
 // Shared pieces of the badet._core bindings: float64 array conversion and shape checks that
-// raise ValueError naming the argument, and the per-area bind functions module.cpp calls.
+// raise ValueError naming the argument, vector and box conversions to numpy arrays, and the
+// per-area bind functions module.cpp calls.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <initializer_list>
 #include <string>
@@ -108,6 +110,14 @@ inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* 
     }
     out.push_back(Box3D<double>{Eigen::Vector3d(r[0], r[1], r[2]), r[3], r[4], r[5], r[6]});
   }
+  return out;
+}
+
+/// A vector as a new one-dimensional numpy array of the same element type.
+template <class T>
+py::array_t<T> vec_to_array(const std::vector<T>& v) {
+  py::array_t<T> out(static_cast<py::ssize_t>(v.size()));
+  std::copy(v.begin(), v.end(), out.mutable_data());
   return out;
 }
 

@@ -20,35 +20,21 @@ namespace {
 using badet::python::Array;
 using badet::python::as_float64;
 using badet::python::check_shape;
+using badet::python::get_as;
+using badet::python::merged;
 using badet::python::value_error;
 using IntArray = py::array_t<long long, py::array::c_style | py::array::forcecast>;
 
-template <class T>
-T get_as(const py::handle& v, const std::string& name) {
-  try {
-    return v.cast<T>();
-  } catch (const py::cast_error&) {
-    value_error("options['" + name + "']: wrong type " + std::string(py::str(py::type::handle_of(v))));
-  }
-}
-
 badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& kwargs) {
-  py::dict d;
-  if (!options.is_none()) {
-    if (!py::isinstance<py::dict>(options)) value_error("options: expected a dict or None");
-    for (auto item : py::reinterpret_borrow<py::dict>(options)) d[item.first] = item.second;
-  }
-  for (auto item : kwargs) {
-    if (d.contains(item.first)) value_error("options: '" + py::str(item.first).cast<std::string>() + "' given twice");
-    d[item.first] = item.second;
-  }
+  const py::dict d = merged(options, kwargs);
   badet::oba::ObaOptions o;
   std::string loss = "trivial";
   double loss_scale = 1.0;
   static const char* known =
       "'pose_model', 'keypoint_init', 'max_iterations', 'pixel_sigma', 'loss', 'loss_scale', 'lateral_sigma_a', "
       "'lateral_sigma_b', 'depth_sigma_a', 'depth_sigma_b', 'size_sigma_a', 'size_sigma_b', 'yaw_sigma_a', "
-      "'yaw_sigma_b', 'tilt_sigma', 'constant_velocity', 'velocity_sigma', 'keypoint_prior', 'keypoint_prior_scale', "
+      "'yaw_sigma_b', 'tilt_sigma', 'constant_velocity', 'velocity_sigma', 'constant_yaw_rate', "
+      "'yaw_rate_sigma', 'keypoint_prior', 'keypoint_prior_scale', "
       "'keypoints_inside_box', 'inside_box_sigma', 'min_depth', 'min_frames', 'min_mean_keypoints_per_frame', "
       "'compute_covariance', 'function_tolerance', 'gradient_tolerance', 'parameter_tolerance'";
   for (auto item : d) {
@@ -105,6 +91,10 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       o.constant_velocity = get_as<bool>(v, name);
     } else if (name == "velocity_sigma") {
       dbl(o.velocity_sigma);
+    } else if (name == "constant_yaw_rate") {
+      o.constant_yaw_rate = get_as<bool>(v, name);
+    } else if (name == "yaw_rate_sigma") {
+      dbl(o.yaw_rate_sigma);
     } else if (name == "keypoint_prior") {
       o.keypoint_prior = get_as<bool>(v, name);
     } else if (name == "keypoint_prior_scale") {

@@ -1,6 +1,7 @@
 // Simulator bindings of badet._core: render a deterministic driving sequence (images, depth, ego
 // poses, ground-truth boxes) and run the simulated monocular detector on it. Options are passed as
 // a dict and/or keyword arguments; an unknown name raises ValueError listing the known ones.
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -25,6 +26,7 @@ using FloatArray32 = py::array_t<float, py::array::c_style>;
 using Array = badet::python::Array;
 using badet::python::box2d_to_array;
 using badet::python::boxes_to_array;
+using badet::python::vec_to_array;
 
 const char* class_name(badet::ObjectClass c) {
   switch (c) {
@@ -174,13 +176,6 @@ std::vector<int> frame_indices(const py::object& frames, int num_frames) {
     if (k < 0 || k >= num_frames) value_error("frames: index " + std::to_string(k) + " outside [0, num_frames)");
   }
   return idx;
-}
-
-template <class T>
-py::array_t<T> vec_to_array(const std::vector<T>& v) {
-  py::array_t<T> a(static_cast<py::ssize_t>(v.size()));
-  std::copy(v.begin(), v.end(), a.mutable_data());
-  return a;
 }
 
 py::dict objects_to_dict(const std::vector<badet::sim::GroundTruthObject>& objs) {

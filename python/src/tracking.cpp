@@ -32,6 +32,7 @@ using badet::python::get_as;
 using badet::python::joined;
 using badet::python::merged;
 using badet::python::value_error;
+using badet::python::vec_to_array;
 using IntArray = py::array_t<long long, py::array::c_style>;
 
 badet::TrackerOptions tracker_options(const py::dict& d) {
@@ -122,13 +123,6 @@ badet::ClearMotOptions mot_options(const py::dict& d) {
   std::string why;
   if (!o.is_valid(&why)) value_error("options: " + why);
   return o;
-}
-
-template <class T>
-py::array_t<T> vec_to_array(const std::vector<T>& v) {
-  py::array_t<T> out(static_cast<py::ssize_t>(v.size()));
-  std::copy(v.begin(), v.end(), out.mutable_data());
-  return out;
 }
 
 badet::SE3<double> pose_from(const py::handle& obj) { return badet::python::pose_from(obj, "T_world_cam"); }

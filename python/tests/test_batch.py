@@ -216,8 +216,10 @@ def badet_demo_binary():
 
 def test_matches_badet_demo_json(tmp_path):
     """The C++ main job on the same seeds: first stage and 3D tracking AP, tracklets, matches and
-    RANSAC inliers agree exactly. The OBA stages are not compared: badet_demo picks its own OBA
-    settings (a Cauchy loss by default) where run_sim_pipelines takes PipelineOptions' defaults."""
+    RANSAC inliers agree exactly. The OBA stages are not compared here, though both sides run the
+    same OBA settings: run_sim_pipelines takes PipelineOptions' defaults (a Cauchy loss of scale 1,
+    default_oba_options in badet/pipeline/pipeline.hpp), and badet_demo's defaults (--loss cauchy,
+    --loss-scale 1) are the same."""
     demo = badet_demo_binary()
     if not demo.is_file():
         pytest.skip(f"no badet_demo at {demo} (set BADET_DEMO or run scripts/test.sh)")

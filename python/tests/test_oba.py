@@ -96,6 +96,8 @@ def test_bad_input_raises_value_error():
         solve_oba(truth, frame, keypoint, px, cam, sigma=np.ones((3, 7)))
     with pytest.raises(ValueError, match="unknown name"):
         solve_oba(truth, frame, keypoint, px, cam, nonsense=1)
+    with pytest.raises(ValueError, match="yaw_rate_sigma"):
+        solve_oba(truth, frame, keypoint, px, cam, yaw_rate_sigma=-0.1)
     with pytest.raises(ValueError, match="pose_model"):
         solve_oba(truth, frame, keypoint, px, cam, pose_model="affine")
     bad = truth.copy()

@@ -100,7 +100,8 @@ def test_pipeline_acceptance_option_and_unknown_names():
         def roi_features(self, index, image, boxes):
             return []
 
-    p = badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=0.0, mask_occluded=False)
+    p = badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=0.0, mask_occluded=False,
+                       subcell=False, constant_yaw_rate=False)
     assert p is not None
     with pytest.raises(ValueError, match="acceptance_chi2"):
         badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=-1.0)

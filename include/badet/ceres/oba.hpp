@@ -91,6 +91,23 @@ struct Velocity {
   }
 };
 
+/// w_w (a wrap(psi_a - psi_b) + c wrap(psi_c - psi_b)), psi = yaw + world yaw, (a, b, c) = coeff.
+struct YawRate {
+  double world_yaw[3];
+  Eigen::Vector3d coeff{1, -2, 1};
+  double w;
+  template <class T>
+  bool operator()(const T* a, const T* b, const T* c, T* r) const {
+    constexpr double two_pi = 2 * std::numbers::pi;
+    auto wrapped = [&](const T* p, double p_world_yaw) {
+      T d = (p[3] + T(p_world_yaw)) - (b[3] + T(world_yaw[1]));
+      return d - T(two_pi * std::floor((value_of(d) + std::numbers::pi) / two_pi));
+    };
+    r[0] = T(w) * (T(coeff[0]) * wrapped(a, world_yaw[0]) + T(coeff[2]) * wrapped(c, world_yaw[2]));
+    return true;
+  }
+};
+
 /// w_P P.
 struct PointPrior {
   double w;
@@ -158,6 +175,14 @@ class CeresOba {
         v->w = pb.w_velocity;
         v->coeff = pb.velocity_coeffs[t - 1];
         problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<Velocity, 3, 4, 4, 4>(v), nullptr, poses_[t - 1].data(),
+                                   poses_[t].data(), poses_[t + 1].data());
+      }
+    }
+    if (pb.yaw_rate_prior) {
+      for (std::size_t t = 1; t + 1 < T; ++t) {
+        auto* y = new YawRate{{pb.world_yaw[t - 1], pb.world_yaw[t], pb.world_yaw[t + 1]}, pb.velocity_coeffs[t - 1],
+                              pb.w_yaw_rate};
+        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<YawRate, 1, 4, 4, 4>(y), nullptr, poses_[t - 1].data(),
                                    poses_[t].data(), poses_[t + 1].data());
       }
     }

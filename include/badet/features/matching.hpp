@@ -29,6 +29,10 @@ struct FeatureMatch {
   int cell_b = 0;
   float similarity = 0;   ///< C[a, b], the inner product of the two features
   float probability = 0;  ///< softmax over the second RoI's cells, exp(C[a, b] / T) / sum_b' exp(C[a, b'] / T)
+  /// Sub-cell displacement o_b - o_a in cells (x: columns, y: rows) of the point the match stands
+  /// for, where o is its offset from the cell centre in each RoI; zero unless set by
+  /// `subcell_offsets`.
+  Eigen::Vector2f offset = Eigen::Vector2f::Zero();
 };
 
 /// Options of `match_features`. `is_valid` says what is wrong with them, if anything.
@@ -149,6 +153,55 @@ class Matcher {
   std::vector<int> best_b_, col_arg_;
   std::vector<float> second_, col_best_;
 };
+
+namespace detail {
+
+/// The vertex of the parabola through (-1, l), (0, c), (1, r), for a centre c >= l, r: in
+/// [-1/2, 1/2]; 0 when the three are flat.
+inline float parabola_peak(float l, float c, float r) {
+  const float curvature = l - 2 * c + r;
+  if (!(curvature < 0)) return 0.0f;
+  return std::clamp(0.5f * (l - r) / curvature, -0.5f, 0.5f);
+}
+
+/// The sub-cell peak, in cells, of `score(cell)` over an H x W grid around its maximum at `cell`
+/// (a parabola along each axis through the cell and its two neighbours; 0 on a grid edge).
+template <class Score>
+Eigen::Vector2f grid_peak(int cell, int rows, int cols, Score&& score) {
+  const int r = cell / cols, c = cell % cols;
+  const float s0 = score(cell);
+  Eigen::Vector2f d = Eigen::Vector2f::Zero();
+  if (c > 0 && c + 1 < cols) d.x() = parabola_peak(score(cell - 1), s0, score(cell + 1));
+  if (r > 0 && r + 1 < rows) d.y() = parabola_peak(score(cell - cols), s0, score(cell + cols));
+  return d;
+}
+
+}  // namespace detail
+
+/// Sets the sub-cell `offset` of mutual nearest-neighbour matches from their correspondence map
+/// S (grid_a.size() x grid_b.size(), Matcher::similarity()). The feature of cell_a peaks in the
+/// second RoI at cell_b + d_b (a parabola through cell_b and its neighbours along each axis of
+/// row cell_a of S), and that of cell_b in the first RoI at cell_a + d_a (column cell_b): the
+/// point at cell_a's centre sits d_b off cell_b's, the point at cell_b's centre d_a off cell_a's,
+/// so the match estimates o_b - o_a = (d_b - d_a) / 2 for one point seen in both. Descriptors
+/// that vary smoothly across cells (RoIAlign samples bilinearly) make the peak meaningful below
+/// the cell size; the cell centres alone quantise positions by up to half a cell. Throws
+/// std::invalid_argument when S does not fit the grids or a match is outside them.
+inline void subcell_offsets(const FeatureMatrix& S, const RoiGrid& grid_a, const RoiGrid& grid_b,
+                            std::span<FeatureMatch> matches) {
+  constexpr std::string_view where = "subcell_offsets";
+  badet::detail::require(S.rows() == grid_a.size() && S.cols() == grid_b.size(), where,
+                         "S must be grid_a.size() x grid_b.size()");
+  for (auto& m : matches) {
+    badet::detail::require(m.cell_a >= 0 && m.cell_a < grid_a.size() && m.cell_b >= 0 && m.cell_b < grid_b.size(),
+                           where, "a match is outside the grids");
+    const Eigen::Vector2f d_b =
+        detail::grid_peak(m.cell_b, grid_b.rows, grid_b.cols, [&](int j) { return S(m.cell_a, j); });
+    const Eigen::Vector2f d_a =
+        detail::grid_peak(m.cell_a, grid_a.rows, grid_a.cols, [&](int i) { return S(i, m.cell_b); });
+    m.offset = 0.5f * (d_b - d_a);
+  }
+}
 
 /// One-shot matching with fresh buffers; see Matcher::match.
 inline std::vector<FeatureMatch> match_features(const FeatureMatrix& a, const FeatureMatrix& b,

@@ -56,6 +56,11 @@ struct RoiGrid {
     return {box.x1 + (c + 0.5) * cell_width(), box.y1 + (r + 0.5) * cell_height()};
   }
 
+  /// The pixel `offset` cells (x: columns, y: rows) off the centre of cell `cell`. No range check.
+  Eigen::Vector2d cell_point(int cell, const Eigen::Vector2d& offset) const {
+    return cell_center(cell) + Eigen::Vector2d(offset.x() * cell_width(), offset.y() * cell_height());
+  }
+
   /// The continuous cell coordinates (column, row) of a pixel: cell centres at integers.
   Eigen::Vector2d cell_coordinates(const Eigen::Vector2d& px) const {
     return {(px.x() - box.x1) / cell_width() - 0.5, (px.y() - box.y1) / cell_height() - 0.5};

@@ -40,6 +40,10 @@ struct TrackletTrackOptions {
   /// smaller cell size of the pair): the cell centres quantise positions by half a cell.
   double threshold_cells = 0.5;
   int min_track_length = 2;
+  /// Place each track's features off their cell centres by the sub-cell peaks of the
+  /// similarities (subcell_offsets, FeatureTrackBuilder::build; needs match.mutual); off, or
+  /// without mutual matching: cell centres.
+  bool subcell = true;
   bool keep_matches = false;  ///< report each pair's accepted matches in the statistics
 
   bool is_valid(std::string* why = nullptr) const {
@@ -56,7 +60,8 @@ struct TrackletTrackOptions {
 };
 
 /// One feature of a track: cell `cell` of input frame `frame` (an index into the input list),
-/// at pixel position `px` (the cell centre).
+/// at pixel position `px` (the cell centre, moved by the track's sub-cell offset when
+/// TrackletTrackOptions::subcell).
 struct TrackObservation {
   int frame = 0;
   int cell = 0;
@@ -135,14 +140,16 @@ class TrackletTrackBuilder {
       auto& track = out.tracks.emplace_back();
       track.reserve(t.size());
       for (const auto& node : t) {
-        track.push_back({node.frame, node.cell, px_[static_cast<std::size_t>(node.frame)][static_cast<std::size_t>(node.cell)]});
+        const auto& grid = frames[static_cast<std::size_t>(node.frame)].grid;
+        track.push_back({node.frame, node.cell, grid.cell_point(node.cell, node.offset)});
       }
     }
     return out;
   }
 
-  /// Matches one pair of frames as run() does (similarity, mutual nearest neighbours, RANSAC,
-  /// top k): the accepted matches in `accepted`, statistics returned (frame_a = 0, frame_b = 1).
+  /// Matches one pair of frames as run() does (similarity, mutual nearest neighbours, sub-cell
+  /// offsets, RANSAC, top k): the accepted matches in `accepted`, statistics returned
+  /// (frame_a = 0, frame_b = 1).
   /// For callers that match pairs as frames arrive (badet::Pipeline keeps only recent features).
   /// `valid_a` / `valid_b`, when not empty, hold one flag per cell: matches touching a cell
   /// flagged 0 are dropped before RANSAC (cells known to be off the object). Throws
@@ -190,7 +197,7 @@ class TrackletTrackBuilder {
                                      accepted_, px_[static_cast<std::size_t>(a)], px_[static_cast<std::size_t>(b)]);
     ps.frame_a = a;
     ps.frame_b = b;
-    for (const auto& m : accepted_) graph_.add_edge(a, m.cell_a, b, m.cell_b, m.similarity);
+    for (const auto& m : accepted_) graph_.add_edge(a, m.cell_a, b, m.cell_b, m.similarity, m.offset);
     ++st.pairs;
     st.matches += ps.matches;
     st.inliers += ps.inliers;
@@ -209,6 +216,7 @@ class TrackletTrackBuilder {
                (!valid_b.empty() && valid_b[static_cast<std::size_t>(m.cell_b)] == 0);
       });
     }
+    if (opt_.subcell && opt_.match.mutual) subcell_offsets(matcher_.similarity(), fa.grid, fb.grid, matches_);
     MatchFilterOptions filter = opt_.filter;
     if (opt_.threshold_cells > 0) {
       const double cell = std::min(fa.grid.cell_size(), fb.grid.cell_size());

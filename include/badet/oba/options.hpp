@@ -93,6 +93,13 @@ struct ObaOptions {
   /// Std dev of the second difference c[t-1] - 2 c[t] + c[t+1] of the world centre at the
   /// tracklet's typical frame spacing, metres; unequal spacings use divided differences (solver.hpp).
   double velocity_sigma{0.05};
+  /// A constant-yaw-rate prior (yaw_only): the second difference of the yaw (in the world frame
+  /// when every frame has T_world_cam, else in the camera frame) at the tracklet's typical frame
+  /// spacing, with std dev yaw_rate_sigma radians (0.01: a yaw acceleration of 1 rad/s^2 at
+  /// 10 Hz). Headings of a rigid vehicle change smoothly; per-frame detections and sparse
+  /// observations do not tie a frame's yaw to its neighbours otherwise.
+  bool constant_yaw_rate{true};
+  double yaw_rate_sigma{0.01};
   /// A weak Gaussian prior P_i ~ N(0, sigma_P^2 I) on every keypoint, sigma_P =
   /// keypoint_prior_scale times the half diagonal of the starting box: keypoints lie on the
   /// object, and without it a keypoint seen with little parallax can drift far along its ray.
@@ -134,6 +141,7 @@ struct ObaOptions {
     if (!pos(yaw_sigma_a) || !nonneg(yaw_sigma_b)) return fail("need yaw_sigma_a > 0, yaw_sigma_b >= 0");
     if (!pos(tilt_sigma)) return fail("tilt_sigma must be positive");
     if (!pos(velocity_sigma)) return fail("velocity_sigma must be positive");
+    if (!pos(yaw_rate_sigma)) return fail("yaw_rate_sigma must be positive");
     if (!pos(inside_box_sigma)) return fail("inside_box_sigma must be positive");
     if (!pos(keypoint_prior_scale)) return fail("keypoint_prior_scale must be positive");
     if (!nonneg(min_depth)) return fail("min_depth must be >= 0");

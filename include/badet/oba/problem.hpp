@@ -55,6 +55,12 @@ struct ObaProblem {
   /// Per frame triple (t - 1, t, t + 1), t = 1 .. T - 2: the coefficients of the whitened
   /// second divided difference, (1, -2, 1) for equal spacing (see velocity_coefficients).
   std::vector<Eigen::Vector3d> velocity_coeffs;
+  /// Constant yaw rate (yaw_only): w_yaw_rate times the second divided difference (the
+  /// velocity_coeffs) of yaw_t + world_yaw[t], world_yaw[t] the angle about y of T_world_cam[t]'s
+  /// rotation (0 without ego poses).
+  bool yaw_rate_prior{false};
+  double w_yaw_rate{1};
+  std::vector<double> world_yaw;
   bool inside_box{false};
   double w_inside{1};
   double w_point{0};  ///< keypoint prior weight 1 / sigma_P (0: none)
@@ -151,6 +157,13 @@ struct ObaProblem {
     velocity_prior = options.constant_velocity && first_has_pose && num_frames >= 3;
     w_velocity = 1.0 / options.velocity_sigma;
     velocity_coefficients(frames, first_has_time);
+    yaw_rate_prior = options.constant_yaw_rate && options.pose_model == PoseModel::yaw_only && num_frames >= 3;
+    w_yaw_rate = 1.0 / options.yaw_rate_sigma;
+    world_yaw.assign(static_cast<std::size_t>(num_frames), 0.0);
+    for (std::size_t t = 0; t < T_world_cam.size(); ++t) {
+      const Eigen::Matrix3d R = T_world_cam[t].rotation_matrix();
+      world_yaw[t] = std::atan2(R(0, 2), R(2, 2));  // R_y(phi) has (0, 2) = sin phi, (2, 2) = cos phi
+    }
     inside_box = options.keypoints_inside_box;
     w_inside = 1.0 / options.inside_box_sigma;
     w_point = options.keypoint_prior ? 1.0 / (options.keypoint_prior_scale * 0.5 * size0.norm()) : 0.0;

@@ -9,6 +9,7 @@
 //   size prior    w_s,t .* (s - s_det,t) per frame
 //   velocity      w_v (a c_w[t-1] + b c_w[t] + c c_w[t+1]), c_w[t] = T_world_cam[t] t_t,      (optional)
 //                 (a, b, c) = (1, -2, 1) at equal frame spacing (ObaProblem::velocity_coefficients)
+//   yaw rate      w_w (a d[t-1] + c d[t+1]), d[u] = wrap(psi_u - psi_t), psi = yaw + world yaw      (yaw_only)
 //   keypoint      w_P P_i (a weak prior: keypoints lie on the object)                 (default on)
 //   inside box    w_in max(0, |P_ik| - s_k / 2) per axis                            (optional)
 //
@@ -133,8 +134,8 @@ class ObaSolver {
 
   /// The cost 1/2 sum rho(|r|^2) of the prepared problem at `state` (yaw-only: the poses'
   /// rotations are read as R_y of their yaw); with `residuals`, also the whitened residual
-  /// vector in a fixed order (reprojection, pose priors, size priors, velocity, keypoint prior, inside box) with
-  /// the robust loss not applied. False when a point is behind the camera.
+  /// vector in a fixed order (reprojection, pose priors, size priors, velocity, yaw rate,
+  /// keypoint prior, inside box) with the robust loss not applied. False when a point is behind the camera.
   bool evaluate(const ObaState& state, double& cost, Eigen::VectorXd* residuals = nullptr) {
     load_state(state);
     std::vector<double> r;
@@ -371,6 +372,29 @@ class ObaSolver {
             ga.template segment<D>(D * (t - 1 + a)).noalias() += J[a].transpose() * r;
             for (int b = 0; b < 3; ++b) {
               A.template block<D, D>(D * (t - 1 + a), D * (t - 1 + b)).noalias() += J[a].transpose() * J[b];
+            }
+          }
+        }
+      }
+    }
+    // Constant yaw rate: a (psi[t-1] - psi[t]) + c (psi[t+1] - psi[t]) is the second divided
+    // difference (a + b + c = 0), wrapped per difference.
+    if constexpr (D == 4) {
+      if (pb.yaw_rate_prior) {
+        for (int t = 1; t + 1 < T; ++t) {
+          const auto u = static_cast<std::size_t>(t);
+          const Eigen::Vector3d& k = pb.velocity_coeffs[u - 1];
+          const double psi[3] = {x.yaw[u - 1][3] + pb.world_yaw[u - 1], x.yaw[u][3] + pb.world_yaw[u],
+                                 x.yaw[u + 1][3] + pb.world_yaw[u + 1]};
+          const double r =
+              pb.w_yaw_rate * (k[0] * heading_difference(psi[0], psi[1]) + k[2] * heading_difference(psi[2], psi[1]));
+          if (rout != nullptr) rout->push_back(r);
+          cost += 0.5 * r * r;
+          if constexpr (Jac) {
+            for (int a = 0; a < 3; ++a) {
+              const double ja = pb.w_yaw_rate * k[a];
+              ga[D * (t - 1 + a) + 3] += ja * r;
+              for (int b = 0; b < 3; ++b) A(D * (t - 1 + a) + 3, D * (t - 1 + b) + 3) += ja * pb.w_yaw_rate * k[b];
             }
           }
         }
@@ -619,7 +643,8 @@ class ObaSolver {
     s.initial_cost = cost;
     s.final_cost = cost;
     s.num_residuals = 2 * problem_.num_observations() + (D == 4 ? 7 : 9) * T +
-                      (problem_.velocity_prior ? 3 * (T - 2) : 0) + (problem_.inside_box ? 3 * M : 0) +
+                      (problem_.velocity_prior ? 3 * (T - 2) : 0) + (D == 4 && problem_.yaw_rate_prior ? T - 2 : 0) +
+                      (problem_.inside_box ? 3 * M : 0) +
                       (problem_.w_point > 0 ? 3 * M : 0);
     double gradient_norm = scale_system<D>(true);
     const Eigen::Map<const Eigen::VectorXd> sa(sa_.data(), na), sc(sc_.data(), 3 * M);

@@ -102,7 +102,10 @@ struct PipelineOptions {
   double acceptance_chi2 = 18.48;
   InterpolationOptions interpolation{};
   /// Online mode: boxes of frame t are emitted when frame t + delay has been pushed, refined by
-  /// OBA over the tracklet's entries in [t - window, t + delay].
+  /// OBA over the tracklet's entries in [t - window, t + delay]. With `online` false, push()
+  /// returns nothing and skips those per-frame window solves (about one OBA per tracked box per
+  /// frame): offline use, where finish() alone gives the result.
+  bool online = true;
   int online_delay = 5;
   int online_window = 30;
 
@@ -240,7 +243,7 @@ class Pipeline {
   const PipelineStats& stats() const { return stats_; }
 
   /// Detects, tracks and matches one frame. Returns the online output: the boxes of frame
-  /// index - online_delay (empty until then). Throws std::invalid_argument when frames come out
+  /// index - online_delay (empty until then, and always with options.online false). Throws std::invalid_argument when frames come out
   /// of order, ego poses are given for some frames only, or the detector returns bad boxes.
   std::vector<OutputBox> push(const PipelineFrame& frame) {
     constexpr std::string_view where = "Pipeline::push";
@@ -311,6 +314,7 @@ class Pipeline {
     stats_.matching_s += seconds_since(t0);
 
     frames_.push_back({frame.T_world_cam, std::move(dets), std::move(tracked)});
+    if (!options_.online) return {};
     return online_output();
   }
 
@@ -393,6 +397,7 @@ class Pipeline {
   struct Edge {
     int entry_a, cell_a, entry_b, cell_b;
     float similarity;
+    Eigen::Vector2f offset;  ///< FeatureMatch::offset
   };
   struct RecentFeatures {
     int entry;
@@ -425,7 +430,7 @@ class Pipeline {
     ++stats_.frame_pairs;
     stats_.matches += st.matches;
     stats_.inliers += st.inliers;
-    for (const auto& m : accepted_) s.edges.push_back({a.entry, m.cell_a, b.entry, m.cell_b, m.similarity});
+    for (const auto& m : accepted_) s.edges.push_back({a.entry, m.cell_a, b.entry, m.cell_b, m.similarity, m.offset});
   }
 
   void box_mask(const FrameDetections& dets, int self, const features::RoiGrid& grid,
@@ -463,7 +468,7 @@ class Pipeline {
     for (int e = 0; e < n; ++e) builder_.add_frame(rec.frames[static_cast<std::size_t>(e)].grid.size());
     for (const auto& ed : s.edges) {
       if (ed.entry_a < b || ed.entry_b >= b + n) continue;
-      builder_.add_edge(ed.entry_a - b, ed.cell_a, ed.entry_b - b, ed.cell_b, ed.similarity);
+      builder_.add_edge(ed.entry_a - b, ed.cell_a, ed.entry_b - b, ed.cell_b, ed.similarity, ed.offset);
     }
     const features::FeatureTracks ft = builder_.build(options_.tracks.min_track_length);
     // An observation is the centre of its matched cell: the point it stands for lies anywhere in
@@ -477,7 +482,7 @@ class Pipeline {
         const auto& g = rec.frames[static_cast<std::size_t>(v.frame)].grid;
         const double q2 = (g.cell_width() * g.cell_width() + g.cell_height() * g.cell_height()) / 24.0;
         const double weight = options_.cell_quantisation_weights ? s2 / (s2 + q2) : 1.0;
-        observations_.push_back({v.frame, static_cast<int>(t), g.cell_center(v.cell), weight});
+        observations_.push_back({v.frame, static_cast<int>(t), g.cell_point(v.cell, v.offset), weight});
       }
     }
     rec.keypoint_tracks = ft.stats.num_tracks;
