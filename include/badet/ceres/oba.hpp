@@ -46,16 +46,21 @@ struct Reprojection {
   }
 };
 
+/// An angle difference wrapped into [-pi, pi); on Jets the shift is a constant, so the
+/// derivative is that of d.
+template <class T>
+T wrapped(T d) {
+  constexpr double two_pi = 2 * std::numbers::pi;
+  return d - T(two_pi * std::floor((value_of(d) + std::numbers::pi) / two_pi));
+}
+
 /// w_c .* (t - c_det), w_yaw wrap(yaw - yaw_det).
 struct PosePrior {
   oba::FramePrior p;
   template <class T>
   bool operator()(const T* pose, T* r) const {
     for (int k = 0; k < 3; ++k) r[k] = T(p.w_center[k]) * (pose[k] - T(p.center[k]));
-    T d = pose[3] - T(p.yaw);
-    constexpr double two_pi = 2 * std::numbers::pi;
-    d -= T(two_pi * std::floor((value_of(d) + std::numbers::pi) / two_pi));
-    r[3] = T(p.w_yaw) * d;
+    r[3] = T(p.w_yaw) * wrapped(pose[3] - T(p.yaw));
     return true;
   }
 };
@@ -98,12 +103,9 @@ struct YawRate {
   double w;
   template <class T>
   bool operator()(const T* a, const T* b, const T* c, T* r) const {
-    constexpr double two_pi = 2 * std::numbers::pi;
-    auto wrapped = [&](const T* p, double p_world_yaw) {
-      T d = (p[3] + T(p_world_yaw)) - (b[3] + T(world_yaw[1]));
-      return d - T(two_pi * std::floor((value_of(d) + std::numbers::pi) / two_pi));
-    };
-    r[0] = T(w) * (T(coeff[0]) * wrapped(a, world_yaw[0]) + T(coeff[2]) * wrapped(c, world_yaw[2]));
+    const T psi_b = b[3] + T(world_yaw[1]);
+    r[0] = T(w) * (T(coeff[0]) * wrapped(a[3] + T(world_yaw[0]) - psi_b) +
+                   T(coeff[2]) * wrapped(c[3] + T(world_yaw[2]) - psi_b));
     return true;
   }
 };

@@ -216,7 +216,6 @@ class TrackletTrackBuilder {
                (!valid_b.empty() && valid_b[static_cast<std::size_t>(m.cell_b)] == 0);
       });
     }
-    if (opt_.subcell && opt_.match.mutual) subcell_offsets(matcher_.similarity(), fa.grid, fb.grid, matches_);
     MatchFilterOptions filter = opt_.filter;
     if (opt_.threshold_cells > 0) {
       const double cell = std::min(fa.grid.cell_size(), fb.grid.cell_size());
@@ -229,6 +228,8 @@ class TrackletTrackBuilder {
                        [](const FeatureMatch& x, const FeatureMatch& y) { return x.similarity > y.similarity; });
       accepted.resize(static_cast<std::size_t>(opt_.match.k));
     }
+    // Only the kept matches need offsets; RANSAC runs on the cell centres.
+    if (opt_.subcell && opt_.match.mutual) subcell_offsets(matcher_.similarity(), fa.grid, fb.grid, accepted);
     FramePairStats ps;
     ps.matches = static_cast<int>(matches_.size());
     ps.inliers = static_cast<int>(accepted.size());

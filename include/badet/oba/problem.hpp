@@ -17,6 +17,7 @@
 #include "badet/geometry/camera.hpp"
 #include "badet/geometry/se3.hpp"
 #include "badet/geometry/so3.hpp"
+#include "badet/geometry/yaw_pose.hpp"
 #include "badet/oba/options.hpp"
 
 namespace badet::oba {
@@ -56,8 +57,8 @@ struct ObaProblem {
   /// second divided difference, (1, -2, 1) for equal spacing (see velocity_coefficients).
   std::vector<Eigen::Vector3d> velocity_coeffs;
   /// Constant yaw rate (yaw_only): w_yaw_rate times the second divided difference (the
-  /// velocity_coeffs) of yaw_t + world_yaw[t], world_yaw[t] the angle about y of T_world_cam[t]'s
-  /// rotation (0 without ego poses).
+  /// velocity_coeffs) of yaw_t + world_yaw[t], world_yaw[t] the yaw of T_world_cam[t]
+  /// (YawPose::from_se3; 0 without ego poses).
   bool yaw_rate_prior{false};
   double w_yaw_rate{1};
   std::vector<double> world_yaw;
@@ -160,10 +161,7 @@ struct ObaProblem {
     yaw_rate_prior = options.constant_yaw_rate && options.pose_model == PoseModel::yaw_only && num_frames >= 3;
     w_yaw_rate = 1.0 / options.yaw_rate_sigma;
     world_yaw.assign(static_cast<std::size_t>(num_frames), 0.0);
-    for (std::size_t t = 0; t < T_world_cam.size(); ++t) {
-      const Eigen::Matrix3d R = T_world_cam[t].rotation_matrix();
-      world_yaw[t] = std::atan2(R(0, 2), R(2, 2));  // R_y(phi) has (0, 2) = sin phi, (2, 2) = cos phi
-    }
+    for (std::size_t t = 0; t < T_world_cam.size(); ++t) world_yaw[t] = YawPose<double>::from_se3(T_world_cam[t]).yaw;
     inside_box = options.keypoints_inside_box;
     w_inside = 1.0 / options.inside_box_sigma;
     w_point = options.keypoint_prior ? 1.0 / (options.keypoint_prior_scale * 0.5 * size0.norm()) : 0.0;

@@ -135,7 +135,8 @@ class ObaSolver {
   /// The cost 1/2 sum rho(|r|^2) of the prepared problem at `state` (yaw-only: the poses'
   /// rotations are read as R_y of their yaw); with `residuals`, also the whitened residual
   /// vector in a fixed order (reprojection, pose priors, size priors, velocity, yaw rate,
-  /// keypoint prior, inside box) with the robust loss not applied. False when a point is behind the camera.
+  /// keypoint prior, inside box) with the robust loss not applied. False when a point is behind
+  /// the camera.
   bool evaluate(const ObaState& state, double& cost, Eigen::VectorXd* residuals = nullptr) {
     load_state(state);
     std::vector<double> r;
@@ -643,7 +644,7 @@ class ObaSolver {
     s.initial_cost = cost;
     s.final_cost = cost;
     s.num_residuals = 2 * problem_.num_observations() + (D == 4 ? 7 : 9) * T +
-                      (problem_.velocity_prior ? 3 * (T - 2) : 0) + (D == 4 && problem_.yaw_rate_prior ? T - 2 : 0) +
+                      (problem_.velocity_prior ? 3 * (T - 2) : 0) + (problem_.yaw_rate_prior ? T - 2 : 0) +
                       (problem_.inside_box ? 3 * M : 0) +
                       (problem_.w_point > 0 ? 3 * M : 0);
     double gradient_norm = scale_system<D>(true);

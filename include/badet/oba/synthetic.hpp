@@ -16,6 +16,7 @@
 #include "badet/geometry/camera.hpp"
 #include "badet/geometry/se3.hpp"
 #include "badet/geometry/so3.hpp"
+#include "badet/geometry/yaw_pose.hpp"
 #include "badet/oba/options.hpp"
 
 namespace badet::oba {
@@ -91,8 +92,7 @@ inline SyntheticTracklet make_synthetic_tracklet(const SyntheticOptions& o) {
     Box3D<double> truth;
     truth.center = T_cam_obj.translation();
     truth.l = l, truth.w = w, truth.h = h;
-    const Eigen::Matrix3d R = T_cam_obj.rotation_matrix();
-    truth.yaw = std::atan2(R(0, 2) - R(2, 0), R(0, 0) + R(2, 2));
+    truth.yaw = YawPose<double>::from_se3(T_cam_obj).yaw;
     out.truth.push_back(truth);
     const double z = std::max(truth.center.z(), 1.0);
     Eigen::Matrix<double, 7, 1> sigma;

@@ -243,8 +243,9 @@ class Pipeline {
   const PipelineStats& stats() const { return stats_; }
 
   /// Detects, tracks and matches one frame. Returns the online output: the boxes of frame
-  /// index - online_delay (empty until then, and always with options.online false). Throws std::invalid_argument when frames come out
-  /// of order, ego poses are given for some frames only, or the detector returns bad boxes.
+  /// index - online_delay (empty until then, and always with options.online false). Throws
+  /// std::invalid_argument when frames come out of order, ego poses are given for some frames
+  /// only, or the detector returns bad boxes.
   std::vector<OutputBox> push(const PipelineFrame& frame) {
     constexpr std::string_view where = "Pipeline::push";
     detail::require(frame.index == static_cast<int>(frames_.size()), where,
@@ -471,8 +472,10 @@ class Pipeline {
       builder_.add_edge(ed.entry_a - b, ed.cell_a, ed.entry_b - b, ed.cell_b, ed.similarity, ed.offset);
     }
     const features::FeatureTracks ft = builder_.build(options_.tracks.min_track_length);
-    // An observation is the centre of its matched cell: the point it stands for lies anywhere in
-    // the cell, a uniform error of variance (cell_width^2 + cell_height^2) / 24 per axis. Its
+    // An observation is its matched cell's centre moved by the track's sub-cell offset (the
+    // centre with tracks.subcell off). The point a cell stands for lies anywhere in the cell, a
+    // uniform error of variance (cell_width^2 + cell_height^2) / 24 per axis; the weight keeps
+    // that variance with sub-cell offsets too (docs/pipeline.md). Its
     // weight sigma_px^2 / (sigma_px^2 + that variance) whitens by the total std dev, so that big
     // (near) boxes with coarse cells do not count as more precise than they are.
     observations_.clear();
