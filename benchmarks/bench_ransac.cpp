@@ -1,6 +1,7 @@
 // Throughput of the two-view estimators: minimal solvers alone (items are samples) and whole
 // RANSAC runs on synthetic 300-match problems at 50% outliers and 0.5 px noise (items are runs),
-// with and without local optimisation. The OpenCV comparison on real pairs, in the same run, is
+// with and without local optimisation; the upright 3-point and the 5-point estimators also on
+// one upright scene (rotation about y), BA-Det's case. The OpenCV comparison on real pairs, in the same run, is
 // examples/ransac_eval (benchmarks link badet alone).
 #include <benchmark/benchmark.h>
 
@@ -12,6 +13,7 @@
 #include "badet/ransac/essential.hpp"
 #include "badet/ransac/fundamental.hpp"
 #include "badet/ransac/homography.hpp"
+#include "badet/ransac/upright_essential.hpp"
 
 namespace {
 
@@ -21,6 +23,7 @@ using namespace badet::ransac;
 struct Problem {
   std::vector<Vec2> h1, h2;  // homography pair, pixels
   std::vector<Vec2> p1, p2;  // calibrated scene, pixels (K below)
+  std::vector<Vec2> u1, u2;  // the same points under an upright motion (R = R_y)
 };
 
 const badet::PinholeCamera<double> camera(700, 700, 320, 240);
@@ -34,6 +37,7 @@ Problem make_problem() {
   H << 1.05, 0.04, 12, -0.03, 0.97, 8, 1e-4, -5e-5, 1;
   const Eigen::Matrix3d R = badet::SO3<double>::exp(Eigen::Vector3d(0.05, -0.1, 0.02)).matrix();
   const Eigen::Vector3d t = Eigen::Vector3d(1, 0.1, 0.05).normalized();
+  const Eigen::Matrix3d Ru = badet::SO3<double>::rot_y(-0.1).matrix();
   for (int i = 0; i < 300; ++i) {
     const Vec2 a(640 * u(rng), 480 * u(rng));
     const Vec2 outlier(640 * u(rng), 480 * u(rng));
@@ -43,6 +47,10 @@ Problem make_problem() {
     const Eigen::Vector3d Q = R * P + t;
     p.p1.push_back(Vec2(700 * P.x() / P.z() + 320, 700 * P.y() / P.z() + 240) + Vec2(n(rng), n(rng)));
     p.p2.push_back(i % 2 == 0 ? Vec2(700 * Q.x() / Q.z() + 320 + n(rng), 700 * Q.y() / Q.z() + 240 + n(rng)) : outlier);
+    const Eigen::Vector3d Qu = Ru * P + t;
+    p.u1.push_back(p.p1.back());
+    p.u2.push_back(i % 2 == 0 ? Vec2(700 * Qu.x() / Qu.z() + 320 + n(rng), 700 * Qu.y() / Qu.z() + 240 + n(rng))
+                              : outlier);
   }
   return p;
 }
@@ -93,9 +101,13 @@ std::vector<Vec2> normalised(const std::vector<Vec2>& x) {
 void BM_Essential5pt(benchmark::State& state) {
   BM_MinimalSolver(state, EssentialEstimator(normalised(problem().p1), normalised(problem().p2)));
 }
+void BM_Upright3pt(benchmark::State& state) {
+  BM_MinimalSolver(state, UprightEssentialEstimator(normalised(problem().u1), normalised(problem().u2)));
+}
 BENCHMARK(BM_Homography4pt);
 BENCHMARK(BM_Fundamental7pt);
 BENCHMARK(BM_Essential5pt);
+BENCHMARK(BM_Upright3pt);
 
 RansacOptions options(bool lo, double threshold) {
   RansacOptions o;
@@ -121,9 +133,26 @@ void BM_FindEssential(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations());
 }
+// The upright scene by both calibrated estimators.
+void BM_FindEssentialUprightScene(benchmark::State& state) {
+  const auto o = options(state.range(0) != 0, 2.0);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(find_essential(problem().u1, problem().u2, camera, camera, o).stats.num_inliers);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+void BM_FindUprightEssential(benchmark::State& state) {
+  const auto o = options(state.range(0) != 0, 2.0);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(find_upright_essential(problem().u1, problem().u2, camera, camera, o).stats.num_inliers);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
 BENCHMARK(BM_FindHomography)->ArgName("lo")->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FindFundamental)->ArgName("lo")->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FindEssential)->ArgName("lo")->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_FindEssentialUprightScene)->ArgName("lo")->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_FindUprightEssential)->ArgName("lo")->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

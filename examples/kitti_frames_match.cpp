@@ -97,6 +97,8 @@ int main(int argc, char** argv) {
   app.add_option("--top-k-after-ransac", top_k_after, "apply k to the RANSAC inliers (else to the matches)");
   bool no_subcell = false;
   app.add_flag("--no-subcell", no_subcell, "score matches at the cell centres (default: with their sub-cell offsets)");
+  bool no_upright = false;
+  app.add_flag("--no-upright", no_upright, "RANSAC with the 5-point essential matrix (default: 3-point upright)");
   app.add_option("--min-height", min_height, "box height in pixels (both frames) for a pair to count in the target");
   CLI11_PARSE(app, argc, argv);
 
@@ -148,6 +150,7 @@ int main(int argc, char** argv) {
     topt.top_k_after_ransac = top_k_after;
     topt.keep_matches = true;
     topt.subcell = !no_subcell;
+    topt.filter.upright = !no_upright;
     topt.tau = tau > 0 ? tau : static_cast<int>(frame_ids.size()) - 1;
     bf::TrackletTrackBuilder builder(topt);
 

@@ -18,6 +18,7 @@
 #include "badet/ransac/fundamental.hpp"
 #include "badet/ransac/homography.hpp"
 #include "badet/ransac/ransac.hpp"
+#include "badet/ransac/upright_essential.hpp"
 #include "test_util.hpp"
 
 namespace {
@@ -113,6 +114,24 @@ Scene random_scene(std::mt19937_64& rng, int n) {
   return s;
 }
 
+/// As random_scene with R = R_y(yaw): the upright case (yaw-only motion, a level camera).
+Scene random_upright_scene(std::mt19937_64& rng, int n, double yaw) {
+  Scene s = random_scene(rng, n);
+  s.R = badet::SO3<double>::rot_y(yaw).matrix();
+  for (auto& P : s.points) {
+    while ((s.R * P + s.t).z() < 1) P = Vec3(uniform(rng, -4, 4), uniform(rng, -3, 3), uniform(rng, 4, 12));
+  }
+  return s;
+}
+
+/// Noise-free normalised coordinates of a scene's points in both views.
+void exact_views(const Scene& s, Points& x1, Points& x2) {
+  for (const auto& P : s.points) {
+    x1.push_back(P.hnormalized());
+    x2.push_back((s.R * P + s.t).hnormalized());
+  }
+}
+
 const badet::PinholeCamera<double> camera(700, 700, 320, 240);
 
 Vec2 project(const badet::PinholeCamera<double>& cam, const Vec3& p) {
@@ -130,6 +149,15 @@ Problem scene_problem(std::mt19937_64& rng, const Scene& s, double outlier_ratio
     p.add(rng, a, b, inlier, sigma);
   }
   return p;
+}
+
+/// The problem's pixels in normalised coordinates of `camera`, and the indices of its inliers.
+void normalised_views(const Problem& p, Points& n1, Points& n2, std::vector<int>& truth) {
+  for (std::size_t i = 0; i < p.x1.size(); ++i) {
+    n1.push_back(Vec2((p.x1[i].x() - camera.cx) / camera.fx, (p.x1[i].y() - camera.cy) / camera.fy));
+    n2.push_back(Vec2((p.x2[i].x() - camera.cx) / camera.fx, (p.x2[i].y() - camera.cy) / camera.fy));
+    if (p.is_inlier[i]) truth.push_back(static_cast<int>(i));
+  }
 }
 
 Mat3 fundamental_of(const Scene& s) {
@@ -380,10 +408,7 @@ TEST_CASE("essential: the 5-point solver has the true pose among its solutions")
   for (int c = 0; c < badet::test::num_cases(30); ++c) {
     const Scene s = random_scene(rng, 5);
     Points x1, x2;
-    for (const auto& P : s.points) {
-      x1.push_back(P.hnormalized());
-      x2.push_back((s.R * P + s.t).hnormalized());
-    }
+    exact_views(s, x1, x2);
     const EssentialEstimator est(x1, x2);
     std::array<RelativePose, 10> out;
     const std::array<int, 5> idx = {0, 1, 2, 3, 4};
@@ -409,10 +434,7 @@ TEST_CASE("essential: decomposition gives four poses with E = [t]x R, and cheira
   const Scene s = random_scene(rng, 50);
   const Mat3 E = badet::SO3<double>::hat(s.t) * s.R;
   Points x1, x2;
-  for (const auto& P : s.points) {
-    x1.push_back(P.hnormalized());
-    x2.push_back((s.R * P + s.t).hnormalized());
-  }
+  exact_views(s, x1, x2);
   const EssentialEstimator est(x1, x2);
   std::vector<int> all(50);
   for (int i = 0; i < 50; ++i) all[static_cast<std::size_t>(i)] = i;
@@ -446,11 +468,7 @@ TEST_CASE("essential RANSAC: rotation error < 0.1 deg at 0.5 px noise and 50% ou
     REQUIRE(r.ok());
     Points n1, n2;
     std::vector<int> truth;
-    for (std::size_t i = 0; i < p.x1.size(); ++i) {
-      n1.push_back(Vec2((p.x1[i].x() - camera.cx) / camera.fx, (p.x1[i].y() - camera.cy) / camera.fy));
-      n2.push_back(Vec2((p.x2[i].x() - camera.cx) / camera.fx, (p.x2[i].y() - camera.cy) / camera.fy));
-      if (p.is_inlier[i]) truth.push_back(static_cast<int>(i));
-    }
+    normalised_views(p, n1, n2, truth);
     const EssentialEstimator est(n1, n2);
     RelativePose oracle{badet::SO3<double>::hat(s.t) * s.R, s.R, s.t};
     REQUIRE(est.polish(truth, std::vector<double>(truth.size(), 1.0), oracle));
@@ -467,6 +485,107 @@ TEST_CASE("essential RANSAC: rotation error < 0.1 deg at 0.5 px noise and 50% ou
   MESSAGE("essential, 50% outliers, 0.5 px, " << cases << " pairs: mean rotation error " << sum_rot / cases
                                               << " deg (oracle " << sum_oracle / cases << "), worst " << worst_rot);
   CHECK(sum_rot / cases < 0.1);
+}
+
+TEST_CASE("upright essential: the 3-point solver has the true pose among its solutions (zero, tiny, random yaw)") {
+  std::mt19937_64 rng(37);
+  for (int c = 0; c < badet::test::num_cases(30); ++c) {
+    const double yaw = c == 0 ? 0.0 : c == 1 ? 1e-7 : uniform(rng, -1.2, 1.2);
+    CAPTURE(yaw);
+    const Scene s = random_upright_scene(rng, 3, yaw);
+    Points x1, x2;
+    exact_views(s, x1, x2);
+    const UprightEssentialEstimator est(x1, x2);
+    std::array<RelativePose, UprightEssentialEstimator::max_models> out;
+    const std::array<int, 3> idx = {0, 1, 2};
+    const int k = est.minimal_solve(idx, out.data());
+    REQUIRE(k >= 1);
+    double best_rot = 1e9, best_t = 1e9;
+    for (int j = 0; j < k; ++j) {
+      const auto& pose = out[static_cast<std::size_t>(j)];
+      CHECK((pose.E - badet::SO3<double>::hat(pose.t) * pose.R).norm() < 1e-9);
+      CHECK((pose.R * Vec3::UnitY() - Vec3::UnitY()).norm() < 1e-12);  // a rotation about y
+      CHECK((pose.R.transpose() * pose.R - Mat3::Identity()).norm() < 1e-12);
+      CHECK(est.count_in_front(pose, idx) == 3);
+      for (int i = 0; i < 3; ++i) CHECK(std::sqrt(est.squared_residual(pose, i)) < 1e-8);
+      if (rotation_error_deg(pose.R, s.R) < best_rot) {
+        best_rot = rotation_error_deg(pose.R, s.R);
+        best_t = angle_deg(pose.t, s.t);
+      }
+    }
+    CHECK(best_rot < 1e-6);
+    CHECK(best_t < 1e-5);
+  }
+}
+
+TEST_CASE("upright essential: the linear refit is exact on noise-free data from a wrong start, polish keeps it") {
+  std::mt19937_64 rng(43);
+  for (int c = 0; c < badet::test::num_cases(10); ++c) {
+    const Scene s = random_upright_scene(rng, 40, uniform(rng, -0.8, 0.8));
+    Points x1, x2;
+    exact_views(s, x1, x2);
+    const UprightEssentialEstimator est(x1, x2);
+    std::vector<int> all(40);
+    for (int i = 0; i < 40; ++i) all[static_cast<std::size_t>(i)] = i;
+    const std::vector<double> w(40, 1.0);
+    RelativePose start;
+    start.R = badet::SO3<double>::rot_y(0.3).matrix() * s.R;
+    start.t = (s.t + Vec3(0.2, -0.1, 0.1)).normalized();
+    start.E = badet::SO3<double>::hat(start.t) * start.R;
+    RelativePose m = start;
+    REQUIRE(est.refit(all, w, m));
+    CHECK(rotation_error_deg(m.R, s.R) < 1e-7);
+    CHECK(angle_deg(m.t, s.t) < 1e-6);
+    REQUIRE(est.polish(all, w, m));
+    CHECK(rotation_error_deg(m.R, s.R) < 1e-7);
+    CHECK(est.count_in_front(m, all) == 40);
+    CHECK_FALSE(est.refit(std::span(all).first(4), w, m));
+  }
+}
+
+TEST_CASE("upright essential RANSAC at 50% outliers and 0.5 px: near the oracle's cost, fewer samples than 5-point") {
+  // The oracle: the upright Sampson refinement started from the true pose on the true inliers.
+  // RANSAC's thresholded inliers include the few outliers that fall inside the threshold, so its
+  // cost on the true inliers may exceed the oracle's a little (measured: at most 14% here).
+  std::mt19937_64 rng(41);
+  long upright_iterations = 0, general_iterations = 0;
+  double sum_rot = 0, sum_general = 0, sum_oracle = 0;
+  const int cases = badet::test::num_cases(8);
+  for (int c = 0; c < cases; ++c) {
+    const Scene s = random_upright_scene(rng, 200, uniform(rng, -0.3, 0.3));
+    const auto p = scene_problem(rng, s, 0.5, 0.5);
+    RansacOptions o;
+    o.threshold = 1.5;
+    const auto r = find_upright_essential(p.x1, p.x2, camera, camera, o);
+    const auto g = find_essential(p.x1, p.x2, camera, camera, o);
+    REQUIRE(r.ok());
+    REQUIRE(g.ok());
+    CHECK((r.model.R * Vec3::UnitY() - Vec3::UnitY()).norm() < 1e-12);
+    Points n1, n2;
+    std::vector<int> truth;
+    normalised_views(p, n1, n2, truth);
+    const UprightEssentialEstimator est(n1, n2);
+    RelativePose oracle{badet::SO3<double>::hat(s.t) * s.R, s.R, s.t};
+    REQUIRE(est.polish(truth, std::vector<double>(truth.size(), 1.0), oracle));
+    auto cost_on_truth = [&](const RelativePose& m) {
+      double sum = 0;
+      for (int i : truth) sum += est.squared_residual(m, i);
+      return sum;
+    };
+    CHECK(cost_on_truth(r.model) <= 1.25 * cost_on_truth(oracle));
+    CHECK(angle_deg(r.model.t, s.t) < 2.0);
+    CHECK(recall_precision(r.inlier_mask, p.is_inlier).first > 0.95);
+    sum_rot += rotation_error_deg(r.model.R, s.R);
+    sum_oracle += rotation_error_deg(oracle.R, s.R);
+    sum_general += rotation_error_deg(g.model.R, s.R);
+    upright_iterations += r.stats.iterations;
+    general_iterations += g.stats.iterations;
+  }
+  MESSAGE("50% outliers, 0.5 px, " << cases << " upright pairs: mean rotation error upright " << sum_rot / cases
+                                   << " deg (oracle " << sum_oracle / cases << "), 5-point " << sum_general / cases
+                                   << "; RANSAC iterations " << upright_iterations << " vs " << general_iterations);
+  CHECK(sum_rot / cases < 0.1);
+  CHECK(2 * upright_iterations < general_iterations);
 }
 
 TEST_CASE("RANSAC is deterministic for a seed") {

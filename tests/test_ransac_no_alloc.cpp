@@ -9,6 +9,7 @@
 #include "badet/ransac/essential.hpp"
 #include "badet/ransac/fundamental.hpp"
 #include "badet/ransac/homography.hpp"
+#include "badet/ransac/upright_essential.hpp"
 #include "alloc_counter.hpp"
 
 namespace {
@@ -52,6 +53,7 @@ TEST_CASE("RANSAC runs (sampling, scoring, local optimisation, refinement) do no
   const HomographyEstimator h(x1, x2);
   const FundamentalEstimator f(x1, x2);
   const EssentialEstimator e(x1, x2);
+  const UprightEssentialEstimator u(x1, x2);
   for (const auto scoring : {Scoring::msac, Scoring::magsac}) {
     for (const bool prosac : {false, true}) {
       CAPTURE(prosac);
@@ -67,6 +69,7 @@ TEST_CASE("RANSAC runs (sampling, scoring, local optimisation, refinement) do no
       CHECK(ok);
       CHECK(allocations_of_second_run(e, o, ord, ok) == 0);
       CHECK(ok);
+      CHECK(allocations_of_second_run(u, o, ord, ok) == 0);
     }
   }
 }

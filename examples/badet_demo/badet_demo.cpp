@@ -178,6 +178,8 @@ int main(int argc, char** argv) {
   app.add_flag("--equal-spacing", no_frame_times, "velocity prior as if a tracklet's frames were equally spaced");
   bool no_occlusion_mask = false, no_subcell = false;
   app.add_flag("--no-subcell", no_subcell, "observations at the matched cells' centres (no sub-cell peaks)");
+  bool no_upright = false;
+  app.add_flag("--no-upright", no_upright, "RANSAC with the 5-point essential matrix (default: 3-point upright)");
   app.add_flag("--no-occlusion-mask", no_occlusion_mask, "keep cells whose ray meets another detection first");
   app.add_option("--acceptance-chi2", options.acceptance_chi2,
                  "OBA boxes replace the tracked ones when their mean prior chi-square is at most this (0: always)")
@@ -189,6 +191,7 @@ int main(int argc, char** argv) {
   options.oba_frame_times = !no_frame_times;
   options.mask_occluded = !no_occlusion_mask;
   options.tracks.subcell = !no_subcell;
+  options.tracks.filter.upright = !no_upright;
   options.oba.constant_yaw_rate = !no_yaw_rate;
   options.online = false;  // the offline result (finish()) is evaluated; no per-frame window solves
 

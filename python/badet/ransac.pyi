@@ -50,6 +50,7 @@ def find_essential(
     seed: int = 0,
     quality: Optional[ArrayLike] = None,
     return_stats: bool = False,
+    upright: bool = False,
 ) -> Union[
     Tuple[Optional[Matrix], Optional[Matrix], Optional[Matrix], Mask],
     Tuple[Optional[Matrix], Optional[Matrix], Optional[Matrix], Mask, Dict[str, Any]],

@@ -154,7 +154,7 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
                                               "online_delay", "online_window", "max_gap",        "tracker",
                                               "oba_min_frames", "oba_max_iterations", "pixel_sigma",
                                               "acceptance_chi2", "mask_occluded", "cell_quantisation_weights",
-                                              "subcell", "constant_yaw_rate", "online"};
+                                              "subcell", "constant_yaw_rate", "online", "upright"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -203,6 +203,8 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.tracks.subcell = get_as<bool>(v, name);
     } else if (name == "constant_yaw_rate") {
       o.oba.constant_yaw_rate = get_as<bool>(v, name);
+    } else if (name == "upright") {
+      o.tracks.filter.upright = get_as<bool>(v, name);
     } else {
       value_error("options: unknown name '" + name + "', expected one of " + joined(names));
     }
@@ -371,7 +373,8 @@ void bind_pipeline(py::module_& m) {
            "Pipeline(detector, camera=(fx, fy, cx, cy), options=None, **options). Options: tau, k, "
            "min_track_length, refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
            "oba_max_iterations, pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
-           "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement).")
+           "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
+           "with the 3-point upright essential matrix; false: 5-point).")
       .def("push", &PyPipeline::push, py::arg("image") = py::none(), py::arg("T_world_cam") = py::none(),
            "Processes the next frame (image (H, W) grey, T_world_cam (4, 4) or None for every frame). Returns "
            "the online output, the boxes of frame t - online_delay: dict of boxes (N, 7), scores, track_ids, "

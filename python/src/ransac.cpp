@@ -13,6 +13,7 @@
 #include "badet/ransac/essential.hpp"
 #include "badet/ransac/fundamental.hpp"
 #include "badet/ransac/homography.hpp"
+#include "badet/ransac/upright_essential.hpp"
 #include "bindings.hpp"
 
 namespace py = pybind11;
@@ -171,7 +172,8 @@ void bind_ransac(py::module_& m) {
       "find_essential",
       [](const py::handle& x1, const py::handle& x2, const py::handle& K1, const py::handle& K2, double threshold,
          double confidence, int min_iterations, int max_iterations, const std::string& scoring,
-         bool local_optimization, std::uint64_t seed, const py::handle& quality, bool return_stats) -> py::tuple {
+         bool local_optimization, std::uint64_t seed, const py::handle& quality, bool return_stats,
+         bool upright) -> py::tuple {
         const auto o = options_from(threshold, confidence, min_iterations, max_iterations, scoring, local_optimization, seed);
         const auto cam1 = camera_from(K1, "K1");
         const auto cam2 = K2.is_none() ? cam1 : camera_from(K2, "K2");
@@ -185,7 +187,7 @@ void bind_ransac(py::module_& m) {
         rs::TwoViewResult<rs::RelativePose> r;
         {
           py::gil_scoped_release release;
-          r = rs::find_essential(a, b, cam1, cam2, o, q);
+          r = upright ? rs::find_upright_essential(a, b, cam1, cam2, o, q) : rs::find_essential(a, b, cam1, cam2, o, q);
         }
         const py::object E = matrix_or_none(r.ok(), r.model.E);
         const py::object R = matrix_or_none(r.ok(), r.model.R);
@@ -196,11 +198,12 @@ void bind_ransac(py::module_& m) {
       py::arg("x1"), py::arg("x2"), py::arg("K1"), py::arg("K2") = py::none(), py::kw_only(),
       py::arg("threshold") = 1.0, py::arg("confidence") = 0.999, py::arg("min_iterations") = 0,
       py::arg("max_iterations") = 10000, py::arg("scoring") = "msac", py::arg("local_optimization") = true,
-      py::arg("seed") = 0, py::arg("quality") = py::none(), py::arg("return_stats") = false,
+      py::arg("seed") = 0, py::arg("quality") = py::none(), py::arg("return_stats") = false, py::arg("upright") = false,
       "Relative pose of two calibrated views from (N, 2) pixel arrays and intrinsics K1 (and K2, default K1): "
       "returns (E, R, t, mask[, stats]) with p2 = R p1 + t, |t| = 1, E = [t]x R on normalised coordinates, or "
       "None for E, R, t when no model was found. The threshold (pixels) is divided by the mean focal length and "
-      "applied to the Sampson distance in normalised coordinates. Other options as for find_homography.");
+      "applied to the Sampson distance in normalised coordinates. upright: the rotation is about the camera y axis "
+      "(3-point solver; R = R_y(theta)). Other options as for find_homography.");
 }
 
 }  // namespace badet::python

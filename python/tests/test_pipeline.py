@@ -101,7 +101,7 @@ def test_pipeline_acceptance_option_and_unknown_names():
             return []
 
     p = badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=0.0, mask_occluded=False,
-                       subcell=False, constant_yaw_rate=False)
+                       subcell=False, constant_yaw_rate=False, upright=False)
     assert p is not None
     with pytest.raises(ValueError, match="acceptance_chi2"):
         badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=-1.0)

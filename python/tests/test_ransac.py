@@ -102,6 +102,25 @@ def test_find_fundamental_and_essential_on_a_calibrated_pair():
     assert (mask_e & truth).sum() >= 0.95 * truth.sum()
 
 
+def test_find_essential_upright_returns_a_rotation_about_y():
+    rng = np.random.default_rng(5)
+    yaw = 0.15
+    R = np.array([[math.cos(yaw), 0, math.sin(yaw)], [0, 1, 0], [-math.sin(yaw), 0, math.cos(yaw)]])
+    t = np.array([1.0, 0.1, -0.2])
+    t /= np.linalg.norm(t)
+    P = np.c_[rng.uniform(-4, 4, 200), rng.uniform(-3, 3, 200), rng.uniform(4, 12, 200)]
+    Q = P @ R.T + t
+    x1 = project(P) + rng.normal(0, 0.5, (200, 2))
+    x2, truth = with_outliers(rng, project(Q) + rng.normal(0, 0.5, (200, 2)), 0.5)
+    E, Rest, test, mask, stats = ransac.find_essential(x1, x2, K, threshold=1.5, upright=True, return_stats=True)
+    _, _, _, _, stats5 = ransac.find_essential(x1, x2, K, threshold=1.5, return_stats=True)
+    np.testing.assert_allclose(Rest[:, 1], [0, 1, 0], atol=1e-12)
+    assert abs(math.atan2(Rest[0, 2], Rest[0, 0]) - yaw) < math.radians(0.3)
+    assert math.degrees(math.acos(np.clip(test @ t, -1, 1))) < 2.0
+    assert (mask & truth).sum() >= 0.95 * truth.sum()
+    assert stats["iterations"] < stats5["iterations"]
+
+
 def test_prosac_quality_and_magsac_scoring_are_accepted():
     rng = np.random.default_rng(3)
     H = random_homography(rng)

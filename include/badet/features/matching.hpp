@@ -20,6 +20,7 @@
 #include "badet/geometry/camera.hpp"
 #include "badet/ransac/essential.hpp"
 #include "badet/ransac/fundamental.hpp"
+#include "badet/ransac/upright_essential.hpp"
 
 namespace badet::features {
 
@@ -214,6 +215,11 @@ inline std::vector<FeatureMatch> match_features(const FeatureMatrix& a, const Fe
 struct MatchFilterOptions {
   /// RANSAC options; `threshold` is the Sampson distance in pixels for both models.
   ransac::RansacOptions ransac{};
+  /// The relative rotation of the object between the two frames is about the camera's y axis
+  /// (yaw-only object and ego motion seen by a level camera; OBA's default yaw_only pose model):
+  /// RANSAC with the 3-point upright essential matrix (ransac/upright_essential.hpp), and the
+  /// 5-point one only when that finds no model. False: the 5-point solver for any rotation.
+  bool upright = true;
   /// Fall back to the fundamental matrix (7-point, needs 8 matches) when the essential matrix
   /// finds no model.
   bool fundamental_fallback = true;
@@ -251,7 +257,8 @@ struct MatchFilterResult {
 
 /// Filters matches with RANSAC: the essential matrix of the pixel positions px_a[cell_a] and
 /// px_b[cell_b] (the cells' pixel positions of the two RoIs, for example RoiGrid::cell_center)
-/// for the intrinsics `camera` (5-point, at least 5 matches), else the fundamental matrix when
+/// for the intrinsics `camera` (3-point upright when `upright`, at least 3 matches; else or when
+/// that finds no model 5-point, at least 5), else the fundamental matrix when
 /// `fundamental_fallback` (at least 8). No model: every match rejected. Throws
 /// std::invalid_argument on a cell index outside px_a / px_b, non-finite positions, a bad camera
 /// or bad options.
@@ -280,17 +287,19 @@ inline MatchFilterResult filter_matches_essential(std::span<const FeatureMatch> 
   }
   MatchFilterResult out;
   out.inlier_mask.assign(n, 0);
-  if (n >= 5) {
-    const auto r = ransac::find_essential(x1, x2, camera, camera, options.ransac, quality);
+  auto take_essential = [&](const ransac::TwoViewResult<ransac::RelativePose>& r) {
     out.stats = r.stats;
-    if (r.ok()) {
-      out.model = MatchModel::essential;
-      out.pose = r.model;
-      const Eigen::Matrix3d Kinv = camera.K().inverse();
-      out.F = Kinv.transpose() * r.model.E * Kinv;
-      out.inlier_mask = r.inlier_mask;
-    }
+    if (!r.ok()) return;
+    out.model = MatchModel::essential;
+    out.pose = r.model;
+    const Eigen::Matrix3d Kinv = camera.K().inverse();
+    out.F = Kinv.transpose() * r.model.E * Kinv;
+    out.inlier_mask = r.inlier_mask;
+  };
+  if (options.upright && n >= 3) {
+    take_essential(ransac::find_upright_essential(x1, x2, camera, camera, options.ransac, quality));
   }
+  if (!out.ok() && n >= 5) take_essential(ransac::find_essential(x1, x2, camera, camera, options.ransac, quality));
   if (!out.ok() && options.fundamental_fallback && n >= 8) {
     const auto r = ransac::find_fundamental(x1, x2, options.ransac, quality);
     out.stats = r.stats;

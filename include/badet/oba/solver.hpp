@@ -237,9 +237,12 @@ class ObaSolver {
   }
 
   // Cost (and, when Jac, the normal equations A, g_a, B, C, g_c; unscaled) at x. `rout` collects
-  // the residuals unweighted by the loss. False when a point is behind the camera.
+  // the residuals unweighted by the loss. False when a point is behind the camera. `obs_cache`
+  // (6 per observation: the camera-frame point and rho of the loss): a cost-only call writes it,
+  // a Jacobian call reads it instead of recomputing them, for the point the last cost-only call
+  // evaluated (run_lm: the accepted trial point); the values are the same.
   template <int D, bool Jac>
-  bool eval(const Params& x, double& cost, std::vector<double>* rout = nullptr) {
+  bool eval(const Params& x, double& cost, std::vector<double>* rout = nullptr, double* obs_cache = nullptr) {
     using MatD3 = Eigen::Matrix<double, D, 3>;
     using Mat2D = Eigen::Matrix<double, 2, D>;
     using Mat3D = Eigen::Matrix<double, 3, D>;
@@ -269,14 +272,24 @@ class ObaSolver {
       for (int j = pb.point_begin[static_cast<std::size_t>(i)]; j < pb.point_begin[static_cast<std::size_t>(i) + 1]; ++j) {
         const auto& o = pb.obs[static_cast<std::size_t>(j)];
         const auto t = static_cast<std::size_t>(o.frame);
-        const Eigen::Vector3d p_cam = R_[t] * P + t_[t];
+        double* cache = obs_cache != nullptr ? obs_cache + 6 * static_cast<std::size_t>(j) : nullptr;
+        const bool cached = Jac && cache != nullptr;
+        const Eigen::Vector3d p_cam = cached ? Eigen::Vector3d(cache[0], cache[1], cache[2]) : Eigen::Vector3d(R_[t] * P + t_[t]);
         Eigen::Vector2d r;
         Eigen::Matrix<double, 2, 3> J_r_pc;
         if (!detail::reprojection(pb.camera, p_cam, o.px, o.w, pb.min_depth, r, Jac ? &J_r_pc : nullptr)) return false;
         if (rout != nullptr) rout->insert(rout->end(), {r[0], r[1]});
         const double s = r.squaredNorm();
         double rho[3] = {s, 1.0, 0.0};
-        if (robust) pb.loss.evaluate(s, rho);
+        if (cached) {
+          rho[0] = cache[3], rho[1] = cache[4], rho[2] = cache[5];
+        } else {
+          if (robust) pb.loss.evaluate(s, rho);
+          if (cache != nullptr) {
+            cache[0] = p_cam[0], cache[1] = p_cam[1], cache[2] = p_cam[2];
+            cache[3] = rho[0], cache[4] = rho[1], cache[5] = rho[2];
+          }
+        }
         cost += 0.5 * rho[0];
         if constexpr (Jac) {
           Mat2D Jp;
@@ -461,15 +474,15 @@ class ObaSolver {
     dc_.resize(3 * M);
     Bs_.resize(9 * M);
     B_.resize(D * 3 * N);
-    W_.resize(D * 3 * N);
+    obs_cache_.resize(6 * N);
     xt_.yaw.reserve(T);
     xt_.se3.reserve(T);
     xt_.P.reserve(M);
     xt_ = x_;
   }
 
-  // Jacobi scaling (computed on the first Jacobian), applied in place to the normal equations,
-  // and the LM diagonal. Returns the max norm of the unscaled gradient.
+  // Jacobi scaling (computed on the first Jacobian), applied in place to the normal equations
+  // (A: its lower triangle), and the LM diagonal. Returns the max norm of the unscaled gradient.
   template <int D>
   double scale_system(bool first) {
     const ObaProblem& pb = problem_;
@@ -491,8 +504,10 @@ class ObaSolver {
         sc.setOnes();
       }
     }
-    A.array().colwise() *= sa.array();
-    A.array().rowwise() *= sa.transpose().array();
+    // A <- diag(sa) A diag(sa), lower triangle only (all that solve_linear reads), in one pass.
+    for (int c = 0; c < na; ++c) {
+      A.col(c).tail(na - c) = (A.col(c).tail(na - c).array() * sa.tail(na - c).array() * sa[c]).matrix();
+    }
     ga = ga.cwiseProduct(sa);
     gc = gc.cwiseProduct(sc);
     for (int i = 0; i < M; ++i) {
@@ -526,7 +541,7 @@ class ObaSolver {
     Eigen::Map<const Eigen::MatrixXd> A(A_.data(), na, na);
     Eigen::Map<Eigen::VectorXd> rhs(rhs_.data(), na), da(da_.data(), na);
     const Eigen::Map<const Eigen::VectorXd> ga(ga_.data(), na), Da(Da_.data(), na);
-    S.template triangularView<Eigen::Lower>() = A;
+    for (int c = 0; c < na; ++c) S.col(c).tail(na - c) = A.col(c).tail(na - c);  // the lower triangle
     S.diagonal() += inv_mu * Da;
     rhs = -ga;
     for (int i = 0; i < M; ++i) {
@@ -536,14 +551,15 @@ class ObaSolver {
       C.diagonal() += inv_mu * Eigen::Map<const Eigen::Vector3d>(Dc_.data() + 3 * i);
       const double det = C.determinant();
       if (!(det > 0) || !std::isfinite(det)) return false;
-      Eigen::Map<Eigen::Matrix3d> Ci(Ci_.data() + 9 * i);
-      Ci = C.inverse();
+      const Eigen::Matrix3d Ci = C.inverse();
+      Eigen::Map<Eigen::Matrix3d>(Ci_.data() + 9 * i) = Ci;
       const Eigen::Vector3d v = Ci * Eigen::Map<const Eigen::Vector3d>(gc_.data() + 3 * i);
+      // S -= B C^-1 B^T over the pairs of this point's observations (lower triangle). W_j is a
+      // local (in registers, not reloaded after every store to S).
       for (int j = jb; j < je; ++j) {
         const int tj = pb.obs[static_cast<std::size_t>(j)].frame;
         const Eigen::Map<const MatD3> Bj(B_.data() + static_cast<std::size_t>(D * 3 * j));
-        Eigen::Map<MatD3> Wj(W_.data() + static_cast<std::size_t>(D * 3 * j));
-        Wj.noalias() = Bj * Ci;
+        const MatD3 Wj = Bj * Ci;
         rhs.template segment<D>(D * tj).noalias() += Bj * v;
         for (int k = jb; k <= j; ++k) {
           const int tk = pb.obs[static_cast<std::size_t>(k)].frame;
@@ -691,7 +707,7 @@ class ObaSolver {
       if (valid) {
         plus<D>(x_, xt_);
         ++s.residual_evaluations;
-        evaluated = eval<D, false>(xt_, new_cost);
+        evaluated = eval<D, false>(xt_, new_cost, nullptr, obs_cache_.data());
       }
       if (valid && !evaluated) {
         invalid_steps = 0;
@@ -725,7 +741,7 @@ class ObaSolver {
             double c2 = 0;
             ++s.jacobian_evaluations;
             const auto t_eval = Clock::now();
-            eval<D, true>(x_, c2);
+            eval<D, true>(x_, c2, nullptr, obs_cache_.data());  // x_ is the trial point just evaluated
             s.evaluation_time_s += std::chrono::duration<double>(Clock::now() - t_eval).count();
             gradient_norm = scale_system<D>(false);
             const double factor = 1.0 - std::pow(2.0 * it.relative_decrease - 1.0, 3);
@@ -844,7 +860,8 @@ class ObaSolver {
   Params x_, xt_;
   std::vector<Eigen::Matrix3d> R_, dR_;
   std::vector<Eigen::Vector3d> t_;
-  std::vector<double> A_, S_, ga_, rhs_, sa_, Da_, da_, C_, Ci_, gc_, sc_, Dc_, dc_, Bs_, B_, W_, step_a_, step_c_;
+  std::vector<double> A_, S_, ga_, rhs_, sa_, Da_, da_, C_, Ci_, gc_, sc_, Dc_, dc_, Bs_, B_, obs_cache_, step_a_,
+      step_c_;
 };
 
 }  // namespace badet::oba

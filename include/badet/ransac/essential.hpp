@@ -7,10 +7,13 @@
 // Residual: the Sampson distance in normalised coordinates.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
 #include <span>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include <Eigen/Cholesky>
@@ -117,19 +120,116 @@ inline bool triangulate_depths(const Eigen::Matrix3d& R, const Eigen::Vector3d& 
   return true;
 }
 
+/// Sampson distance squared of f2^T E f1 = 0 (homogeneous normalised coordinates), the largest
+/// double when it is undefined.
+inline double sampson_squared(const Eigen::Matrix3d& E, const Eigen::Vector3d& f1, const Eigen::Vector3d& f2) {
+  // Written out in scalars: it runs once per datum per scored model, and the generic 3 x 3
+  // products were not inlined.
+  const double a0 = E(0, 0) * f1[0] + E(0, 1) * f1[1] + E(0, 2) * f1[2];
+  const double a1 = E(1, 0) * f1[0] + E(1, 1) * f1[1] + E(1, 2) * f1[2];
+  const double a2 = E(2, 0) * f1[0] + E(2, 1) * f1[1] + E(2, 2) * f1[2];
+  const double b0 = E(0, 0) * f2[0] + E(1, 0) * f2[1] + E(2, 0) * f2[2];
+  const double b1 = E(0, 1) * f2[0] + E(1, 1) * f2[1] + E(2, 1) * f2[2];
+  const double e = f2[0] * a0 + f2[1] * a1 + f2[2] * a2;
+  const double d = a0 * a0 + a1 * a1 + b0 * b0 + b1 * b1;
+  if (!(d > 0)) return std::numeric_limits<double>::max();
+  return e * e / d;
+}
+
+/// Levenberg-Marquardt on sum_k w_k r_k^2, r_k the Sampson distance of correspondence idx[k],
+/// over the rotation R Exp(axes * a) (NR right-perturbation axes: the identity for a general
+/// rotation, e_y for the upright model) and the unit t (two tangent directions). Stops when a
+/// step lowers the cost by less than a relative `relative_decrease`, or after `max_iterations`.
+template <int NR>
+bool polish_relative_pose(std::span<const Eigen::Vector3d> f1s, std::span<const Eigen::Vector3d> f2s,
+                          std::span<const int> idx, std::span<const double> w, const Eigen::Matrix<double, 3, NR>& axes,
+                          int max_iterations, double relative_decrease, RelativePose& model) {
+  constexpr int P = NR + 2;
+  using MatrixP = Eigen::Matrix<double, P, P>;
+  using VectorP = Eigen::Matrix<double, P, 1>;
+  auto cost_of = [&](const RelativePose& m) {
+    double c = 0;
+    for (std::size_t k = 0; k < idx.size(); ++k) {
+      const auto i = static_cast<std::size_t>(idx[k]);
+      c += w[k] * sampson_squared(m.E, f1s[i], f2s[i]);
+    }
+    return c;
+  };
+  RelativePose cur = model;
+  double cost = cost_of(cur);
+  if (!std::isfinite(cost)) return false;
+  double lambda = 1e-4;
+  for (int iter = 0; iter < max_iterations; ++iter) {
+    // Tangent basis of t and dE/dparam.
+    Eigen::Matrix3d B;
+    B.col(2) = cur.t;
+    B.col(0) = cur.t.unitOrthogonal();
+    B.col(1) = cur.t.cross(B.col(0));
+    std::array<Eigen::Matrix3d, P> dE;
+    const Eigen::Matrix3d tx = SO3<double>::hat(cur.t);
+    for (int k = 0; k < NR; ++k) dE[static_cast<std::size_t>(k)] = tx * cur.R * SO3<double>::hat(axes.col(k));
+    for (int k = 0; k < 2; ++k) dE[static_cast<std::size_t>(NR + k)] = SO3<double>::hat(B.col(k)) * cur.R;
+    MatrixP JtJ = MatrixP::Zero();
+    VectorP Jtr = VectorP::Zero();
+    for (std::size_t k = 0; k < idx.size(); ++k) {
+      const auto i = static_cast<std::size_t>(idx[k]);
+      const auto& f1 = f1s[i];
+      const auto& f2 = f2s[i];
+      const Eigen::Vector3d Ef1 = cur.E * f1;
+      const Eigen::Vector3d Etf2 = cur.E.transpose() * f2;
+      const double e = f2.dot(Ef1);
+      const double d = Ef1.template head<2>().squaredNorm() + Etf2.template head<2>().squaredNorm();
+      if (!(d > 0)) continue;
+      const double sd = std::sqrt(d);
+      // r = e / sqrt(d): dr/dE = f2 f1^T / sqrt(d) - e / (2 d^1.5) dd/dE.
+      Eigen::Matrix3d dd = Eigen::Matrix3d::Zero();
+      for (int a = 0; a < 2; ++a) dd.row(a) += 2 * Ef1[a] * f1.transpose();
+      for (int b = 0; b < 2; ++b) dd.col(b) += 2 * Etf2[b] * f2;
+      const Eigen::Matrix3d dr_dE = f2 * f1.transpose() / sd - e / (2 * d * sd) * dd;
+      VectorP J;
+      for (int p = 0; p < P; ++p) J[p] = dr_dE.cwiseProduct(dE[static_cast<std::size_t>(p)]).sum();
+      JtJ.noalias() += w[k] * J * J.transpose();
+      Jtr.noalias() += w[k] * J * (e / sd);
+    }
+    bool improved = false;
+    for (int attempt = 0; attempt < 10 && !improved; ++attempt) {
+      MatrixP A = JtJ;
+      A.diagonal() += lambda * (JtJ.diagonal().array() + 1e-12).matrix();
+      const VectorP step = A.ldlt().solve(-Jtr);
+      RelativePose cand;
+      cand.R = cur.R * SO3<double>::exp(axes * step.template head<NR>()).matrix();
+      cand.t = (cur.t + B.col(0) * step[NR] + B.col(1) * step[NR + 1]).normalized();
+      cand.E = SO3<double>::hat(cand.t) * cand.R;
+      const double c = cost_of(cand);
+      if (c < cost) {
+        const double decrease = (cost - c) / cost;
+        cur = cand;
+        cost = c;
+        lambda = std::max(lambda * 0.1, 1e-12);
+        improved = true;
+        if (decrease < relative_decrease) iter = max_iterations;
+      } else {
+        lambda *= 10;
+      }
+    }
+    if (!improved) break;
+  }
+  model = cur;
+  return true;
+}
+
 }  // namespace detail
 
-/// Estimator of the relative pose of two calibrated views from normalised image coordinates
-/// x = K^-1 (u, v, 1) (first two entries). Residuals and the threshold are in the same units.
-class EssentialEstimator {
- public:
-  using Model = RelativePose;
-  static constexpr int sample_size = 5;
-  static constexpr int max_models = 10;
+namespace detail {
 
-  /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
-  EssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2) {
-    detail::check_correspondences(x1, x2, "EssentialEstimator");
+/// Calibrated correspondences as homogeneous normalised coordinates f = (x, y, 1), and what every
+/// relative-pose estimator computes from them: the Sampson residual and the cheirality count.
+class CalibratedCorrespondences {
+ public:
+  /// Throws std::invalid_argument (naming `where`) when sizes differ or a coordinate is not finite.
+  CalibratedCorrespondences(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2,
+                            std::string_view where) {
+    check_correspondences(x1, x2, where);
     f1_.reserve(x1.size());
     f2_.reserve(x2.size());
     for (std::size_t i = 0; i < x1.size(); ++i) {
@@ -139,6 +239,40 @@ class EssentialEstimator {
   }
 
   int num_data() const { return static_cast<int>(f1_.size()); }
+
+  /// Sampson distance squared of x2^T E x1 = 0, in squared normalised units.
+  double squared_residual(const RelativePose& model, int i) const {
+    return sampson_squared(model.E, f1_[static_cast<std::size_t>(i)], f2_[static_cast<std::size_t>(i)]);
+  }
+
+  /// How many of the correspondences in `idx` triangulate in front of both cameras under pose.
+  int count_in_front(const RelativePose& pose, std::span<const int> idx) const {
+    int n = 0;
+    for (int i : idx) {
+      double d1 = 0, d2 = 0;
+      const auto u = static_cast<std::size_t>(i);
+      if (triangulate_depths(pose.R, pose.t, f1_[u], f2_[u], d1, d2) && d1 > 0 && d2 > 0) ++n;
+    }
+    return n;
+  }
+
+ protected:
+  std::vector<Eigen::Vector3d> f1_, f2_;
+};
+
+}  // namespace detail
+
+/// Estimator of the relative pose of two calibrated views from normalised image coordinates
+/// x = K^-1 (u, v, 1) (first two entries). Residuals and the threshold are in the same units.
+class EssentialEstimator : public detail::CalibratedCorrespondences {
+ public:
+  using Model = RelativePose;
+  static constexpr int sample_size = 5;
+  static constexpr int max_models = 10;
+
+  /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
+  EssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
+      : CalibratedCorrespondences(x1, x2, "EssentialEstimator") {}
 
   /// The 5-point solver: up to 10 essential matrices from the 4-dimensional null space of the
   /// epipolar constraints, the cubic constraints det(E) = 0 and 2 E E^T E - tr(E E^T) E = 0, and
@@ -210,18 +344,6 @@ class EssentialEstimator {
     return count;
   }
 
-  /// Sampson distance squared of x2^T E x1 = 0, in squared normalised units.
-  double squared_residual(const Model& model, int i) const {
-    const auto& f1 = f1_[static_cast<std::size_t>(i)];
-    const auto& f2 = f2_[static_cast<std::size_t>(i)];
-    const Eigen::Vector3d Ef1 = model.E * f1;
-    const Eigen::Vector3d Etf2 = model.E.transpose() * f2;
-    const double e = f2.dot(Ef1);
-    const double d = Ef1.x() * Ef1.x() + Ef1.y() * Ef1.y() + Etf2.x() * Etf2.x() + Etf2.y() * Etf2.y();
-    if (!(d > 0)) return std::numeric_limits<double>::max();
-    return e * e / d;
-  }
-
   /// Weighted linear 8-point fit on at least 8 correspondences (Sampson-weighted with the given
   /// model), projected onto the essential matrices (singular values 1, 1, 0) and decomposed
   /// with the (R, t) that puts most of them in front. False with fewer points or a degenerate set.
@@ -250,69 +372,8 @@ class EssentialEstimator {
   /// cost by less than a relative 1e-6, or after 10 iterations.
   bool polish(std::span<const int> idx, std::span<const double> w, Model& model) const {
     if (idx.size() < 5) return false;
-    using Matrix5 = Eigen::Matrix<double, 5, 5>;
-    using Vector5 = Eigen::Matrix<double, 5, 1>;
-    Model cur = model;
-    double cost = weighted_cost(cur, idx, w);
-    if (!std::isfinite(cost)) return false;
-    double lambda = 1e-4;
-    for (int iter = 0; iter < max_lm_iterations; ++iter) {
-      // Tangent basis of t and dE/dparam for the five parameters.
-      Eigen::Matrix3d B;
-      B.col(2) = cur.t;
-      B.col(0) = cur.t.unitOrthogonal();
-      B.col(1) = cur.t.cross(B.col(0));
-      std::array<Eigen::Matrix3d, 5> dE;
-      const Eigen::Matrix3d tx = SO3<double>::hat(cur.t);
-      for (int k = 0; k < 3; ++k) dE[static_cast<std::size_t>(k)] = tx * cur.R * SO3<double>::hat(Eigen::Vector3d::Unit(k));
-      for (int k = 0; k < 2; ++k) dE[static_cast<std::size_t>(3 + k)] = SO3<double>::hat(B.col(k)) * cur.R;
-      Matrix5 JtJ = Matrix5::Zero();
-      Vector5 Jtr = Vector5::Zero();
-      for (std::size_t k = 0; k < idx.size(); ++k) {
-        const auto i = static_cast<std::size_t>(idx[k]);
-        const auto& f1 = f1_[i];
-        const auto& f2 = f2_[i];
-        const Eigen::Vector3d Ef1 = cur.E * f1;
-        const Eigen::Vector3d Etf2 = cur.E.transpose() * f2;
-        const double e = f2.dot(Ef1);
-        const double d = Ef1.head<2>().squaredNorm() + Etf2.head<2>().squaredNorm();
-        if (!(d > 0)) continue;
-        const double sd = std::sqrt(d);
-        // r = e / sqrt(d): dr/dE = f2 f1^T / sqrt(d) - e / (2 d^1.5) dd/dE.
-        Eigen::Matrix3d dd = Eigen::Matrix3d::Zero();
-        for (int a = 0; a < 2; ++a) dd.row(a) += 2 * Ef1[a] * f1.transpose();
-        for (int b = 0; b < 2; ++b) dd.col(b) += 2 * Etf2[b] * f2;
-        const Eigen::Matrix3d dr_dE = f2 * f1.transpose() / sd - e / (2 * d * sd) * dd;
-        Vector5 J;
-        for (int p = 0; p < 5; ++p) J[p] = dr_dE.cwiseProduct(dE[static_cast<std::size_t>(p)]).sum();
-        JtJ.noalias() += w[k] * J * J.transpose();
-        Jtr.noalias() += w[k] * J * (e / sd);
-      }
-      bool improved = false;
-      for (int attempt = 0; attempt < 10 && !improved; ++attempt) {
-        Matrix5 A = JtJ;
-        A.diagonal() += lambda * (JtJ.diagonal().array() + 1e-12).matrix();
-        const Vector5 step = A.ldlt().solve(-Jtr);
-        Model cand;
-        cand.R = cur.R * SO3<double>::exp(step.head<3>()).matrix();
-        cand.t = (cur.t + B.col(0) * step[3] + B.col(1) * step[4]).normalized();
-        cand.E = SO3<double>::hat(cand.t) * cand.R;
-        const double c = weighted_cost(cand, idx, w);
-        if (c < cost) {
-          const double decrease = (cost - c) / cost;
-          cur = cand;
-          cost = c;
-          lambda = std::max(lambda * 0.1, 1e-12);
-          improved = true;
-          if (decrease < lm_relative_decrease) iter = max_lm_iterations;
-        } else {
-          lambda *= 10;
-        }
-      }
-      if (!improved) break;
-    }
-    model = cur;
-    return true;
+    return detail::polish_relative_pose<3>(f1_, f2_, idx, w, Eigen::Matrix3d::Identity(), max_lm_iterations,
+                                           lm_relative_decrease, model);
   }
 
   /// The four (R, t) of an essential matrix (Hartley and Zisserman, Result 9.19), in the order
@@ -337,17 +398,6 @@ class EssentialEstimator {
     return out;
   }
 
-  /// How many of the correspondences in `idx` triangulate in front of both cameras under pose.
-  int count_in_front(const RelativePose& pose, std::span<const int> idx) const {
-    int n = 0;
-    for (int i : idx) {
-      double d1 = 0, d2 = 0;
-      const auto u = static_cast<std::size_t>(i);
-      if (detail::triangulate_depths(pose.R, pose.t, f1_[u], f2_[u], d1, d2) && d1 > 0 && d2 > 0) ++n;
-    }
-    return n;
-  }
-
  private:
   static constexpr int max_lm_iterations = 10;
   static constexpr double lm_relative_decrease = 1e-6;
@@ -367,12 +417,6 @@ class EssentialEstimator {
     return out.E.allFinite();
   }
 
-  double weighted_cost(const Model& model, std::span<const int> idx, std::span<const double> w) const {
-    double c = 0;
-    for (std::size_t k = 0; k < idx.size(); ++k) c += w[k] * squared_residual(model, idx[k]);
-    return c;
-  }
-
   Eigen::Matrix<double, 1, 9> constraint_row(int i) const {
     const auto& p = f1_[static_cast<std::size_t>(i)];
     const auto& q = f2_[static_cast<std::size_t>(i)];
@@ -380,12 +424,36 @@ class EssentialEstimator {
     r << q.x() * p.x(), q.x() * p.y(), q.x(), q.y() * p.x(), q.y() * p.y(), q.y(), p.x(), p.y(), 1;
     return r;
   }
-
-  std::vector<Eigen::Vector3d> f1_, f2_;
 };
 
 static_assert(Estimator<EssentialEstimator> && RefittingEstimator<EssentialEstimator> &&
               PolishingEstimator<EssentialEstimator>);
+
+namespace detail {
+
+/// Runs RANSAC with a calibrated two-view estimator E on pixel correspondences: checks the
+/// input, maps pixels to normalised coordinates K^-1 (u, v, 1) and the pixel threshold to
+/// normalised units by the mean focal length of the two cameras.
+template <class E>
+TwoViewResult<RelativePose> run_calibrated(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2,
+                                           const PinholeCamera<double>& camera1, const PinholeCamera<double>& camera2,
+                                           const RansacOptions& options, std::span<const double> quality,
+                                           const std::string& where) {
+  check_correspondences(x1, x2, where);
+  camera1.validate(where + ": camera1");
+  camera2.validate(where + ": camera2");
+  std::vector<Eigen::Vector2d> n1(x1.size()), n2(x2.size());
+  for (std::size_t i = 0; i < x1.size(); ++i) {
+    n1[i] = Eigen::Vector2d((x1[i].x() - camera1.cx) / camera1.fx, (x1[i].y() - camera1.cy) / camera1.fy);
+    n2[i] = Eigen::Vector2d((x2[i].x() - camera2.cx) / camera2.fx, (x2[i].y() - camera2.cy) / camera2.fy);
+  }
+  RansacOptions normalised = options;
+  normalised.threshold = options.threshold * 4 / (camera1.fx + camera1.fy + camera2.fx + camera2.fy);
+  const E est(n1, n2);
+  return run_two_view(est, normalised, quality, where);
+}
+
+}  // namespace detail
 
 /// RANSAC relative pose from pixel correspondences of two calibrated cameras (x2 in camera 2).
 /// `options.threshold` is in pixels: it is divided by the mean focal length of the two cameras
@@ -397,18 +465,7 @@ inline TwoViewResult<RelativePose> find_essential(std::span<const Eigen::Vector2
                                                   const PinholeCamera<double>& camera2,
                                                   const RansacOptions& options = {},
                                                   std::span<const double> quality = {}) {
-  detail::check_correspondences(x1, x2, "find_essential");
-  camera1.validate("find_essential: camera1");
-  camera2.validate("find_essential: camera2");
-  std::vector<Eigen::Vector2d> n1(x1.size()), n2(x2.size());
-  for (std::size_t i = 0; i < x1.size(); ++i) {
-    n1[i] = Eigen::Vector2d((x1[i].x() - camera1.cx) / camera1.fx, (x1[i].y() - camera1.cy) / camera1.fy);
-    n2[i] = Eigen::Vector2d((x2[i].x() - camera2.cx) / camera2.fx, (x2[i].y() - camera2.cy) / camera2.fy);
-  }
-  RansacOptions normalised = options;
-  normalised.threshold = options.threshold * 4 / (camera1.fx + camera1.fy + camera2.fx + camera2.fy);
-  const EssentialEstimator est(n1, n2);
-  return detail::run_two_view(est, normalised, quality, "find_essential");
+  return detail::run_calibrated<EssentialEstimator>(x1, x2, camera1, camera2, options, quality, "find_essential");
 }
 
 }  // namespace badet::ransac

@@ -116,17 +116,18 @@ class NormalMatrix9 {
   Eigen::Matrix<double, 9, 9> M_ = Eigen::Matrix<double, 9, 9>::Zero();
 };
 
-/// The unit eigenvector of the smallest eigenvalue of a symmetric positive semi-definite 9x9
+/// The unit eigenvector of the smallest eigenvalue of a symmetric positive semi-definite N x N
 /// matrix M (the normal matrix of a linear fit), by three steps of inverse iteration from `v`
 /// (the current model, normally close): each step shrinks the other components by the ratio of
 /// the smallest eigenvalue to the next, (lambda_1 + d) / (lambda_2 + d), d = 1e-12 trace(M) a
 /// shift that keeps the factorisation defined for exact data. False when the result is not finite.
-inline bool smallest_eigenvector(const Eigen::Matrix<double, 9, 9>& M, Eigen::Matrix<double, 9, 1>& v) {
+template <int N>
+bool smallest_eigenvector(const Eigen::Matrix<double, N, N>& M, Eigen::Matrix<double, N, 1>& v) {
   const double shift = 1e-12 * M.trace();
   if (!(shift > 0) || !std::isfinite(shift)) return false;
-  Eigen::Matrix<double, 9, 9> A = M;
+  Eigen::Matrix<double, N, N> A = M;
   A.diagonal().array() += shift;
-  const Eigen::LDLT<Eigen::Matrix<double, 9, 9>> ldlt(A);
+  const Eigen::LDLT<Eigen::Matrix<double, N, N>> ldlt(A);
   if (ldlt.info() != Eigen::Success) return false;
   if (!(v.squaredNorm() > 0) || !v.allFinite()) v.setOnes();
   for (int k = 0; k < 3; ++k) {
