@@ -257,8 +257,8 @@ struct MatchFilterResult {
 
 /// Filters matches with RANSAC: the essential matrix of the pixel positions px_a[cell_a] and
 /// px_b[cell_b] (the cells' pixel positions of the two RoIs, for example RoiGrid::cell_center)
-/// for the intrinsics `camera` (3-point upright when `upright`, at least 3 matches; else or when
-/// that finds no model 5-point, at least 5), else the fundamental matrix when
+/// for the intrinsics `camera` (at least 5 matches: 3-point upright when `upright`, 5-point
+/// otherwise or when that finds no model), else the fundamental matrix when
 /// `fundamental_fallback` (at least 8). No model: every match rejected. Throws
 /// std::invalid_argument on a cell index outside px_a / px_b, non-finite positions, a bad camera
 /// or bad options.
@@ -296,7 +296,9 @@ inline MatchFilterResult filter_matches_essential(std::span<const FeatureMatch> 
     out.F = Kinv.transpose() * r.model.E * Kinv;
     out.inlier_mask = r.inlier_mask;
   };
-  if (options.upright && n >= 3) {
+  // At least 5 matches for either model: fewer leave the upright model (3-point samples) too
+  // little support beyond its sample to accept anything.
+  if (options.upright && n >= 5) {
     take_essential(ransac::find_upright_essential(x1, x2, camera, camera, options.ransac, quality));
   }
   if (!out.ok() && n >= 5) take_essential(ransac::find_essential(x1, x2, camera, camera, options.ransac, quality));
