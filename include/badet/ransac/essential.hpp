@@ -136,6 +136,15 @@ inline double sampson_squared(const Eigen::Matrix3d& E, const Eigen::Vector3d& f
   return e * e / d;
 }
 
+/// |E f1|_xy^2 + |E^T f2|_xy^2, the Sampson normalisation of the linear residual f2^T E f1,
+/// bounded below by 1e-12: the inverse weight that turns a linear fit into a Sampson-weighted one.
+inline double sampson_denominator(const Eigen::Matrix3d& E, const Eigen::Vector3d& f1, const Eigen::Vector3d& f2) {
+  const Eigen::Vector3d Ef1 = E * f1;
+  const Eigen::Vector3d Etf2 = E.transpose() * f2;
+  const double d = Ef1.head<2>().squaredNorm() + Etf2.head<2>().squaredNorm();
+  return d > 1e-12 ? d : 1e-12;
+}
+
 /// Levenberg-Marquardt on sum_k w_k r_k^2, r_k the Sampson distance of correspondence idx[k],
 /// over the rotation R Exp(axes * a) (NR right-perturbation axes: the identity for a general
 /// rotation, e_y for the upright model) and the unit t (two tangent directions). Stops when a
@@ -218,10 +227,6 @@ bool polish_relative_pose(std::span<const Eigen::Vector3d> f1s, std::span<const 
   return true;
 }
 
-}  // namespace detail
-
-namespace detail {
-
 /// Calibrated correspondences as homogeneous normalised coordinates f = (x, y, 1), and what every
 /// relative-pose estimator computes from them: the Sampson residual and the cheirality count.
 class CalibratedCorrespondences {
@@ -247,11 +252,20 @@ class CalibratedCorrespondences {
 
   /// How many of the correspondences in `idx` triangulate in front of both cameras under pose.
   int count_in_front(const RelativePose& pose, std::span<const int> idx) const {
-    int n = 0;
+    return count_in_front_both_signs(pose.R, pose.t, idx)[0];
+  }
+
+  /// The counts of count_in_front under (R, t) and under (R, -t), in one pass: the depths are
+  /// linear in t, so flipping t flips both signs.
+  std::array<int, 2> count_in_front_both_signs(const Eigen::Matrix3d& R, const Eigen::Vector3d& t,
+                                               std::span<const int> idx) const {
+    std::array<int, 2> n{0, 0};
     for (int i : idx) {
       double d1 = 0, d2 = 0;
       const auto u = static_cast<std::size_t>(i);
-      if (triangulate_depths(pose.R, pose.t, f1_[u], f2_[u], d1, d2) && d1 > 0 && d2 > 0) ++n;
+      if (!triangulate_depths(R, t, f1_[u], f2_[u], d1, d2)) continue;
+      if (d1 > 0 && d2 > 0) ++n[0];
+      if (d1 < 0 && d2 < 0) ++n[1];
     }
     return n;
   }
@@ -352,10 +366,7 @@ class EssentialEstimator : public detail::CalibratedCorrespondences {
     detail::NormalMatrix9 acc;
     for (std::size_t k = 0; k < idx.size(); ++k) {
       const auto i = static_cast<std::size_t>(idx[k]);
-      const Eigen::Vector3d Ef1 = model.E * f1_[i];
-      const Eigen::Vector3d Etf2 = model.E.transpose() * f2_[i];
-      const double d = Ef1.head<2>().squaredNorm() + Etf2.head<2>().squaredNorm();
-      const double wk = w[k] / (d > 1e-12 ? d : 1e-12);
+      const double wk = w[k] / detail::sampson_denominator(model.E, f1_[i], f2_[i]);
       acc.add(constraint_row(idx[k]), wk);
     }
     Eigen::Matrix<double, 9, 1> h;

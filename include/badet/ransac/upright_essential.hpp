@@ -155,7 +155,7 @@ class UprightEssentialEstimator : public detail::CalibratedCorrespondences {
       Vector6 r;
       r << -(q.x() * p.x() + q.z() * p.z()), q.x() * p.z() - q.z() * p.x(), -q.x() * p.y(), q.z() * p.y(), q.y() * p.x(),
           q.y() * p.z();
-      A.noalias() += (w[k] * inverse_sampson_denominator(model.E, p, q)) * r * r.transpose();
+      A.noalias() += (w[k] / detail::sampson_denominator(model.E, p, q)) * r * r.transpose();
     }
     const Eigen::Matrix3d& E = model.E;
     Vector6 h;
@@ -175,7 +175,7 @@ class UprightEssentialEstimator : public detail::CalibratedCorrespondences {
     for (std::size_t k = 0; k < idx.size(); ++k) {
       const auto i = static_cast<std::size_t>(idx[k]);
       const Eigen::Vector3d v = (m.R * f1_[i]).cross(f2_[i]);
-      B.noalias() += (w[k] * inverse_sampson_denominator(model.E, f1_[i], f2_[i])) * v * v.transpose();
+      B.noalias() += (w[k] / detail::sampson_denominator(model.E, f1_[i], f2_[i])) * v * v.transpose();
     }
     Eigen::Vector3d t = model.t;
     if (!detail::smallest_eigenvector<3>(B, t)) return false;
@@ -205,22 +205,10 @@ class UprightEssentialEstimator : public detail::CalibratedCorrespondences {
   static constexpr int max_lm_iterations = 10;
   static constexpr double lm_relative_decrease = 1e-6;
 
-  // 1 / (|E f1|_xy^2 + |E^T f2|_xy^2), the Sampson normalisation of the linear residual (bounded).
-  static double inverse_sampson_denominator(const Eigen::Matrix3d& E, const Eigen::Vector3d& f1,
-                                            const Eigen::Vector3d& f2) {
-    const Eigen::Vector3d Ef1 = E * f1;
-    const Eigen::Vector3d Etf2 = E.transpose() * f2;
-    const double d = Ef1.head<2>().squaredNorm() + Etf2.head<2>().squaredNorm();
-    return 1.0 / (d > 1e-12 ? d : 1e-12);
-  }
-
   // The sign of t with more of `idx` in front (all of them when `all`); sets E.
   bool orient(std::span<const int> idx, bool all, Model& m) const {
-    const int plus = count_in_front(m, idx);
-    Model flipped = m;
-    flipped.t = -m.t;
-    const int minus = count_in_front(flipped, idx);
-    if (minus > plus) m = flipped;
+    const auto [plus, minus] = count_in_front_both_signs(m.R, m.t, idx);
+    if (minus > plus) m.t = -m.t;
     const int best = std::max(plus, minus);
     if (best == 0 || (all && best < static_cast<int>(idx.size()))) return false;
     m.E = SO3<double>::hat(m.t) * m.R;
