@@ -4,7 +4,9 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <map>
+#include <numeric>
 #include <random>
 #include <set>
 #include <vector>
@@ -256,6 +258,33 @@ TEST_CASE("tracklet tracks of a translating object: every cell tracked through a
   for (const auto& p : r.stats.per_pair) CHECK(p.accepted.size() == static_cast<std::size_t>(rows * cols));
   // A second run reuses the buffers and gives the same answer.
   CHECK(builder.run(frames, cam).stats.num_tracks == rows * cols);
+  {
+    // Cells flagged off the object take no part in matching: row 0 of the first RoI and row 1 of
+    // the second are masked, and masked cell 7 of the second carries a copy of cell 13's
+    // feature. Over all cells cell 13's first nearest neighbour would be that copy (a tie broken
+    // by the lower index), so matching before masking would lose it; among the valid cells it is
+    // matched to its true partner.
+    std::vector<std::uint8_t> valid_a(rows * cols, 1), valid_b(rows * cols, 1);
+    for (int c = 0; c < cols; ++c) valid_a[static_cast<std::size_t>(c)] = valid_b[static_cast<std::size_t>(cols + c)] = 0;
+    bf::FeatureMatrix fb = feats[1];
+    fb.row(7) = fb.row(13);
+    bf::TrackletFrame b = frames[1];
+    b.features = &fb;
+    std::vector<bf::FeatureMatch> accepted;
+    builder.match_frames(frames[0], b, cam, accepted, valid_a, valid_b);
+    std::vector<int> true_pairs;
+    for (const auto& m : accepted) {
+      CHECK(valid_a[static_cast<std::size_t>(m.cell_a)] == 1);
+      CHECK(valid_b[static_cast<std::size_t>(m.cell_b)] == 1);
+      if (m.cell_a == m.cell_b) true_pairs.push_back(m.cell_a);
+    }
+    std::sort(true_pairs.begin(), true_pairs.end());
+    std::vector<int> expect(static_cast<std::size_t>(rows * cols - 2 * cols));
+    std::iota(expect.begin(), expect.end(), 2 * cols);
+    CHECK(true_pairs == expect);
+    CHECK_THROWS_AS(builder.match_frames(frames[0], b, cam, accepted, std::vector<std::uint8_t>(3, 1), valid_b),
+                    std::invalid_argument);
+  }
   frames[1].features = nullptr;
   CHECK_THROWS_AS(builder.run(frames, cam), std::invalid_argument);
 }

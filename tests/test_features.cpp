@@ -1,9 +1,11 @@
 // RoI grids and RoIAlign (exact on linear maps), the dense descriptor (unit rows, translation
 // equivariance, matching a shifted image), the matcher (hand-worked softmax, mutual check, top-k),
 // the RANSAC filter on synthetic two-view matches, and bad input.
+#include <algorithm>
 #include <cmath>
 #include <numeric>
 #include <random>
+#include <utility>
 #include <vector>
 
 #include <doctest/doctest.h>
@@ -170,6 +172,63 @@ TEST_CASE("matcher: mutual nearest neighbours, top-k, and the softmax of paper E
   CHECK_THROWS_AS(bf::Matcher(bf::MatchOptions{.k = -1}), std::invalid_argument);
 }
 
+TEST_CASE("matcher: mutual nearest neighbours and the ratio test against a brute-force oracle, ties included") {
+  // Small-integer features make exact ties in C common; the oracle takes the first maximum of a
+  // row (column) as its nearest neighbour, as the matcher documents.
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> value(-2, 2);
+  for (int trial = 0; trial < 40; ++trial) {
+    const int na = 1 + trial % 9, nb = 1 + (trial * 7) % 11, c = 1 + trial % 3;
+    bf::FeatureMatrix a(na, c), b(nb, c);
+    for (int i = 0; i < na * c; ++i) a.data()[i] = static_cast<float>(value(rng));
+    for (int i = 0; i < nb * c; ++i) b.data()[i] = static_cast<float>(value(rng));
+    const bf::FeatureMatrix C = a * b.transpose();
+    auto first_max_in_row = [&](int i) {
+      int best = 0;
+      for (int j = 1; j < nb; ++j)
+        if (C(i, j) > C(i, best)) best = j;
+      return best;
+    };
+    auto first_max_in_col = [&](int j) {
+      int best = 0;
+      for (int i = 1; i < na; ++i)
+        if (C(i, j) > C(best, j)) best = i;
+      return best;
+    };
+    for (const bool mutual : {true, false}) {
+      for (const float ratio : {1.0f, 0.8f}) {
+        bf::MatchOptions opt;
+        opt.k = 0;
+        opt.mutual = mutual;
+        opt.max_ratio = ratio;
+        opt.min_similarity = -1;
+        std::vector<std::pair<int, int>> expect;
+        for (int i = 0; i < na; ++i) {
+          const int j = first_max_in_row(i);
+          if (mutual && first_max_in_col(j) != i) continue;
+          if (C(i, j) < opt.min_similarity) continue;
+          if (ratio < 1 && nb > 1) {
+            float second = -1e30f;
+            for (int k = 0; k < nb; ++k)
+              if (k != j) second = std::max(second, C(i, k));
+            const float d1 = std::max(0.0f, 2 - 2 * C(i, j)), d2 = std::max(0.0f, 2 - 2 * second);
+            if (d1 > ratio * ratio * d2) continue;
+          }
+          expect.emplace_back(i, j);
+        }
+        auto got = bf::match_features(a, b, opt);
+        std::vector<std::pair<int, int>> pairs;
+        for (const auto& m : got) {
+          pairs.emplace_back(m.cell_a, m.cell_b);
+          CHECK(m.similarity == C(m.cell_a, m.cell_b));
+        }
+        std::sort(pairs.begin(), pairs.end());
+        CHECK(pairs == expect);
+      }
+    }
+  }
+}
+
 TEST_CASE("sub-cell offsets: the similarity peak of smooth features recovers a sub-cell shift") {
   // Features of a continuous position p (cells): Gaussian bumps on a lattice of spacing 0.5
   // cells, L2-normalised, so that similarity falls off smoothly with the distance of two cells'
@@ -204,6 +263,12 @@ TEST_CASE("sub-cell offsets: the similarity peak of smooth features recovers a s
     matcher.match(fa, fb, m);
     REQUIRE(m.size() >= static_cast<std::size_t>((rows - 2) * (cols - 2)));
     bf::subcell_offsets(matcher.similarity(), ga, gb, m);
+    // The same offsets from the features themselves (similarities by dot products on demand).
+    std::vector<bf::FeatureMatch> from_features = m;
+    bf::subcell_offsets(fa, fb, ga, gb, from_features);
+    for (std::size_t k = 0; k < m.size(); ++k) CHECK((from_features[k].offset - m[k].offset).norm() < 1e-4f);
+    CHECK_THROWS_AS(bf::subcell_offsets(fa, fb, gb, bf::RoiGrid(gb.box, rows, cols + 1), from_features),
+                    std::invalid_argument);
     double err_subcell = 0, err_centres = 0;
     int interior = 0;
     for (const auto& x : m) {

@@ -5,5 +5,10 @@ target_link_libraries(badet_demo PRIVATE badet::badet badet_reference_detector C
 add_custom_target(demo COMMAND badet_demo --json ${CMAKE_BINARY_DIR}/badet_demo.json --out ${CMAKE_BINARY_DIR}/demo
                   USES_TERMINAL COMMENT "badet_demo on the fixed simulated benchmark")
 if(BADET_BUILD_TESTS)
-  add_test(NAME example_badet_demo COMMAND badet_demo --seeds 0-0 --frames 40 --quiet)
+  # With the observation check: its near band must have observations, a small off-box share and
+  # a median error below one cell (the table's columns, docs/pipeline.md).
+  add_test(NAME example_badet_demo COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --check-observations)
+  set_tests_properties(example_badet_demo PROPERTIES PASS_REGULAR_EXPRESSION
+                       "\\[0, 30\\) +[1-9][0-9]* +0\\.0[0-9]+ +[0-9.]+ +[0-9.]+ +0\\.[0-9]+ "
+                       FAIL_REGULAR_EXPRESSION "error: ")
 endif()

@@ -16,6 +16,8 @@
 #include <iostream>
 #include <map>
 #include <numbers>
+#include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -25,6 +27,7 @@
 #include "../example_common.hpp"
 #include "badet/eval/ap3d.hpp"
 #include "badet/eval/clear_mot.hpp"
+#include "badet/geometry/ray_box.hpp"
 #include "badet/pipeline/pipeline.hpp"
 #include "badet/sim/detector.hpp"
 #include "badet/sim/render.hpp"
@@ -138,6 +141,82 @@ struct ComponentErrors {
   }
 };
 
+/// How far OBA's observations are from the truth (`--check-observations`): each keypoint track's
+/// first observation whose ray meets the ground-truth box of its detection gives the point on
+/// that box's surface (simulated vehicles are boxes; occlusion by other vehicles is ignored),
+/// carried into the other frames by the ground-truth poses, where its distance to the observation
+/// is the observation's error. Observations whose ray misses the box are counted apart.
+struct ObservationCheck {
+  long observations = 0, off_box = 0;
+  std::vector<double> error_px, error_cells;
+  Eigen::Vector2d bias_cells = Eigen::Vector2d::Zero();  ///< sum of the signed errors within one cell
+  long within_cell = 0;
+
+  struct Summary {
+    long observations = 0;
+    double off_box_share, median_px, p90_px, median_cells, above_one_cell;
+    Eigen::Vector2d bias_cells;  ///< mean signed error (x, y) of those within one cell, in cells
+  };
+
+  Summary summary() const {
+    auto quantile = [](std::vector<double> v, double q) {
+      if (v.empty()) return std::nan("");
+      const auto k = static_cast<std::ptrdiff_t>(q * static_cast<double>(v.size() - 1));
+      std::nth_element(v.begin(), v.begin() + k, v.end());
+      return v[static_cast<std::size_t>(k)];
+    };
+    auto share = [](double part, double all) { return all > 0 ? part / all : std::nan(""); };
+    const auto above = std::count_if(error_cells.begin(), error_cells.end(), [](double x) { return x > 1; });
+    return {observations,
+            share(static_cast<double>(off_box), static_cast<double>(observations)),
+            quantile(error_px, 0.5),
+            quantile(error_px, 0.9),
+            quantile(error_cells, 0.5),
+            share(static_cast<double>(above), static_cast<double>(error_cells.size())),
+            within_cell > 0 ? Eigen::Vector2d(bias_cells / static_cast<double>(within_cell))
+                            : Eigen::Vector2d::Constant(std::nan(""))};
+  }
+
+  static void add_track(const badet::TrackletRecord& t, std::span<const badet::oba::Observation* const> track,
+                 const std::vector<std::vector<int>>& det_gt, const std::vector<std::map<int, badet::Box3D<double>>>& gt_cam,
+                 const badet::PinholeCamera<double>& cam, std::span<ObservationCheck> bands, std::span<const double> edges) {
+    std::optional<Eigen::Vector3d> p_obj;
+    for (const auto* o : track) {
+      const auto& e = t.frames[static_cast<std::size_t>(o->frame)];
+      const int g = det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
+      const auto it = gt_cam[static_cast<std::size_t>(e.frame)].find(g);
+      if (g < 0 || it == gt_cam[static_cast<std::size_t>(e.frame)].end()) continue;
+      const badet::Box3D<double>& box = it->second;
+      std::size_t band = 0;
+      while (band + 1 < bands.size() && box.center.norm() >= edges[band + 1]) ++band;
+      ObservationCheck& c = bands[band];
+      ++c.observations;
+      const Eigen::Vector3d d((o->px.x() - cam.cx) / cam.fx, (o->px.y() - cam.cy) / cam.fy, 1.0);
+      const auto span = badet::ray_box_span(box, Eigen::Vector3d::Zero(), d);
+      if (!span || span->t_near <= 0) {
+        ++c.off_box;
+        continue;
+      }
+      const Eigen::Matrix3d R = box.rotation();
+      if (!p_obj) {
+        p_obj = R.transpose() * (span->t_near * d - box.center);
+        continue;
+      }
+      const Eigen::Vector3d p = R * *p_obj + box.center;
+      if (!(p.z() > 0)) continue;
+      const Eigen::Vector2d px(cam.fx * p.x() / p.z() + cam.cx, cam.fy * p.y() / p.z() + cam.cy);
+      const double err = (px - o->px).norm();
+      c.error_px.push_back(err);
+      const Eigen::Vector2d cells((o->px.x() - px.x()) / e.grid.cell_width(), (o->px.y() - px.y()) / e.grid.cell_height());
+      c.error_cells.push_back(err / std::sqrt(e.grid.cell_width() * e.grid.cell_height()));
+      if (cells.norm() <= 1) {
+        c.bias_cells += cells;
+        ++c.within_cell;
+      }
+    }
+  }
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -185,6 +264,9 @@ int main(int argc, char** argv) {
                  "OBA boxes replace the tracked ones when their mean prior chi-square is at most this (0: always)")
       ->check(CLI::NonNegativeNumber);
   app.add_flag("--quiet", quiet, "no progress display");
+  bool check_observations = false;
+  app.add_flag("--check-observations", check_observations,
+               "measure the OBA observations against the ground-truth boxes (off-box share, errors)");
   CLI11_PARSE(app, argc, argv);
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
   options.cell_quantisation_weights = !no_cell_weights;
@@ -194,6 +276,7 @@ int main(int argc, char** argv) {
   options.tracks.filter.upright = !no_upright;
   options.oba.constant_yaw_rate = !no_yaw_rate;
   options.online = false;  // the offline result (finish()) is evaluated; no per-frame window solves
+  options.keep_observations = check_observations;
 
   std::uint64_t first_seed = 0, last_seed = 0;
   if (!badet::examples::parse_range(seeds, first_seed, last_seed)) {
@@ -212,7 +295,9 @@ int main(int argc, char** argv) {
     std::vector<PictureTrack> picture;
     constexpr std::size_t kBands = 3;
     const double band_edges[kBands + 1] = {0, 30, 50, 1e300};
+    const char* const kBandNames[kBands] = {"[0, 30)", "[30, 50)", "[50, inf)"};
     std::array<std::array<ComponentErrors, kBands>, 3> comp;  // first stage, tracking, OBA
+    std::array<ObservationCheck, kBands> obs_check;
     const auto wall0 = Clock::now();
 
     for (std::uint64_t seed = first_seed; seed <= last_seed; ++seed) {
@@ -321,6 +406,16 @@ int main(int argc, char** argv) {
         }
       }
 
+      if (check_observations) {
+        for (const auto& t : result.tracklets) {
+          std::map<int, std::vector<const badet::oba::Observation*>> tracks;
+          for (const auto& o : t.kept_observations) tracks[o.keypoint].push_back(&o);
+          for (auto& [id, track] : tracks) {
+            std::sort(track.begin(), track.end(), [](const auto* a, const auto* b) { return a->frame < b->frame; });
+            ObservationCheck::add_track(t, track, det_gt, gt_cam, scene.camera, obs_check, band_edges);
+          }
+        }
+      }
       const auto& st = result.stats;
       total.frames += st.frames;
       total.detections += st.detections;
@@ -405,7 +500,7 @@ int main(int argc, char** argv) {
       const auto m = [](const std::vector<double>& v) { return ComponentErrors::median(v); };
       std::printf("%-10s %5.2f/%5.2f/%5.2f   %5.2f/%5.2f/%5.2f   %5.2f/%5.2f/%5.2f   %5.2f/%5.2f/%5.2f   "
                   "%5.2f/%5.2f/%5.2f   %6.3f/%6.3f/%6.3f   %5.3f/%5.3f/%5.3f\n",
-                  b == 0 ? "[0, 30)" : b == 1 ? "[30, 50)" : "[50, inf)", m(e0.dx), m(e1.dx), m(e2.dx), m(e0.dy),
+                  kBandNames[b], m(e0.dx), m(e1.dx), m(e2.dx), m(e0.dy),
                   m(e1.dy), m(e2.dy), m(e0.dz), m(e1.dz), m(e2.dz), m(e0.dl), m(e1.dl), m(e2.dl), m(e0.dh), m(e1.dh),
                   m(e2.dh), m(e0.dyaw), m(e1.dyaw), m(e2.dyaw), ComponentErrors::share_above(e0.iou, 0.7),
                   ComponentErrors::share_above(e1.iou, 0.7), ComponentErrors::share_above(e2.iou, 0.7));
@@ -416,6 +511,17 @@ int main(int argc, char** argv) {
                 total.inliers);
     std::printf("keypoint tracks %ld, mean keypoint-track length %.2f frames\n", total.keypoint_tracks,
                 total.mean_keypoint_track_length);
+    if (check_observations) {
+      std::printf("\nOBA observations against the ground-truth boxes (--check-observations)\n");
+      std::printf("band           observations  off the box  error px: median  p90 | cells: median  >1 cell | mean "
+                  "within 1 cell: x y\n");
+      for (std::size_t b = 0; b < kBands; ++b) {
+        const auto c = obs_check[b].summary();
+        std::printf("%-12s %14ld %12.3f %16.2f %5.2f %15.2f %8.3f %13.3f %6.3f\n", kBandNames[b], c.observations,
+                    c.off_box_share, c.median_px, c.p90_px, c.median_cells, c.above_one_cell, c.bias_cells.x(),
+                    c.bias_cells.y());
+      }
+    }
     std::printf("\ntime per frame (ms, one thread; %.1f detections per frame)\n",
                 static_cast<double>(total.detections) / nfr);
     std::printf("  render (simulator)        %8.3f\n", 1e3 * render_s / nfr);
@@ -454,6 +560,20 @@ int main(int argc, char** argv) {
       j["inliers"] = total.inliers;
       j["keypoint_tracks"] = total.keypoint_tracks;
       j["mean_keypoint_track_length"] = total.mean_keypoint_track_length;
+      if (check_observations) {
+        j["observation_check"] = nlohmann::json::array();
+        for (std::size_t b = 0; b < kBands; ++b) {
+          const auto c = obs_check[b].summary();
+          j["observation_check"].push_back({{"band", kBandNames[b]},
+                                            {"observations", c.observations},
+                                            {"off_box_share", c.off_box_share},
+                                            {"median_error_px", c.median_px},
+                                            {"p90_error_px", c.p90_px},
+                                            {"median_error_cells", c.median_cells},
+                                            {"share_above_one_cell", c.above_one_cell},
+                                            {"mean_error_within_one_cell", {c.bias_cells.x(), c.bias_cells.y()}}});
+        }
+      }
       j["detections_per_frame"] = static_cast<double>(total.detections) / nfr;
       j["ms_per_frame"] = {{"render", 1e3 * render_s / nfr},
                            {"network_boxes", 1e3 * total.detect_s / nfr},

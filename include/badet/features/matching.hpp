@@ -87,55 +87,47 @@ class Matcher {
     const auto na = static_cast<int>(a.rows()), nb = static_cast<int>(b.rows());
     S_.resize(na, nb);
     S_.noalias() = a * b.transpose();  // paper Eq. 5
-    best_b_.resize(static_cast<std::size_t>(na));
-    second_.resize(static_cast<std::size_t>(na));
-    col_best_.assign(static_cast<std::size_t>(nb), -std::numeric_limits<float>::infinity());
-    col_arg_.assign(static_cast<std::size_t>(nb), -1);
-    for (int i = 0; i < na; ++i) {
-      const float* s = S_.row(i).data();
-      float b1 = -std::numeric_limits<float>::infinity(), b2 = b1;
-      int j1 = 0;
-      for (int j = 0; j < nb; ++j) {
-        const float v = s[j];
-        if (v > b1) {
-          b2 = b1;
-          b1 = v;
-          j1 = j;
-        } else if (v > b2) {
-          b2 = v;
-        }
-        if (v > col_best_[static_cast<std::size_t>(j)]) {
-          col_best_[static_cast<std::size_t>(j)] = v;
-          col_arg_[static_cast<std::size_t>(j)] = i;
-        }
+    // Row and column maxima by Eigen's vectorised reductions; a row's nearest neighbour is the
+    // first column holding its maximum, a column's the first row holding its maximum.
+    row_max_ = S_.rowwise().maxCoeff();
+    col_max_ = S_.colwise().maxCoeff();
+    if (opt_.mutual) {
+      // One streaming pass for the first row at each column maximum (a strided search down
+      // each column would miss the cache on large grids).
+      col_arg_.assign(static_cast<std::size_t>(nb), -1);
+      for (int i = 0; i < na; ++i) {
+        const float* s = S_.row(i).data();
+        for (int j = 0; j < nb; ++j)
+          if (s[j] == col_max_(j) && col_arg_[static_cast<std::size_t>(j)] < 0) col_arg_[static_cast<std::size_t>(j)] = i;
       }
-      best_b_[static_cast<std::size_t>(i)] = j1;
-      second_[static_cast<std::size_t>(i)] = b2;
     }
     out.clear();
     const float r2 = opt_.max_ratio * opt_.max_ratio;
     for (int i = 0; i < na; ++i) {
-      const int j = best_b_[static_cast<std::size_t>(i)];
-      const float s = S_(i, j);
+      const float* s = S_.row(i).data();
+      const float b1 = row_max_(i);
+      int j = 0;
+      while (s[j] != b1) ++j;
       if (opt_.mutual && col_arg_[static_cast<std::size_t>(j)] != i) continue;
-      if (s < opt_.min_similarity) continue;
+      if (b1 < opt_.min_similarity) continue;
       if (opt_.max_ratio < 1 && nb > 1) {
-        const float d1 = std::max(0.0f, 2 - 2 * s), d2 = std::max(0.0f, 2 - 2 * second_[static_cast<std::size_t>(i)]);
+        float b2 = -std::numeric_limits<float>::infinity();  // the best of the other columns
+        for (int c = 0; c < nb; ++c)
+          if (c != j) b2 = std::max(b2, s[c]);
+        const float d1 = std::max(0.0f, 2 - 2 * b1), d2 = std::max(0.0f, 2 - 2 * b2);
         if (d1 > r2 * d2) continue;
       }
-      out.push_back({i, j, s, 0.0f});
+      out.push_back({i, j, b1, 0.0f});
     }
     std::stable_sort(out.begin(), out.end(),
                      [](const FeatureMatch& x, const FeatureMatch& y) { return x.similarity > y.similarity; });
     if (opt_.k > 0 && static_cast<int>(out.size()) > opt_.k) out.resize(static_cast<std::size_t>(opt_.k));
-    // Paper Eq. 6 for the kept rows: the softmax of C[a, :] / T at the match (max-shifted).
+    // Paper Eq. 6 for the kept rows: the softmax of C[a, :] / T at the match, max-shifted so that
+    // every term is in (0, 1] and the sum in [1, nb]: float (Eigen's vectorised exp) is enough.
     const float inv_t = 1.0f / opt_.temperature;
     for (auto& m : out) {
-      const float* s = S_.row(m.cell_a).data();
-      const float mx = s[m.cell_b];  // the row's maximum: cell_b is its nearest neighbour
-      double sum = 0;
-      for (int j = 0; j < nb; ++j) sum += std::exp(static_cast<double>((s[j] - mx) * inv_t));
-      m.probability = static_cast<float>(1.0 / sum);
+      const float mx = S_(m.cell_a, m.cell_b);  // the row's maximum: cell_b is its nearest neighbour
+      m.probability = 1.0f / ((S_.row(m.cell_a).array() - mx) * inv_t).exp().sum();
     }
   }
 
@@ -151,8 +143,9 @@ class Matcher {
  private:
   MatchOptions opt_;
   FeatureMatrix S_;
-  std::vector<int> best_b_, col_arg_;
-  std::vector<float> second_, col_best_;
+  Eigen::VectorXf row_max_;
+  Eigen::RowVectorXf col_max_;
+  std::vector<int> col_arg_;
 };
 
 namespace detail {
@@ -179,6 +172,23 @@ Eigen::Vector2f grid_peak(int cell, int rows, int cols, Score&& score) {
 
 }  // namespace detail
 
+namespace detail {
+
+/// subcell_offsets with the similarity of cells (i, j) from `score(i, j)`.
+template <class Score>
+void subcell_offsets_from(Score&& score, const RoiGrid& grid_a, const RoiGrid& grid_b, std::span<FeatureMatch> matches,
+                          std::string_view where) {
+  for (auto& m : matches) {
+    badet::detail::require(m.cell_a >= 0 && m.cell_a < grid_a.size() && m.cell_b >= 0 && m.cell_b < grid_b.size(),
+                           where, "a match is outside the grids");
+    const Eigen::Vector2f d_b = grid_peak(m.cell_b, grid_b.rows, grid_b.cols, [&](int j) { return score(m.cell_a, j); });
+    const Eigen::Vector2f d_a = grid_peak(m.cell_a, grid_a.rows, grid_a.cols, [&](int i) { return score(i, m.cell_b); });
+    m.offset = 0.5f * (d_b - d_a);
+  }
+}
+
+}  // namespace detail
+
 /// Sets the sub-cell `offset` of mutual nearest-neighbour matches from their correspondence map
 /// S (grid_a.size() x grid_b.size(), Matcher::similarity()). The feature of cell_a peaks in the
 /// second RoI at cell_b + d_b (a parabola through cell_b and its neighbours along each axis of
@@ -193,15 +203,19 @@ inline void subcell_offsets(const FeatureMatrix& S, const RoiGrid& grid_a, const
   constexpr std::string_view where = "subcell_offsets";
   badet::detail::require(S.rows() == grid_a.size() && S.cols() == grid_b.size(), where,
                          "S must be grid_a.size() x grid_b.size()");
-  for (auto& m : matches) {
-    badet::detail::require(m.cell_a >= 0 && m.cell_a < grid_a.size() && m.cell_b >= 0 && m.cell_b < grid_b.size(),
-                           where, "a match is outside the grids");
-    const Eigen::Vector2f d_b =
-        detail::grid_peak(m.cell_b, grid_b.rows, grid_b.cols, [&](int j) { return S(m.cell_a, j); });
-    const Eigen::Vector2f d_a =
-        detail::grid_peak(m.cell_a, grid_a.rows, grid_a.cols, [&](int i) { return S(i, m.cell_b); });
-    m.offset = 0.5f * (d_b - d_a);
-  }
+  detail::subcell_offsets_from([&](int i, int j) { return S(i, j); }, grid_a, grid_b, matches, where);
+}
+
+/// The same from the features themselves (`a`: grid_a.size() x C, `b`: grid_b.size() x C), each
+/// similarity a.row(i) . b.row(j) computed when needed: for callers that matched a subset of the
+/// cells, so that no full S exists. Throws std::invalid_argument when the features do not fit
+/// the grids or a match is outside them.
+inline void subcell_offsets(const FeatureMatrix& a, const FeatureMatrix& b, const RoiGrid& grid_a,
+                            const RoiGrid& grid_b, std::span<FeatureMatch> matches) {
+  constexpr std::string_view where = "subcell_offsets";
+  badet::detail::require(a.rows() == grid_a.size() && b.rows() == grid_b.size() && a.cols() == b.cols(), where,
+                         "a and b must have grid_a.size() and grid_b.size() rows and the same channels");
+  detail::subcell_offsets_from([&](int i, int j) { return a.row(i).dot(b.row(j)); }, grid_a, grid_b, matches, where);
 }
 
 /// One-shot matching with fresh buffers; see Matcher::match.

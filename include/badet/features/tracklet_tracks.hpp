@@ -151,8 +151,9 @@ class TrackletTrackBuilder {
   /// offsets, RANSAC, top k): the accepted matches in `accepted`, statistics returned
   /// (frame_a = 0, frame_b = 1).
   /// For callers that match pairs as frames arrive (badet::Pipeline keeps only recent features).
-  /// `valid_a` / `valid_b`, when not empty, hold one flag per cell: matches touching a cell
-  /// flagged 0 are dropped before RANSAC (cells known to be off the object). Throws
+  /// `valid_a` / `valid_b`, when not empty, hold one flag per cell: cells flagged 0 (known to be
+  /// off the object) take no part in matching, so a valid cell's nearest neighbour is the most
+  /// similar valid cell. Throws
   /// std::invalid_argument like run() on features that do not fit their grids, or masks of the
   /// wrong length.
   FramePairStats match_frames(const TrackletFrame& fa, const TrackletFrame& fb, const PinholeCamera<double>& camera,
@@ -209,12 +210,15 @@ class TrackletTrackBuilder {
                               std::vector<FeatureMatch>& accepted, std::span<const Eigen::Vector2d> px_a,
                               std::span<const Eigen::Vector2d> px_b, std::span<const std::uint8_t> valid_a = {},
                               std::span<const std::uint8_t> valid_b = {}) {
-    matcher_.match(*fa.features, *fb.features, matches_);
-    if (!valid_a.empty() || !valid_b.empty()) {
-      std::erase_if(matches_, [&](const FeatureMatch& m) {
-        return (!valid_a.empty() && valid_a[static_cast<std::size_t>(m.cell_a)] == 0) ||
-               (!valid_b.empty() && valid_b[static_cast<std::size_t>(m.cell_b)] == 0);
-      });
+    // Cells flagged off the object take no part in matching at all: the similarities, nearest
+    // neighbours and softmax are those of the valid cells only (cell_a / cell_b mapped back).
+    const FeatureMatrix& A = valid_rows(*fa.features, valid_a, sub_[0], index_[0]);
+    const FeatureMatrix& B = valid_rows(*fb.features, valid_b, sub_[1], index_[1]);
+    matches_.clear();
+    if (A.rows() > 0 && B.rows() > 0) matcher_.match(A, B, matches_);
+    for (auto& m : matches_) {
+      if (!valid_a.empty()) m.cell_a = index_[0][static_cast<std::size_t>(m.cell_a)];
+      if (!valid_b.empty()) m.cell_b = index_[1][static_cast<std::size_t>(m.cell_b)];
     }
     MatchFilterOptions filter = opt_.filter;
     if (opt_.threshold_cells > 0) {
@@ -229,7 +233,7 @@ class TrackletTrackBuilder {
       accepted.resize(static_cast<std::size_t>(opt_.match.k));
     }
     // Only the kept matches need offsets; RANSAC runs on the cell centres.
-    if (opt_.subcell && opt_.match.mutual) subcell_offsets(matcher_.similarity(), fa.grid, fb.grid, accepted);
+    if (opt_.subcell && opt_.match.mutual) subcell_offsets(*fa.features, *fb.features, fa.grid, fb.grid, accepted);
     FramePairStats ps;
     ps.matches = static_cast<int>(matches_.size());
     ps.inliers = static_cast<int>(accepted.size());
@@ -238,8 +242,23 @@ class TrackletTrackBuilder {
     return ps;
   }
 
+  /// `features` itself when `valid` is empty, else its rows flagged valid copied into `sub` and
+  /// their row numbers into `index`.
+  static const FeatureMatrix& valid_rows(const FeatureMatrix& features, std::span<const std::uint8_t> valid,
+                                         FeatureMatrix& sub, std::vector<int>& index) {
+    if (valid.empty()) return features;
+    index.clear();
+    for (std::size_t c = 0; c < valid.size(); ++c)
+      if (valid[c] != 0) index.push_back(static_cast<int>(c));
+    sub.resize(static_cast<Eigen::Index>(index.size()), features.cols());
+    for (std::size_t k = 0; k < index.size(); ++k) sub.row(static_cast<Eigen::Index>(k)) = features.row(index[k]);
+    return sub;
+  }
+
   TrackletTrackOptions opt_;
   Matcher matcher_;
+  std::array<FeatureMatrix, 2> sub_;
+  std::array<std::vector<int>, 2> index_;
   FeatureTrackBuilder graph_;
   std::vector<FeatureMatch> matches_;
   std::vector<std::vector<Eigen::Vector2d>> px_;
