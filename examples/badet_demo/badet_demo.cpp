@@ -141,6 +141,13 @@ struct ComponentErrors {
   }
 };
 
+/// The distance band of range r: i with edges[i] <= r < edges[i + 1] (the last band is open).
+std::size_t band_of(std::span<const double> edges, double r) {
+  std::size_t band = 0;
+  while (band + 2 < edges.size() && r >= edges[band + 1]) ++band;
+  return band;
+}
+
 /// How far OBA's observations are from the truth (`--check-observations`): each keypoint track's
 /// first observation whose ray meets the ground-truth box of its detection gives the point on
 /// that box's surface (simulated vehicles are boxes; occlusion by other vehicles is ignored),
@@ -187,9 +194,7 @@ struct ObservationCheck {
       const auto it = gt_cam[static_cast<std::size_t>(e.frame)].find(g);
       if (g < 0 || it == gt_cam[static_cast<std::size_t>(e.frame)].end()) continue;
       const badet::Box3D<double>& box = it->second;
-      std::size_t band = 0;
-      while (band + 1 < bands.size() && box.center.norm() >= edges[band + 1]) ++band;
-      ObservationCheck& c = bands[band];
+      ObservationCheck& c = bands[band_of(edges, box.center.norm())];
       ++c.observations;
       const Eigen::Vector3d d((o->px.x() - cam.cx) / cam.fx, (o->px.y() - cam.cy) / cam.fy, 1.0);
       const auto span = badet::ray_box_span(box, Eigen::Vector3d::Zero(), d);
@@ -373,10 +378,7 @@ int main(int argc, char** argv) {
             const int g = det_gt[static_cast<std::size_t>(f)][static_cast<std::size_t>(b.detection)];
             const auto it = gt_cam[static_cast<std::size_t>(f)].find(g);
             if (g < 0 || it == gt_cam[static_cast<std::size_t>(f)].end()) continue;
-            const double r = it->second.center.norm();
-            std::size_t band = 0;
-            while (band + 1 < kBands && r >= band_edges[band + 1]) ++band;
-            comp[s][band].add(b.box, it->second);
+            comp[s][band_of(band_edges, it->second.center.norm())].add(b.box, it->second);
           }
         }
       }

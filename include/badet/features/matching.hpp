@@ -90,8 +90,8 @@ class Matcher {
     // Row and column maxima by Eigen's vectorised reductions; a row's nearest neighbour is the
     // first column holding its maximum, a column's the first row holding its maximum.
     row_max_ = S_.rowwise().maxCoeff();
-    col_max_ = S_.colwise().maxCoeff();
     if (opt_.mutual) {
+      col_max_ = S_.colwise().maxCoeff();
       // One streaming pass for the first row at each column maximum (a strided search down
       // each column would miss the cache on large grids).
       col_arg_.assign(static_cast<std::size_t>(nb), -1);
@@ -169,10 +169,6 @@ Eigen::Vector2f grid_peak(int cell, int rows, int cols, Score&& score) {
   if (r > 0 && r + 1 < rows) d.y() = parabola_peak(score(cell - cols), s0, score(cell + cols));
   return d;
 }
-
-}  // namespace detail
-
-namespace detail {
 
 /// subcell_offsets with the similarity of cells (i, j) from `score(i, j)`.
 template <class Score>
