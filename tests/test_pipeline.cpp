@@ -261,3 +261,38 @@ TEST_CASE("the pipeline rejects bad input with messages naming it") {
   o.tracks.min_track_length = 1;
   CHECK_THROWS_WITH_AS(badet::Pipeline(det, kCamera, o), doctest::Contains("min_track_length"), std::invalid_argument);
 }
+
+TEST_CASE("the observation filter sees every tracklet before OBA and its changes reach OBA") {
+  constexpr int kFrames = 24;
+  // A filter that records what it sees and keeps everything: the same result as no filter.
+  long calls = 0, seen = 0;
+  bool in_range = true;
+  badet::PipelineOptions record;
+  record.keep_observations = true;
+  record.observation_filter = [&](const badet::TrackletRecord& t, std::vector<badet::oba::Observation>& obs) {
+    ++calls;
+    seen += static_cast<long>(obs.size());
+    for (const auto& o : obs) in_range = in_range && o.frame >= 0 && o.frame < static_cast<int>(t.frames.size());
+  };
+  const SimRun kept = run_sim(3, kFrames, false, record);
+  CHECK(calls == kept.result.stats.tracklets);
+  CHECK(in_range);
+  long total = 0;
+  for (const auto& t : kept.result.tracklets) {
+    total += t.observations;
+    CHECK(t.kept_observations.size() == static_cast<std::size_t>(t.observations));
+  }
+  CHECK(seen == total);
+  REQUIRE(kept.result.stats.refined_tracklets > 0);
+
+  // A filter that removes every observation: no tracklet has keypoints to refine.
+  badet::PipelineOptions drop;
+  drop.observation_filter = [](const badet::TrackletRecord&, std::vector<badet::oba::Observation>& obs) { obs.clear(); };
+  const SimRun dropped = run_sim(3, kFrames, false, drop);
+  CHECK(dropped.result.stats.refined_tracklets == 0);
+  for (const auto& t : dropped.result.tracklets) {
+    CHECK(t.observations == 0);
+    CHECK(t.status != badet::oba::ObaStatus::refined);
+    for (const auto& e : t.frames) CHECK((e.refined.center - e.tracked.center).norm() == 0);
+  }
+}

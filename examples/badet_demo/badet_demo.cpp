@@ -17,6 +17,7 @@
 #include <map>
 #include <numbers>
 #include <optional>
+#include <random>
 #include <span>
 #include <string>
 #include <vector>
@@ -148,6 +149,66 @@ std::size_t band_of(std::span<const double> edges, double r) {
   return band;
 }
 
+/// What the observation check and the oracle read of one sequence's ground truth.
+struct GroundTruthView {
+  const std::vector<std::vector<int>>& det_gt;                       ///< gt id of each detection per frame
+  const std::vector<std::map<int, badet::Box3D<double>>>& gt_cam;  ///< gt boxes per frame, camera frame
+  const badet::PinholeCamera<double>& camera;
+  std::span<const double> band_edges;
+};
+
+/// One observation against the truth (see ObservationCheck).
+struct ObservationError {
+  int band = -1;         ///< distance band of its ground-truth box; -1: its detection has none
+  bool off_box = false;  ///< its ray misses the ground-truth box
+  bool anchor = false;   ///< the track's first on-box observation, which defines the point
+  double px = std::nan("");     ///< error in pixels (NaN: off the box, the anchor, or not measurable)
+  double cells = std::nan("");  ///< px / sqrt(cell width * cell height)
+  Eigen::Vector2d signed_cells = Eigen::Vector2d::Constant(std::nan(""));  ///< (x, y) error in cells
+  Eigen::Vector2d truth_px = Eigen::Vector2d::Constant(std::nan(""));  ///< where the point projects
+};
+
+/// The errors of one keypoint track's observations (in frame order), one per observation.
+std::vector<ObservationError> observation_errors(const badet::TrackletRecord& t,
+                                                 std::span<const badet::oba::Observation* const> track,
+                                                 const GroundTruthView& truth) {
+  std::vector<ObservationError> out(track.size());
+  const auto& cam = truth.camera;
+  std::optional<Eigen::Vector3d> p_obj;
+  for (std::size_t k = 0; k < track.size(); ++k) {
+    const auto* o = track[k];
+    ObservationError& r = out[k];
+    const auto& e = t.frames[static_cast<std::size_t>(o->frame)];
+    const int g = truth.det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
+    const auto& frame_gt = truth.gt_cam[static_cast<std::size_t>(e.frame)];
+    const auto it = frame_gt.find(g);
+    if (g < 0 || it == frame_gt.end()) continue;
+    const badet::Box3D<double>& box = it->second;
+    r.band = static_cast<int>(band_of(truth.band_edges, box.center.norm()));
+    const Eigen::Vector3d d((o->px.x() - cam.cx) / cam.fx, (o->px.y() - cam.cy) / cam.fy, 1.0);
+    const auto span = badet::ray_box_span(box, Eigen::Vector3d::Zero(), d);
+    if (!span || span->t_near <= 0) {
+      r.off_box = true;
+      continue;
+    }
+    const Eigen::Matrix3d R = box.rotation();
+    if (!p_obj) {
+      p_obj = R.transpose() * (span->t_near * d - box.center);
+      r.anchor = true;
+      r.truth_px = o->px;
+      continue;
+    }
+    const Eigen::Vector3d p = R * *p_obj + box.center;
+    if (!(p.z() > 0)) continue;
+    const Eigen::Vector2d px(cam.fx * p.x() / p.z() + cam.cx, cam.fy * p.y() / p.z() + cam.cy);
+    r.truth_px = px;
+    r.px = (px - o->px).norm();
+    r.cells = r.px / std::sqrt(e.grid.cell_width() * e.grid.cell_height());
+    r.signed_cells = {(o->px.x() - px.x()) / e.grid.cell_width(), (o->px.y() - px.y()) / e.grid.cell_height()};
+  }
+  return out;
+}
+
 /// How far OBA's observations are from the truth (`--check-observations`): each keypoint track's
 /// first observation whose ray meets the ground-truth box of its detection gives the point on
 /// that box's surface (simulated vehicles are boxes; occlusion by other vehicles is ignored),
@@ -185,40 +246,56 @@ struct ObservationCheck {
   }
 
   static void add_track(const badet::TrackletRecord& t, std::span<const badet::oba::Observation* const> track,
-                 const std::vector<std::vector<int>>& det_gt, const std::vector<std::map<int, badet::Box3D<double>>>& gt_cam,
-                 const badet::PinholeCamera<double>& cam, std::span<ObservationCheck> bands, std::span<const double> edges) {
-    std::optional<Eigen::Vector3d> p_obj;
-    for (const auto* o : track) {
-      const auto& e = t.frames[static_cast<std::size_t>(o->frame)];
-      const int g = det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
-      const auto it = gt_cam[static_cast<std::size_t>(e.frame)].find(g);
-      if (g < 0 || it == gt_cam[static_cast<std::size_t>(e.frame)].end()) continue;
-      const badet::Box3D<double>& box = it->second;
-      ObservationCheck& c = bands[band_of(edges, box.center.norm())];
+                        const GroundTruthView& truth, std::span<ObservationCheck> bands) {
+    for (const auto& e : observation_errors(t, track, truth)) {
+      if (e.band < 0) continue;
+      ObservationCheck& c = bands[static_cast<std::size_t>(e.band)];
       ++c.observations;
-      const Eigen::Vector3d d((o->px.x() - cam.cx) / cam.fx, (o->px.y() - cam.cy) / cam.fy, 1.0);
-      const auto span = badet::ray_box_span(box, Eigen::Vector3d::Zero(), d);
-      if (!span || span->t_near <= 0) {
-        ++c.off_box;
-        continue;
-      }
-      const Eigen::Matrix3d R = box.rotation();
-      if (!p_obj) {
-        p_obj = R.transpose() * (span->t_near * d - box.center);
-        continue;
-      }
-      const Eigen::Vector3d p = R * *p_obj + box.center;
-      if (!(p.z() > 0)) continue;
-      const Eigen::Vector2d px(cam.fx * p.x() / p.z() + cam.cx, cam.fy * p.y() / p.z() + cam.cy);
-      const double err = (px - o->px).norm();
-      c.error_px.push_back(err);
-      const Eigen::Vector2d cells((o->px.x() - px.x()) / e.grid.cell_width(), (o->px.y() - px.y()) / e.grid.cell_height());
-      c.error_cells.push_back(err / std::sqrt(e.grid.cell_width() * e.grid.cell_height()));
-      if (cells.norm() <= 1) {
-        c.bias_cells += cells;
+      if (e.off_box) ++c.off_box;
+      if (!std::isfinite(e.px)) continue;
+      c.error_px.push_back(e.px);
+      c.error_cells.push_back(e.cells);
+      if (e.signed_cells.norm() <= 1) {
+        c.bias_cells += e.signed_cells;
         ++c.within_cell;
       }
     }
+  }
+};
+
+/// Measurement only, not a method (it reads the ground truth): `--oracle-observations C` keeps of
+/// each keypoint track its anchor and the observations within C cells of the truth
+/// (observation_errors); `--oracle-noise S` replaces every measurable observation by its true
+/// position plus Gaussian noise of S cells per axis (the anchor kept, the rest dropped). They say
+/// what OBA would gain from a perfect outlier filter, or from features of a given accuracy.
+struct Oracle {
+  double max_cells = 0;   ///< > 0: the threshold filter
+  double noise_cells = -1;  ///< >= 0: the noise model
+  std::mt19937_64 rng{1};
+
+  void apply(const badet::TrackletRecord& t, std::vector<badet::oba::Observation>& obs, const GroundTruthView& truth) {
+    std::map<int, std::vector<const badet::oba::Observation*>> tracks;
+    for (const auto& o : obs) tracks[o.keypoint].push_back(&o);
+    std::vector<badet::oba::Observation> kept;
+    std::normal_distribution<double> normal;
+    for (auto& [id, track] : tracks) {
+      std::sort(track.begin(), track.end(), [](const auto* a, const auto* b) { return a->frame < b->frame; });
+      const auto errors = observation_errors(t, track, truth);
+      for (std::size_t k = 0; k < track.size(); ++k) {
+        const ObservationError& e = errors[k];
+        badet::oba::Observation o = *track[k];
+        if (noise_cells >= 0) {
+          if (!e.anchor && !std::isfinite(e.px)) continue;
+          const auto& g = t.frames[static_cast<std::size_t>(o.frame)].grid;
+          o.px = e.truth_px;
+          if (!e.anchor) o.px += noise_cells * Eigen::Vector2d(g.cell_width() * normal(rng), g.cell_height() * normal(rng));
+          kept.push_back(o);
+        } else if (e.anchor || e.cells <= max_cells) {
+          kept.push_back(o);
+        }
+      }
+    }
+    obs = std::move(kept);
   }
 };
 
@@ -255,6 +332,9 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   bool no_yaw_rate = false;
   app.add_flag("--no-yaw-rate", no_yaw_rate, "no constant-yaw-rate prior in OBA");
+  app.add_option("--function-tolerance", options.oba.function_tolerance,
+                 "OBA's LM stops when the cost decreases by less than this fraction")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--min-frames", options.oba.min_frames, "tracklets shorter than this are not refined")
       ->check(CLI::Range(1, 100000));
   bool no_cell_weights = false, no_frame_times = false;
@@ -272,6 +352,13 @@ int main(int argc, char** argv) {
   bool check_observations = false;
   app.add_flag("--check-observations", check_observations,
                "measure the OBA observations against the ground-truth boxes (off-box share, errors)");
+  Oracle oracle;
+  app.add_option("--oracle-observations", oracle.max_cells,
+                 "measurement only: before OBA keep the observations within this many cells of the ground truth")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--oracle-noise", oracle.noise_cells,
+                 "measurement only: OBA observations at their true positions plus Gaussian noise of this many cells")
+      ->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
   options.cell_quantisation_weights = !no_cell_weights;
@@ -282,6 +369,7 @@ int main(int argc, char** argv) {
   options.oba.constant_yaw_rate = !no_yaw_rate;
   options.online = false;  // the offline result (finish()) is evaluated; no per-frame window solves
   options.keep_observations = check_observations;
+
 
   std::uint64_t first_seed = 0, last_seed = 0;
   if (!badet::examples::parse_range(seeds, first_seed, last_seed)) {
@@ -303,6 +391,7 @@ int main(int argc, char** argv) {
     const char* const kBandNames[kBands] = {"[0, 30)", "[30, 50)", "[50, inf)"};
     std::array<std::array<ComponentErrors, kBands>, 3> comp;  // first stage, tracking, OBA
     std::array<ObservationCheck, kBands> obs_check;
+    nlohmann::json tracklet_depths = nlohmann::json::array();
     const auto wall0 = Clock::now();
 
     for (std::uint64_t seed = first_seed; seed <= last_seed; ++seed) {
@@ -318,11 +407,19 @@ int main(int argc, char** argv) {
         }
         return out;
       };
-      badet::reference::ReferenceDetector detector(source, ref_options);
-      badet::Pipeline pipeline(detector, scene.camera, options);
       std::vector<std::vector<badet::eval::GroundTruthBox>> gt(static_cast<std::size_t>(frames));
       std::vector<std::map<int, badet::Box3D<double>>> gt_world(static_cast<std::size_t>(frames));
       std::vector<std::map<int, badet::Box3D<double>>> gt_cam(static_cast<std::size_t>(frames));
+      const GroundTruthView truth_view{det_gt, gt_cam, scene.camera, band_edges};
+      badet::PipelineOptions seq_options = options;
+      if (oracle.max_cells > 0 || oracle.noise_cells >= 0) {
+        oracle.rng.seed(seed);
+        seq_options.observation_filter = [&](const badet::TrackletRecord& t, std::vector<badet::oba::Observation>& o) {
+          oracle.apply(t, o, truth_view);
+        };
+      }
+      badet::reference::ReferenceDetector detector(source, ref_options);
+      badet::Pipeline pipeline(detector, scene.camera, seq_options);
       std::vector<badet::SE3<double>> poses;
       badet::MotSequence truth;
       truth.name = std::to_string(seed);
@@ -408,13 +505,45 @@ int main(int argc, char** argv) {
         }
       }
 
+      // Per solved tracklet, the depth of each stage's boxes over the true depth (mean and sd over
+      // the frames): OBA with consistent observations narrows the sd; the mean is its scale.
+      if (!json_path.empty()) {
+        for (const auto& t : result.tracklets) {
+          if (t.status != badet::oba::ObaStatus::refined) continue;
+          std::array<std::vector<double>, 3> ratio;  // first stage, tracking, OBA
+          double z_sum = 0;
+          for (const auto& e : t.frames) {
+            const int g = det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
+            const auto it = gt_cam[static_cast<std::size_t>(e.frame)].find(g);
+            if (g < 0 || it == gt_cam[static_cast<std::size_t>(e.frame)].end()) continue;
+            const double z = it->second.center.z();
+            z_sum += z;
+            ratio[0].push_back(e.first_stage.box3d.center.z() / z);
+            ratio[1].push_back(e.tracked.center.z() / z);
+            ratio[2].push_back(e.refined.center.z() / z);
+          }
+          if (ratio[0].empty()) continue;
+          const auto n = static_cast<double>(ratio[0].size());
+          nlohmann::json jt{{"seed", seed}, {"id", t.id}, {"frames", t.frames.size()}, {"observations", t.observations},
+                            {"keypoint_tracks", t.keypoint_tracks}, {"iterations", t.iterations},
+                            {"prior_chi2", t.prior_chi2}, {"accepted", t.accepted}, {"mean_true_depth", z_sum / n}};
+          const char* const names[3] = {"first_stage", "tracking", "oba"};
+          for (std::size_t k = 0; k < 3; ++k) {
+            double m = 0, q = 0;
+            for (const double x : ratio[k]) m += x / n;
+            for (const double x : ratio[k]) q += (x - m) * (x - m) / n;
+            jt[std::string("depth_ratio_") + names[k]] = {{"mean", m}, {"sd", std::sqrt(q)}};
+          }
+          tracklet_depths.push_back(std::move(jt));
+        }
+      }
       if (check_observations) {
         for (const auto& t : result.tracklets) {
           std::map<int, std::vector<const badet::oba::Observation*>> tracks;
           for (const auto& o : t.kept_observations) tracks[o.keypoint].push_back(&o);
           for (auto& [id, track] : tracks) {
             std::sort(track.begin(), track.end(), [](const auto* a, const auto* b) { return a->frame < b->frame; });
-            ObservationCheck::add_track(t, track, det_gt, gt_cam, scene.camera, obs_check, band_edges);
+            ObservationCheck::add_track(t, track, truth_view, obs_check);
           }
         }
       }
@@ -576,6 +705,7 @@ int main(int argc, char** argv) {
                                             {"mean_error_within_one_cell", {c.bias_cells.x(), c.bias_cells.y()}}});
         }
       }
+      j["tracklet_depth_ratios"] = tracklet_depths;
       j["detections_per_frame"] = static_cast<double>(total.detections) / nfr;
       j["ms_per_frame"] = {{"render", 1e3 * render_s / nfr},
                            {"network_boxes", 1e3 * total.detect_s / nfr},

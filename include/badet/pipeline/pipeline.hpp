@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <cstddef>
 #include <deque>
+#include <functional>
 #include <numbers>
 #include <optional>
 #include <span>
@@ -76,6 +77,8 @@ inline oba::ObaOptions default_oba_options() {
   return o;
 }
 
+struct TrackletRecord;
+
 struct PipelineOptions {
   TrackerOptions tracker = immortal_tracker_options();
   /// Matching of the entries (k, k + 1) and (k, k + tau) of a tracklet (paper: tau = 5, top
@@ -84,6 +87,10 @@ struct PipelineOptions {
   oba::ObaOptions oba = default_oba_options();  ///< min_frames, min keypoints, priors, loss, LM limits
   bool refine = true;           ///< run OBA (false: the tracking stage is passed on)
   bool keep_observations = false;  ///< keep each tracklet's OBA observations in its TrackletRecord
+  /// Optional: called with each tracklet (its frames filled) and its OBA observations before OBA
+  /// is solved; it may remove observations or change their weights (for instance a filter of the
+  /// caller's own, or an oracle against ground truth when measuring). Empty: observations as built.
+  std::function<void(const TrackletRecord&, std::vector<oba::Observation>&)> observation_filter;
   /// Match only cells whose ray meets the detected 3D box: a 2D box also holds background (road,
   /// other objects), which moves differently and would pull OBA off the object.
   bool mask_to_box = true;
@@ -488,6 +495,7 @@ class Pipeline {
         observations_.push_back({v.frame, static_cast<int>(t), g.cell_point(v.cell, v.offset), weight});
       }
     }
+    if (options_.observation_filter) options_.observation_filter(rec, observations_);
     rec.keypoint_tracks = ft.stats.num_tracks;
     rec.mean_track_length = ft.stats.mean_length;
     rec.observations = static_cast<int>(observations_.size());
