@@ -332,6 +332,11 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   bool no_yaw_rate = false;
   app.add_flag("--no-yaw-rate", no_yaw_rate, "no constant-yaw-rate prior in OBA");
+  bool no_keypoint_prior = false;
+  app.add_flag("--no-keypoint-prior", no_keypoint_prior, "no weak Gaussian prior on the keypoints around the box centre");
+  app.add_option("--keypoint-prior-scale", options.oba.keypoint_prior_scale,
+                 "keypoint prior std dev over the starting box's half diagonal")
+      ->check(CLI::PositiveNumber);
   app.add_option("--function-tolerance", options.oba.function_tolerance,
                  "OBA's LM stops when the cost decreases by less than this fraction")
       ->check(CLI::NonNegativeNumber);
@@ -367,6 +372,7 @@ int main(int argc, char** argv) {
   options.tracks.subcell = !no_subcell;
   options.tracks.filter.upright = !no_upright;
   options.oba.constant_yaw_rate = !no_yaw_rate;
+  options.oba.keypoint_prior = !no_keypoint_prior;
   options.online = false;  // the offline result (finish()) is evaluated; no per-frame window solves
   options.keep_observations = check_observations;
 
