@@ -149,6 +149,28 @@ std::size_t band_of(std::span<const double> edges, double r) {
   return band;
 }
 
+/// The ground-truth box (of `gt`, per frame by id) of detection `detection` in frame `frame`;
+/// null for a false positive or an object without a box in that map.
+const badet::Box3D<double>* truth_box(const std::vector<std::vector<int>>& det_gt,
+                                      const std::vector<std::map<int, badet::Box3D<double>>>& gt, int frame,
+                                      int detection) {
+  const auto f = static_cast<std::size_t>(frame);
+  const int g = det_gt[f][static_cast<std::size_t>(detection)];
+  const auto it = gt[f].find(g);
+  return g < 0 || it == gt[f].end() ? nullptr : &it->second;
+}
+
+/// A tracklet's observations grouped by keypoint, each track in frame order.
+std::map<int, std::vector<const badet::oba::Observation*>> tracks_by_keypoint(
+    std::span<const badet::oba::Observation> obs) {
+  std::map<int, std::vector<const badet::oba::Observation*>> tracks;
+  for (const auto& o : obs) tracks[o.keypoint].push_back(&o);
+  for (auto& [id, track] : tracks) {
+    std::sort(track.begin(), track.end(), [](const auto* a, const auto* b) { return a->frame < b->frame; });
+  }
+  return tracks;
+}
+
 /// What the observation check and the oracle read of one sequence's ground truth.
 struct GroundTruthView {
   const std::vector<std::vector<int>>& det_gt;                       ///< gt id of each detection per frame
@@ -179,11 +201,9 @@ std::vector<ObservationError> observation_errors(const badet::TrackletRecord& t,
     const auto* o = track[k];
     ObservationError& r = out[k];
     const auto& e = t.frames[static_cast<std::size_t>(o->frame)];
-    const int g = truth.det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
-    const auto& frame_gt = truth.gt_cam[static_cast<std::size_t>(e.frame)];
-    const auto it = frame_gt.find(g);
-    if (g < 0 || it == frame_gt.end()) continue;
-    const badet::Box3D<double>& box = it->second;
+    const badet::Box3D<double>* gt = truth_box(truth.det_gt, truth.gt_cam, e.frame, e.detection);
+    if (gt == nullptr) continue;
+    const badet::Box3D<double>& box = *gt;
     r.band = static_cast<int>(band_of(truth.band_edges, box.center.norm()));
     const Eigen::Vector3d d((o->px.x() - cam.cx) / cam.fx, (o->px.y() - cam.cy) / cam.fy, 1.0);
     const auto span = badet::ray_box_span(box, Eigen::Vector3d::Zero(), d);
@@ -274,12 +294,9 @@ struct Oracle {
   std::mt19937_64 rng{1};
 
   void apply(const badet::TrackletRecord& t, std::vector<badet::oba::Observation>& obs, const GroundTruthView& truth) {
-    std::map<int, std::vector<const badet::oba::Observation*>> tracks;
-    for (const auto& o : obs) tracks[o.keypoint].push_back(&o);
     std::vector<badet::oba::Observation> kept;
     std::normal_distribution<double> normal;
-    for (auto& [id, track] : tracks) {
-      std::sort(track.begin(), track.end(), [](const auto* a, const auto* b) { return a->frame < b->frame; });
+    for (const auto& [id, track] : tracks_by_keypoint(obs)) {
       const auto errors = observation_errors(t, track, truth);
       for (std::size_t k = 0; k < track.size(); ++k) {
         const ObservationError& e = errors[k];
@@ -375,7 +392,6 @@ int main(int argc, char** argv) {
   options.oba.keypoint_prior = !no_keypoint_prior;
   options.online = false;  // the offline result (finish()) is evaluated; no per-frame window solves
   options.keep_observations = check_observations;
-
 
   std::uint64_t first_seed = 0, last_seed = 0;
   if (!badet::examples::parse_range(seeds, first_seed, last_seed)) {
@@ -478,10 +494,8 @@ int main(int argc, char** argv) {
         for (int f = 0; f < frames; ++f) {
           for (const auto& b : result.stages[s][static_cast<std::size_t>(f)]) {
             if (b.detection < 0) continue;
-            const int g = det_gt[static_cast<std::size_t>(f)][static_cast<std::size_t>(b.detection)];
-            const auto it = gt_cam[static_cast<std::size_t>(f)].find(g);
-            if (g < 0 || it == gt_cam[static_cast<std::size_t>(f)].end()) continue;
-            comp[s][band_of(band_edges, it->second.center.norm())].add(b.box, it->second);
+            const auto* g = truth_box(det_gt, gt_cam, f, b.detection);
+            if (g != nullptr) comp[s][band_of(band_edges, g->center.norm())].add(b.box, *g);
           }
         }
       }
@@ -499,11 +513,10 @@ int main(int argc, char** argv) {
           PictureTrack p;
           p.id = t->id;
           for (const auto& e : t->frames) {
-            const int g = det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
-            const auto it = gt_world[static_cast<std::size_t>(e.frame)].find(g);
-            if (g < 0 || it == gt_world[static_cast<std::size_t>(e.frame)].end()) continue;
+            const auto* g = truth_box(det_gt, gt_world, e.frame, e.detection);
+            if (g == nullptr) continue;
             const auto& T = poses[static_cast<std::size_t>(e.frame)];
-            p.gt.push_back(it->second);
+            p.gt.push_back(*g);
             p.first.push_back(badet::transform_box(T, e.first_stage.box3d));
             p.refined.push_back(badet::transform_box(T, e.refined));
           }
@@ -519,10 +532,9 @@ int main(int argc, char** argv) {
           std::array<std::vector<double>, 3> ratio;  // first stage, tracking, OBA
           double z_sum = 0;
           for (const auto& e : t.frames) {
-            const int g = det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
-            const auto it = gt_cam[static_cast<std::size_t>(e.frame)].find(g);
-            if (g < 0 || it == gt_cam[static_cast<std::size_t>(e.frame)].end()) continue;
-            const double z = it->second.center.z();
+            const auto* g = truth_box(det_gt, gt_cam, e.frame, e.detection);
+            if (g == nullptr) continue;
+            const double z = g->center.z();
             z_sum += z;
             ratio[0].push_back(e.first_stage.box3d.center.z() / z);
             ratio[1].push_back(e.tracked.center.z() / z);
@@ -545,10 +557,7 @@ int main(int argc, char** argv) {
       }
       if (check_observations) {
         for (const auto& t : result.tracklets) {
-          std::map<int, std::vector<const badet::oba::Observation*>> tracks;
-          for (const auto& o : t.kept_observations) tracks[o.keypoint].push_back(&o);
-          for (auto& [id, track] : tracks) {
-            std::sort(track.begin(), track.end(), [](const auto* a, const auto* b) { return a->frame < b->frame; });
+          for (const auto& [id, track] : tracks_by_keypoint(t.kept_observations)) {
             ObservationCheck::add_track(t, track, truth_view, obs_check);
           }
         }
