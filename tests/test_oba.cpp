@@ -154,6 +154,59 @@ TEST_CASE("OBA recovers a noise-free tracklet exactly") {
   }
 }
 
+TEST_CASE("the keypoint prior centred on the start leaves the box centre unbiased") {
+  // Keypoints on the faces turned to the camera only, as a camera sees a car; exact detections
+  // and pixels. The ray-cast start of such a keypoint is its true position, so the truth zeroes
+  // every residual of the start-centred problem and stays its solution; the prior about the box
+  // centre pulls the keypoints, and with them the poses, off the truth (docs/oba.md).
+  SyntheticOptions so;
+  so.num_frames = 15;
+  so.num_keypoints = 60;
+  so.seed = 5;
+  so.noise_scale = 0;
+  so.pixel_noise = 0;
+  auto tr = make_synthetic_tracklet(so);
+  std::vector<bool> first_seen(tr.keypoints.size(), false), facing(tr.keypoints.size(), false);
+  for (const auto& ob : tr.observations) {  // ordered by keypoint, then frame
+    const auto i = static_cast<std::size_t>(ob.keypoint);
+    if (first_seen[i]) continue;
+    first_seen[i] = true;
+    const auto& b = tr.truth[static_cast<std::size_t>(ob.frame)];
+    const Eigen::Vector3d& P = tr.keypoints[i];
+    const Eigen::Vector3d half(b.l / 2, b.h / 2, b.w / 2);
+    Eigen::Vector3d n_obj = Eigen::Vector3d::Zero();
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(std::abs(P[k]) - half[k]) < 1e-12) n_obj[k] = P[k] > 0 ? 1 : -1;
+    }
+    const Eigen::Vector3d p_cam = b.rotation() * P + b.center;
+    facing[i] = (b.rotation() * n_obj).dot(p_cam) < 0;
+  }
+  std::erase_if(tr.observations, [&](const Observation& ob) { return !facing[static_cast<std::size_t>(ob.keypoint)]; });
+  REQUIRE(tr.observations.size() > 100);
+  double range_error[2] = {0, 0}, center_error[2] = {0, 0};
+  for (const auto centre : {KeypointPriorCentre::start, KeypointPriorCentre::box_centre}) {
+    ObaOptions o;
+    o.keypoint_prior_centre = centre;
+    o.function_tolerance = 1e-14;
+    o.parameter_tolerance = 1e-14;
+    ObaSolver solver(o);
+    const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+    REQUIRE(res.refined);
+    double e = 0;
+    for (std::size_t t = 0; t < res.boxes.size(); ++t) e += res.boxes[t].center.norm() - tr.truth[t].center.norm();
+    const std::size_t k = centre == KeypointPriorCentre::start ? 0 : 1;
+    range_error[k] = e / static_cast<double>(res.boxes.size());
+    center_error[k] = mean_center_error(res.boxes, tr);
+    if (centre == KeypointPriorCentre::start) {
+      CHECK(res.summary.final_cost < 1e-12);
+    }
+  }
+  CAPTURE(range_error[1]);
+  CHECK(center_error[0] < 1e-5);
+  CHECK(center_error[1] > 0.03);
+  CHECK(std::abs(range_error[1]) > 0.03);  // mostly in range (seed 5: 9 cm away from the camera)
+}
+
 TEST_CASE("missed frames: the velocity prior follows the frame times") {
   SyntheticOptions so;
   so.num_frames = 20;
@@ -477,6 +530,8 @@ TEST_CASE("keypoint initialisation: ray cast against the object origin (docs/oba
     for (int k = 0; k < 2; ++k) {
       ObaOptions o;
       o.keypoint_init = k == 0 ? KeypointInit::origin : KeypointInit::ray_cast;
+      // One objective for both starts: a start-centred prior would differ between them.
+      o.keypoint_prior_centre = KeypointPriorCentre::box_centre;
       ObaSolver solver(o);
       const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
       stat[k].iterations += res.summary.iterations;

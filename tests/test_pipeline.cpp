@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <map>
+#include <numbers>
 #include <set>
 #include <stdexcept>
 #include <vector>
@@ -294,5 +295,39 @@ TEST_CASE("the observation filter sees every tracklet before OBA and its changes
     CHECK(t.observations == 0);
     CHECK(t.status != badet::oba::ObaStatus::refined);
     for (const auto& e : t.frames) CHECK((e.refined.center - e.tracked.center).norm() == 0);
+  }
+}
+
+TEST_CASE("a tracklet the tracker's heading vote turns has one heading side in every stage") {
+  // One car driving away; the detector turns its first two detections by pi. The tracker's vote
+  // turns the track at frame 4, and the pipeline turns the boxes it recorded before.
+  for (const bool vote : {true, false}) {
+    ScriptedDetector det;
+    for (int f = 0; f < 12; ++f) {
+      Detection d = car_at(0.1 * f, 20 + 0.5 * f);
+      if (f < 2) d.box3d.yaw = std::numbers::pi;
+      det.detections.push_back({d});
+    }
+    badet::PipelineOptions o;
+    o.refine = false;
+    o.tracker.heading_vote = vote;
+    badet::Pipeline p(det, kCamera, o);
+    for (int f = 0; f < 12; ++f) p.push({f, nullptr, std::nullopt});
+    const auto r = p.finish();
+    CAPTURE(vote);
+    int boxes = 0;
+    for (int stage = 1; stage < 5; ++stage) {
+      for (const auto& frame : r.stages[static_cast<std::size_t>(stage)]) {
+        for (const auto& b : frame) {
+          const double off = std::abs(badet::heading_difference(b.box.yaw, 0.0));
+          CHECK(vote == (off < 0.1));
+          CHECK(vote != (off > std::numbers::pi - 0.1));
+          ++boxes;
+        }
+      }
+    }
+    CHECK(boxes >= 4 * 12);
+    REQUIRE(r.tracklets.size() == 1);
+    for (const auto& e : r.tracklets[0].frames) CHECK(vote == (std::abs(badet::heading_difference(e.tracked.yaw, 0.0)) < 0.1));
   }
 }

@@ -109,6 +109,39 @@ TEST_CASE("a heading flipped by pi is turned back and keeps the track") {
   CHECK(tr.stats().yaw_flips == 1);
 }
 
+TEST_CASE("a track started from a turned detection is turned back by the heading vote, its history with it") {
+  for (const bool vote : {true, false}) {
+    TrackerOptions o;
+    o.heading_vote = vote;
+    Tracker<double> tr(o);
+    Box first = car(0, 0);
+    first.yaw = badet::wrap_angle(first.yaw + std::numbers::pi);  // the detector turned the first one
+    step(tr, {first});
+    const auto one = step(tr, {car(0, 1)});
+    REQUIRE(one.size() == 1);
+    CHECK(std::abs(badet::heading_difference(one[0].box.yaw, first.yaw)) < 1e-6);  // a tie keeps the side
+    for (int t = 2; t < 10; ++t) {
+      const auto out = step(tr, {car(0, t)});
+      REQUIRE(out.size() == 1);
+      const double truth_off = std::abs(badet::heading_difference(out[0].box.yaw, -std::numbers::pi / 2));
+      if (vote) {
+        CHECK(truth_off < 1e-6);
+      } else {
+        CHECK(truth_off > std::numbers::pi - 1e-6);
+      }
+    }
+    CAPTURE(vote);
+    CHECK(tr.stats().heading_turns == (vote ? 1 : 0));
+    const auto tracklets = tr.tracklets();
+    REQUIRE(tracklets.size() == 1);
+    for (const auto& e : tracklets[0].entries) {
+      const double off = std::abs(badet::heading_difference(e.box.yaw, -std::numbers::pi / 2));
+      CHECK(vote == (off < 1e-6));
+      CHECK(vote != (off > std::numbers::pi - 1e-6));
+    }
+  }
+}
+
 TEST_CASE("max_age deletes a track after max_age unmatched frames; immortal tracks come back") {
   auto run = [](TrackerOptions o, int gap) {
     Tracker<double> tr(o);

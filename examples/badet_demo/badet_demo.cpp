@@ -350,7 +350,11 @@ int main(int argc, char** argv) {
   bool no_yaw_rate = false;
   app.add_flag("--no-yaw-rate", no_yaw_rate, "no constant-yaw-rate prior in OBA");
   bool no_keypoint_prior = false;
-  app.add_flag("--no-keypoint-prior", no_keypoint_prior, "no weak Gaussian prior on the keypoints around the box centre");
+  app.add_flag("--no-keypoint-prior", no_keypoint_prior, "no weak Gaussian prior on the keypoints");
+  std::string prior_centre = "start";
+  app.add_option("--keypoint-prior-centre", prior_centre,
+                 "where the keypoint prior is centred: each keypoint's starting point, or the box centre")
+      ->check(CLI::IsMember({"start", "box_centre"}));
   app.add_option("--keypoint-prior-scale", options.oba.keypoint_prior_scale,
                  "keypoint prior std dev over the starting box's half diagonal")
       ->check(CLI::PositiveNumber);
@@ -390,6 +394,8 @@ int main(int argc, char** argv) {
   options.tracks.filter.upright = !no_upright;
   options.oba.constant_yaw_rate = !no_yaw_rate;
   options.oba.keypoint_prior = !no_keypoint_prior;
+  options.oba.keypoint_prior_centre =
+      prior_centre == "start" ? badet::oba::KeypointPriorCentre::start : badet::oba::KeypointPriorCentre::box_centre;
   options.online = false;  // the offline result (finish()) is evaluated; no per-frame window solves
   options.keep_observations = check_observations;
 

@@ -34,7 +34,7 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       "'pose_model', 'keypoint_init', 'max_iterations', 'pixel_sigma', 'loss', 'loss_scale', 'lateral_sigma_a', "
       "'lateral_sigma_b', 'depth_sigma_a', 'depth_sigma_b', 'size_sigma_a', 'size_sigma_b', 'yaw_sigma_a', "
       "'yaw_sigma_b', 'tilt_sigma', 'constant_velocity', 'velocity_sigma', 'constant_yaw_rate', "
-      "'yaw_rate_sigma', 'keypoint_prior', 'keypoint_prior_scale', "
+      "'yaw_rate_sigma', 'keypoint_prior', 'keypoint_prior_scale', 'keypoint_prior_centre', "
       "'keypoints_inside_box', 'inside_box_sigma', 'min_depth', 'min_frames', 'min_mean_keypoints_per_frame', "
       "'compute_covariance', 'function_tolerance', 'gradient_tolerance', 'parameter_tolerance'";
   for (auto item : d) {
@@ -99,6 +99,15 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       o.keypoint_prior = get_as<bool>(v, name);
     } else if (name == "keypoint_prior_scale") {
       dbl(o.keypoint_prior_scale);
+    } else if (name == "keypoint_prior_centre") {
+      const auto s = get_as<std::string>(v, name);
+      if (s == "start") {
+        o.keypoint_prior_centre = badet::oba::KeypointPriorCentre::start;
+      } else if (s == "box_centre") {
+        o.keypoint_prior_centre = badet::oba::KeypointPriorCentre::box_centre;
+      } else {
+        value_error("options['keypoint_prior_centre']: expected 'start' or 'box_centre'");
+      }
     } else if (name == "keypoints_inside_box") {
       o.keypoints_inside_box = get_as<bool>(v, name);
     } else if (name == "inside_box_sigma") {

@@ -40,6 +40,7 @@ badet::TrackerOptions tracker_options(const py::dict& d) {
                                               "assignment",       "policy",
                                               "max_age",          "min_hits",
                                               "score_threshold",  "yaw_flip",
+                                              "heading_vote",
                                               "initial_variance", "initial_velocity_variance",
                                               "process_variance", "process_velocity_variance",
                                               "measurement_variance"};
@@ -69,6 +70,8 @@ badet::TrackerOptions tracker_options(const py::dict& d) {
       o.score_threshold = get_as<double>(v, name);
     } else if (name == "yaw_flip") {
       o.yaw_flip = get_as<bool>(v, name);
+    } else if (name == "heading_vote") {
+      o.heading_vote = get_as<bool>(v, name);
     } else if (name == "initial_variance") {
       o.initial_variance = get_as<double>(v, name);
     } else if (name == "initial_velocity_variance") {
@@ -206,6 +209,7 @@ class PyTracker {
     d["tracks_started"] = s.tracks_started;
     d["tracks_deleted"] = s.tracks_deleted;
     d["yaw_flips"] = s.yaw_flips;
+    d["heading_turns"] = s.heading_turns;
     d["filter_failures"] = s.filter_failures;
     return d;
   }
@@ -308,7 +312,7 @@ void bind_tracking(py::module_& m) {
            }),
            py::arg("options") = py::none(),
            "Options as a dict and/or keyword arguments: metric, threshold, assignment, policy, max_age, "
-           "min_hits, score_threshold, yaw_flip and the Kalman variances. Unknown names raise ValueError.")
+           "min_hits, score_threshold, yaw_flip, heading_vote and the Kalman variances. Unknown names raise ValueError.")
       .def(
           "update",
           [](PyTracker& t, const py::handle& boxes, const py::handle& scores, const py::handle& pose) {

@@ -17,14 +17,20 @@ def project(p):
     return np.array([FX * p[0] / p[2] + CX, FY * p[1] / p[2] + CY])
 
 
-def tracklet(T=15, m=30, noise=0.0, seed=0):
-    """A car moving away at constant velocity, keypoints on its box, each seen in every frame."""
+def tracklet(T=15, m=30, noise=0.0, seed=0, facing_only=False):
+    """A car moving away at constant velocity, keypoints on its box, each seen in every frame
+    (with facing_only, only those on the faces turned to the camera in frame 0)."""
     rng = np.random.default_rng(seed)
     size = np.array([4.2, 1.7, 1.5])  # l, w, h
     half = np.array([size[0], size[2], size[1]]) / 2  # object x, y, z
     kp = rng.uniform(-1, 1, (m, 3)) * half
     face = rng.integers(0, 3, m)
     kp[np.arange(m), face] = np.sign(rng.uniform(-1, 1, m)) * half[face]
+    if facing_only:
+        normal = np.where(np.isclose(np.abs(kp), half), np.sign(kp), 0.0)
+        p0 = kp @ rot_y(0.3).T + np.array([2.0, 0.8, 15.0])
+        kp = kp[np.einsum("ij,ij->i", normal @ rot_y(0.3).T, p0) < 0]
+        m = len(kp)
     truth = np.zeros((T, 7))
     frame, keypoint, px = [], [], []
     for t in range(T):
@@ -49,6 +55,21 @@ def test_noise_free_tracklet_is_a_fixed_point():
     np.testing.assert_allclose(out["boxes"], truth, atol=1e-6)
     assert out["summary"]["final_cost"] < 1e-10
     assert out["boxes_world"] is None
+
+
+def test_keypoint_prior_centre():
+    """Seen from one side, the prior about the box centre pulls the solution off a noise-free
+    tracklet; centred on the keypoints' ray-cast starts (their true positions here) it does not."""
+    truth, frame, keypoint, px = tracklet(facing_only=True)
+    sigma = np.tile([0.2, 0.2, 0.8, 0.1, 0.1, 0.1, 0.1], (len(truth), 1))
+    errors = {}
+    for centre in ("start", "box_centre"):
+        out = solve_oba(truth, frame, keypoint, px, [FX, FY, CX, CY], sigma=sigma, function_tolerance=1e-14,
+                        keypoint_prior_centre=centre)
+        assert out["refined"]
+        errors[centre] = np.abs(out["boxes"][:, :3] - truth[:, :3]).max()
+    assert errors["start"] < 1e-6, errors
+    assert errors["box_centre"] > 1e-2, errors
 
 
 def test_noisy_depth_is_corrected():
@@ -100,6 +121,8 @@ def test_bad_input_raises_value_error():
         solve_oba(truth, frame, keypoint, px, cam, yaw_rate_sigma=-0.1)
     with pytest.raises(ValueError, match="pose_model"):
         solve_oba(truth, frame, keypoint, px, cam, pose_model="affine")
+    with pytest.raises(ValueError, match="keypoint_prior_centre"):
+        solve_oba(truth, frame, keypoint, px, cam, keypoint_prior_centre="centroid")
     bad = truth.copy()
     bad[3, 3] = -1.0
     with pytest.raises(ValueError, match="l must be positive"):

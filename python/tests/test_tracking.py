@@ -48,6 +48,21 @@ def test_min_hits_and_options_as_dict_or_keywords():
         assert ids[1] > 0
 
 
+def test_heading_vote_turns_a_track_born_turned():
+    """The first detection is turned by pi; later ones outvote it (heading_vote, default on)."""
+    for vote in (True, False):
+        tr = badet.Tracker(heading_vote=vote)
+        first = car(0, 0)
+        first[6] += math.pi
+        tr.update(np.array([first]), np.ones(1))
+        for t in range(1, 8):
+            tr.update(np.array([car(0, t)]), np.ones(1))
+        yaw = tr.tracks()["boxes"][0, 6]
+        off = abs(math.remainder(yaw + math.pi / 2, 2 * math.pi))
+        assert (off < 1e-6) if vote else (off > math.pi - 1e-6)
+        assert tr.stats["heading_turns"] == (1 if vote else 0)
+
+
 def test_immortal_policy_recovers_after_a_long_gap():
     ids = []
     tr = badet.Tracker(policy="immortal")

@@ -110,12 +110,13 @@ struct YawRate {
   }
 };
 
-/// w_P P.
+/// w_P (P - P_0), P_0 the prior's centre.
 struct PointPrior {
   double w;
+  Eigen::Vector3d centre;
   template <class T>
   bool operator()(const T* P, T* r) const {
-    for (int k = 0; k < 3; ++k) r[k] = T(w) * P[k];
+    for (int k = 0; k < 3; ++k) r[k] = T(w) * (P[k] - T(centre[k]));
     return true;
   }
 };
@@ -191,7 +192,8 @@ class CeresOba {
     for (int i = 0; i < pb.num_points(); ++i) {
       double* P = points_[static_cast<std::size_t>(i)].data();
       if (pb.w_point > 0) {
-        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<PointPrior, 3, 3>(new PointPrior{pb.w_point}), nullptr, P);
+        auto* prior = new PointPrior{pb.w_point, pb.point_prior[static_cast<std::size_t>(i)]};
+        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<PointPrior, 3, 3>(prior), nullptr, P);
       }
       if (pb.inside_box) {
         problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<InsideBox, 3, 3, 3>(new InsideBox{pb.w_inside}), nullptr, P,

@@ -157,7 +157,9 @@ inline Dataset parse_dataset(std::string_view text, const std::filesystem::path&
   std::vector<double> v;
   for (std::size_t n = s_first; n <= s_last; ++n) {
     const std::string& s = lines[n - 1];
-    const std::string expected = "b" + std::to_string(n - s_first + 1);
+    // Appended rather than "b" + to_string(...): GCC 12 warns falsely on that (-Wrestrict, GCC bug 105329).
+    std::string expected = "b";
+    expected += std::to_string(n - s_first + 1);
     const auto eq = s.find('=');
     if (eq == std::string::npos || detail::trim(std::string_view(s).substr(0, eq)) != expected) {
       require(false, where(file, n), "expected \"" + expected + " = start1 start2 certified sd\"");

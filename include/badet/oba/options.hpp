@@ -52,6 +52,12 @@ enum class KeypointInit {
              ///< the ray to the box centre when it misses)
 };
 
+/// Where the keypoint prior (ObaOptions::keypoint_prior) is centred.
+enum class KeypointPriorCentre {
+  start,       ///< each keypoint's starting point: no pull on the box centre (docs/oba.md)
+  box_centre,  ///< the object origin: pulls the centre towards the visible keypoints
+};
+
 /// Why a tracklet was or was not refined.
 enum class ObaStatus {
   refined,              ///< the solver ran and gave a usable result
@@ -100,11 +106,14 @@ struct ObaOptions {
   /// observations do not tie a frame's yaw to its neighbours otherwise.
   bool constant_yaw_rate{true};
   double yaw_rate_sigma{0.01};
-  /// A weak Gaussian prior P_i ~ N(0, sigma_P^2 I) on every keypoint, sigma_P =
-  /// keypoint_prior_scale times the half diagonal of the starting box: keypoints lie on the
-  /// object, and without it a keypoint seen with little parallax can drift far along its ray.
+  /// A weak Gaussian prior P_i ~ N(P_i0, sigma_P^2 I) on every keypoint, sigma_P =
+  /// keypoint_prior_scale times the half diagonal of the starting box: without it a keypoint
+  /// seen with little parallax can drift far along its ray. P_i0 is the keypoint's starting
+  /// point by default (on the initial box with ray_cast); centred on the object origin (0), it
+  /// pulls the origin towards the visible keypoints, which biases the box centre (docs/oba.md).
   bool keypoint_prior{true};
   double keypoint_prior_scale{1.0};
+  KeypointPriorCentre keypoint_prior_centre{KeypointPriorCentre::start};
   bool keypoints_inside_box{false};  ///< hinge on |P_k| beyond the half extents
   double inside_box_sigma{0.05};     ///< metres
   double min_depth{0.1};             ///< points closer than this to the camera plane fail the evaluation

@@ -65,6 +65,8 @@ struct ObaProblem {
   bool inside_box{false};
   double w_inside{1};
   double w_point{0};  ///< keypoint prior weight 1 / sigma_P (0: none)
+  /// The keypoint prior's centre per point: points0, or zero (KeypointPriorCentre::box_centre).
+  std::vector<Eigen::Vector3d> point_prior;
   double w_tilt{1};
   double min_depth{0};
   solver::Loss loss{};
@@ -197,6 +199,7 @@ struct ObaProblem {
     point_begin.clear();
     point_id.clear();
     points0.clear();
+    point_prior.clear();
     keypoints0.assign(static_cast<std::size_t>(num_keypoint_ids), Eigen::Vector3d::Zero());
     std::size_t j = 0;
     while (j < order.size()) {
@@ -219,6 +222,7 @@ struct ObaProblem {
         point_id.push_back(id);
         point_begin.push_back(static_cast<int>(obs.size()));
         points0.push_back(P);
+        point_prior.push_back(options.keypoint_prior_centre == KeypointPriorCentre::start ? P : Eigen::Vector3d::Zero());
         for (std::size_t k = j; k < e; ++k) {
           const auto& o = observations[static_cast<std::size_t>(order[k])];
           const Eigen::Vector3d p_cam = T_cam_obj0[static_cast<std::size_t>(o.frame)] * P;

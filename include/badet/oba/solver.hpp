@@ -10,7 +10,7 @@
 //   velocity      w_v (a c_w[t-1] + b c_w[t] + c c_w[t+1]), c_w[t] = T_world_cam[t] t_t,      (optional)
 //                 (a, b, c) = (1, -2, 1) at equal frame spacing (ObaProblem::velocity_coefficients)
 //   yaw rate      w_w (a d[t-1] + c d[t+1]), d[u] = wrap(psi_u - psi_t), psi = yaw + world yaw      (yaw_only)
-//   keypoint      w_P P_i (a weak prior: keypoints lie on the object)                 (default on)
+//   keypoint      w_P (P_i - P_i0), P_i0 the start or 0 (a weak prior against drift)  (default on)
 //   inside box    w_in max(0, |P_ik| - s_k / 2) per axis                            (optional)
 //
 // The solver mirrors Ceres's LEVENBERG_MARQUARDT trust-region strategy (as solver/
@@ -418,12 +418,12 @@ class ObaSolver {
     if (pb.w_point > 0) {
       const double w2 = pb.w_point * pb.w_point;
       for (int i = 0; i < M; ++i) {
-        const Eigen::Vector3d& P = x.P[static_cast<std::size_t>(i)];
-        if (rout != nullptr) rout->insert(rout->end(), {pb.w_point * P[0], pb.w_point * P[1], pb.w_point * P[2]});
-        cost += 0.5 * w2 * P.squaredNorm();
+        const Eigen::Vector3d d = x.P[static_cast<std::size_t>(i)] - pb.point_prior[static_cast<std::size_t>(i)];
+        if (rout != nullptr) rout->insert(rout->end(), {pb.w_point * d[0], pb.w_point * d[1], pb.w_point * d[2]});
+        cost += 0.5 * w2 * d.squaredNorm();
         if constexpr (Jac) {
           Eigen::Map<Eigen::Matrix3d>(C_.data() + 9 * i).diagonal().array() += w2;
-          Eigen::Map<Eigen::Vector3d>(gc_.data() + 3 * i) += w2 * P;
+          Eigen::Map<Eigen::Vector3d>(gc_.data() + 3 * i) += w2 * d;
         }
       }
     }

@@ -307,6 +307,7 @@ class Pipeline {
       auto& f = roi_features_[k];
       detail::require(f.features.rows() == f.grid.size() && f.features.cols() > 0, where,
                       "roi_features[" + std::to_string(k) + "] must be (grid rows * cols) x C");
+      if (reported[k].turned) turn_tracklet(s);
       s.frames.push_back({frame.index, t.detection, d, t.box, t.box, f.grid});
       const int entry = static_cast<int>(s.frames.size()) - 1;
       s.recent.push_back({entry, std::move(f), {}});
@@ -429,6 +430,18 @@ class Pipeline {
     if (states_.size() <= k) states_.resize(k + 1);
     states_[k].id = id;
     return states_[k];
+  }
+
+  /// The tracker's heading vote turned this track by pi: its earlier boxes, here and in the
+  /// tracking stage's output, are turned with it, so that a tracklet has one heading side.
+  void turn_tracklet(TrackState& s) {
+    for (auto& e : s.frames) {
+      e.tracked.yaw = wrap_angle(e.tracked.yaw + std::numbers::pi);
+      e.refined.yaw = wrap_angle(e.refined.yaw + std::numbers::pi);
+      for (auto& o : frames_[static_cast<std::size_t>(e.frame)].tracked) {
+        if (o.track_id == s.id) o.box.yaw = wrap_angle(o.box.yaw + std::numbers::pi);
+      }
+    }
   }
 
   void match_pair(TrackState& s, const RecentFeatures& a, const RecentFeatures& b) {

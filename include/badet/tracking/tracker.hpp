@@ -74,6 +74,11 @@ struct TrackerOptions {
   int min_hits = 3;  ///< consecutive matches before a track is reported (>= 1)
   double score_threshold = -std::numeric_limits<double>::infinity();  ///< lower-scored detections are dropped
   bool yaw_flip = true;  ///< turn a detection by pi when its heading is 90-270 degrees off the prediction
+  /// With yaw_flip, the heading is only known up to pi, and a track keeps the side of its first
+  /// detection, which a monocular detector may have turned. With heading_vote, each matched
+  /// detection votes for the side it agrees with (within 90 degrees) and the track is turned by pi,
+  /// its recorded history with it, as soon as more of them disagree than agree (first included).
+  bool heading_vote = true;
   // Kalman noise (AB3DMOT): P0 = 10 I with 10^4 for the velocities, Q = I with 0.01 for the
   // velocities, R = I.
   double initial_variance = 10.0;            ///< P0 for the 7 box parameters
@@ -112,6 +117,9 @@ struct TrackedObject {
   Box3D<Scalar> box{};    ///< filtered box (camera frame)
   Scalar score{0};        ///< score of the matched detection
   int detection{-1};      ///< index of the matched detection in this frame's input
+  /// The heading vote turned the track by pi since it was last reported: boxes reported
+  /// before have the other side (TrackerOptions::heading_vote).
+  bool turned{false};
 };
 
 /// One matched frame of a tracklet.
@@ -153,6 +161,7 @@ struct TrackerStats {
   long tracks_started{0};
   long tracks_deleted{0};
   long yaw_flips{0};
+  long heading_turns{0};     ///< tracks turned by pi by the heading vote
   long filter_failures{0};   ///< updates skipped because S was not positive definite
 };
 
@@ -248,7 +257,10 @@ class Tracker {
       Box b = state_box(t.kf);
       if (T_world_cam != nullptr) b = transform_box(T_cam_world, b);
       const bool report = t.hit_streak >= options_.min_hits || frame_ <= options_.min_hits;
-      if (report) output_.push_back({t.id, b, t.score, t.detection});
+      if (report) {
+        output_.push_back({t.id, b, t.score, t.detection, t.turned});
+        t.turned = false;
+      }
       t.history.entries.push_back({frame_ - 1, b, t.score, t.detection, report});
     }
     if (options_.policy == TrackPolicy::max_age) {
@@ -297,6 +309,8 @@ class Tracker {
     int hit_streak{0};
     int time_since_update{0};
     int pending{0};  ///< predictions not yet applied to the filter
+    int heading_votes{1};  ///< matched detections agreeing with the heading minus those 90+ degrees off
+    bool turned{false};    ///< TrackedObject::turned for the next report
     std::optional<detail::PreparedBox<Scalar>> prepared;  ///< predicted footprint for association
     Scalar score{0};
     int detection{-1};
@@ -344,7 +358,8 @@ class Tracker {
     typename Filter::MeasVector y = measurement(det) - t.kf.state().template head<7>();
     Scalar dyaw = heading_difference(det.yaw, t.kf.state()[3]);
     using std::abs;
-    if (options_.yaw_flip && abs(dyaw) > pi / Scalar(2)) {
+    const bool disagrees = abs(dyaw) > pi / Scalar(2);
+    if (options_.yaw_flip && disagrees) {
       dyaw = wrap_angle(Scalar(dyaw + pi));
       ++stats_.yaw_flips;
     }
@@ -353,6 +368,14 @@ class Tracker {
       wrap_yaw(t.kf);
     } else {
       ++stats_.filter_failures;
+    }
+    t.heading_votes += disagrees ? -1 : 1;
+    if (options_.yaw_flip && options_.heading_vote && t.heading_votes < 0) {
+      t.kf.state()[3] = wrap_angle(Scalar(t.kf.state()[3] + pi));
+      for (auto& e : t.history.entries) e.box.yaw = wrap_angle(Scalar(e.box.yaw + pi));
+      t.heading_votes = -t.heading_votes;
+      t.turned = !t.turned;
+      ++stats_.heading_turns;
     }
     t.prepared.emplace(state_box(t.kf));
     t.time_since_update = 0;
