@@ -26,16 +26,22 @@ def tracklet(T=15, m=30, noise=0.0, seed=0, facing_only=False):
     kp = rng.uniform(-1, 1, (m, 3)) * half
     face = rng.integers(0, 3, m)
     kp[np.arange(m), face] = np.sign(rng.uniform(-1, 1, m)) * half[face]
+    def centre(t):
+        return np.array([2.0, 0.8, 15.0 + 0.8 * t])
+
+    def heading(t):
+        return 0.3 + 0.01 * t
+
     if facing_only:
         normal = np.where(np.isclose(np.abs(kp), half), np.sign(kp), 0.0)
-        p0 = kp @ rot_y(0.3).T + np.array([2.0, 0.8, 15.0])
-        kp = kp[np.einsum("ij,ij->i", normal @ rot_y(0.3).T, p0) < 0]
+        R0 = rot_y(heading(0))
+        kp = kp[np.einsum("ij,ij->i", normal @ R0.T, kp @ R0.T + centre(0)) < 0]
         m = len(kp)
     truth = np.zeros((T, 7))
     frame, keypoint, px = [], [], []
     for t in range(T):
-        c = np.array([2.0, 0.8, 15.0 + 0.8 * t])
-        yaw = 0.3 + 0.01 * t
+        c = centre(t)
+        yaw = heading(t)
         truth[t] = [*c, *size, yaw]
         for i in range(m):
             frame.append(t)
