@@ -3,6 +3,7 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <algorithm>
 #include <map>
 #include <numbers>
 #include <set>
@@ -122,13 +123,23 @@ TEST_CASE("pipeline stages are consistent and OBA improves the boxes it refines"
   CHECK(dets == r.stats.detections);
   CHECK(tracked > 0);
   CHECK(oba == tracked);
-  // Rescoring: every box of a tracklet carries the tracklet's best first-stage score.
-  std::map<int, double> best;
-  for (const auto& frame : r.stages[2]) {
-    for (const auto& b : frame) best[b.track_id] = std::max(best.count(b.track_id) ? best[b.track_id] : -1e300, b.score);
-  }
-  for (const auto& frame : r.stages[3]) {
-    for (const auto& b : frame) CHECK(b.score == best[b.track_id]);
+  // Rescoring (the default local mean): every box of a tracklet carries the mean first-stage
+  // score of the tracklet's boxes within half_window frames of its own.
+  const int hw = badet::RescoreOptions{}.half_window;
+  for (int f = 0; f < kFrames; ++f) {
+    for (const auto& b : r.stages[3][static_cast<std::size_t>(f)]) {
+      double sum = 0;
+      int count = 0;
+      for (int g = std::max(0, f - hw); g <= std::min(kFrames - 1, f + hw); ++g) {
+        for (const auto& o : r.stages[2][static_cast<std::size_t>(g)]) {
+          if (o.track_id != b.track_id) continue;
+          sum += o.score;
+          ++count;
+        }
+      }
+      REQUIRE(count > 0);
+      CHECK(b.score == doctest::Approx(sum / count).epsilon(1e-12));
+    }
   }
   // OBA against the ground truth, over the frames of the refined tracklets. With the reference
   // (classical) features OBA improves the centre error only a little on this benchmark (1.10 ->

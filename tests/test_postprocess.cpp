@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <random>
 #include <stdexcept>
 #include <vector>
 
@@ -28,6 +29,43 @@ TEST_CASE("rescoring gives every box the tracklet's maximum score") {
   std::vector<TrackletBox> empty;
   badet::rescore_tracklet(empty);
   CHECK(empty.empty());
+}
+
+TEST_CASE("rescoring by the mean: every box takes the mean score of the boxes within the window") {
+  // A brute-force oracle over random tracklets with gaps and repeated frames.
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> step(0, 3);
+  std::uniform_real_distribution<double> score(0.05, 0.95);
+  for (int trial = 0; trial < 50; ++trial) {
+    std::vector<TrackletBox> t;
+    int frame = step(rng);
+    const int n = 1 + trial % 17;
+    for (int k = 0; k < n; ++k, frame += step(rng)) t.push_back({frame, box_at(0, 10, 0), score(rng)});
+    for (const int half_window : {-1, 0, 1, 5}) {
+      std::vector<TrackletBox> got = t;
+      badet::rescore_tracklet(got, {badet::RescoreRule::mean, half_window});
+      for (std::size_t k = 0; k < t.size(); ++k) {
+        double sum = 0;
+        int count = 0;
+        for (const auto& b : t) {
+          if (half_window < 0 || std::abs(b.frame - t[k].frame) <= half_window) {
+            sum += b.score;
+            ++count;
+          }
+        }
+        CHECK(got[k].score == doctest::Approx(sum / count).epsilon(1e-12));
+        CHECK(got[k].frame == t[k].frame);
+      }
+    }
+  }
+  std::vector<TrackletBox> t{{0, box_at(0, 10, 0), 0.2}, {1, box_at(0, 11, 0), 0.9}};
+  badet::rescore_tracklet(t, {badet::RescoreRule::none, 5});
+  CHECK(t[0].score == 0.2);
+  CHECK(t[1].score == 0.9);
+  std::vector<TrackletBox> unsorted{{3, box_at(0, 10, 0), 0.2}, {1, box_at(0, 11, 0), 0.9}};
+  CHECK_THROWS_AS(badet::rescore_tracklet(unsorted, {badet::RescoreRule::mean, 2}), std::invalid_argument);
+  badet::rescore_tracklet(unsorted, {badet::RescoreRule::mean, -1});  // the whole tracklet needs no order
+  CHECK(unsorted[0].score == doctest::Approx(0.55));
 }
 
 TEST_CASE("interpolation in camera coordinates is linear in centre, size and yaw") {

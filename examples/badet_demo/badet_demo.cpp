@@ -385,7 +385,23 @@ int main(int argc, char** argv) {
   app.add_option("--oracle-noise", oracle.noise_cells,
                  "measurement only: OBA observations at their true positions plus Gaussian noise of this many cells")
       ->check(CLI::NonNegativeNumber);
+  std::string rescore = options.rescore.rule == badet::RescoreRule::max    ? "max"
+                        : options.rescore.rule == badet::RescoreRule::mean ? "mean"
+                                                                           : "none";
+  app.add_option("--rescore", rescore, "tracklet rescoring: the tracklet's maximum score (the paper), the mean over nearby frames, or none")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"max", "mean", "none"}));
+  app.add_option("--rescore-half-window", options.rescore.half_window,
+                 "with --rescore mean: frames either side that share a score (negative: the whole tracklet)")
+      ->capture_default_str();
+  bool oracle_scores = false;
+  app.add_flag("--oracle-scores", oracle_scores,
+               "measurement only: every stage's box scored as the simulated detector scores its own box "
+               "(its logit moved by the IoU gain times the change of IoU with the ground truth)");
   CLI11_PARSE(app, argc, argv);
+  options.rescore.rule = rescore == "mean" ? badet::RescoreRule::mean
+                         : rescore == "none" ? badet::RescoreRule::none
+                                             : badet::RescoreRule::max;
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
   options.cell_quantisation_weights = !no_cell_weights;
   options.oba_frame_times = !no_frame_times;
@@ -472,6 +488,21 @@ int main(int argc, char** argv) {
       }
       const badet::PipelineResult result = pipeline.finish();
 
+      // `--oracle-scores`: the score a box would get from the simulated detector's IoU-aware score
+      // model, given the same noise and visibility as its detection.
+      auto stage_score = [&](const badet::OutputBox& b, int f) {
+        if (!oracle_scores || b.detection < 0) return b.score;
+        const auto* g = truth_box(det_gt, gt_cam, f, b.detection);
+        if (g == nullptr) return b.score;
+        const badet::Box3D<double>* det = nullptr;
+        for (const auto& b0 : result.stages[0][static_cast<std::size_t>(f)]) {
+          if (b0.detection == b.detection) det = &b0.box;
+        }
+        if (det == nullptr) return b.score;
+        const double logit = std::log(b.score / (1 - b.score)) +
+                             sim_detector.options().score_iou_gain * (badet::iou_3d(b.box, *g) - badet::iou_3d(*det, *g));
+        return 1 / (1 + std::exp(-logit));
+      };
       for (std::size_t s = 0; s < kStages; ++s) {
         badet::MotSequence seq = truth;
         for (int f = 0; f < frames; ++f) {
@@ -479,7 +510,7 @@ int main(int argc, char** argv) {
           for (const auto& b : result.stages[s][static_cast<std::size_t>(f)]) {
             badet::Detection d;
             d.cls = b.cls;
-            d.score = b.score;
+            d.score = stage_score(b, f);
             d.box3d = b.box;
             dets.push_back(d);
             if (s > 0) {

@@ -154,7 +154,8 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
                                               "online_delay", "online_window", "max_gap",        "tracker",
                                               "oba_min_frames", "oba_max_iterations", "pixel_sigma",
                                               "acceptance_chi2", "mask_occluded", "cell_quantisation_weights",
-                                              "subcell", "constant_yaw_rate", "online", "upright"};
+                                              "subcell", "constant_yaw_rate", "online", "upright",
+                                              "rescore", "rescore_half_window"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -205,6 +206,19 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.oba.constant_yaw_rate = get_as<bool>(v, name);
     } else if (name == "upright") {
       o.tracks.filter.upright = get_as<bool>(v, name);
+    } else if (name == "rescore") {
+      const auto rule = get_as<std::string>(v, name);
+      if (rule == "max") {
+        o.rescore.rule = badet::RescoreRule::max;
+      } else if (rule == "mean") {
+        o.rescore.rule = badet::RescoreRule::mean;
+      } else if (rule == "none") {
+        o.rescore.rule = badet::RescoreRule::none;
+      } else {
+        value_error("options['rescore']: unknown rule '" + rule + "', expected one of max, mean, none");
+      }
+    } else if (name == "rescore_half_window") {
+      o.rescore.half_window = get_as<int>(v, name);
     } else {
       value_error("options: unknown name '" + name + "', expected one of " + joined(names));
     }
@@ -374,7 +388,8 @@ void bind_pipeline(py::module_& m) {
            "min_track_length, refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
            "oba_max_iterations, pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
            "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
-           "with the 3-point upright essential matrix; false: 5-point).")
+           "with the 3-point upright essential matrix; false: 5-point), rescore ('max' the paper's, 'mean', 'none'), "
+           "rescore_half_window (frames either side sharing the mean score; negative: the whole tracklet).")
       .def("push", &PyPipeline::push, py::arg("image") = py::none(), py::arg("T_world_cam") = py::none(),
            "Processes the next frame (image (H, W) grey, T_world_cam (4, 4) or None for every frame). Returns "
            "the online output, the boxes of frame t - online_delay: dict of boxes (N, 7), scores, track_ids, "

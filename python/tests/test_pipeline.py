@@ -107,3 +107,46 @@ def test_pipeline_acceptance_option_and_unknown_names():
         badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=-1.0)
     with pytest.raises(ValueError, match="unknown name 'mask_ocluded'"):
         badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), mask_ocluded=True)
+
+
+class VaryingScoreCar(MovingCar):
+    """MovingCar with a different score in every frame."""
+
+    def detect(self, index, image, T_world_cam):
+        d = super().detect(index, image, T_world_cam)
+        d["scores"] = np.array([0.3 + 0.05 * index])
+        return d
+
+
+@pytest.mark.parametrize("rule,half_window", [("max", -1), ("mean", -1), ("mean", 2), ("none", 3)])
+def test_rescore_rules(rule, half_window):
+    _, r = run(VaryingScoreCar(), rescore=rule, rescore_half_window=half_window)
+    frames = [f for f, s in enumerate(r["stages"][2]) if len(s["scores"])]
+    assert frames == list(range(12))
+    own = np.array([r["stages"][2][f]["scores"][0] for f in frames])
+    np.testing.assert_allclose(own, 0.3 + 0.05 * np.arange(12))
+    got = np.array([r["stages"][3][f]["scores"][0] for f in frames])
+    if rule == "max":
+        want = np.full(12, own.max())
+    elif rule == "none":
+        want = own
+    else:
+        w = half_window if half_window >= 0 else 100
+        want = np.array([own[max(0, f - w):f + w + 1].mean() for f in frames])
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    # Online, frame f is emitted once frame f + 5 has arrived: a mean over at most 5 frames
+    # either side is the offline one; the maximum is over the frames seen so far.
+    online, _ = run(VaryingScoreCar(), rescore=rule, rescore_half_window=half_window)
+    emitted = np.array([o["scores"][0] for o in online[5:]])
+    if rule == "max":
+        want_online = np.array([own[:f + 6].max() for f in range(7)])
+    elif rule == "mean" and half_window < 0:
+        want_online = np.array([own[:f + 6].mean() for f in range(7)])
+    else:
+        want_online = want[:7]
+    np.testing.assert_allclose(emitted, want_online, rtol=1e-12)
+
+
+def test_rescore_unknown_rule():
+    with pytest.raises(ValueError, match="unknown rule 'median'"):
+        badet.Pipeline(MovingCar(), camera=CAMERA, rescore="median")

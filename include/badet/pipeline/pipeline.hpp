@@ -9,6 +9,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstdint>
 #include <cstddef>
 #include <deque>
@@ -107,6 +108,7 @@ struct PipelineOptions {
   /// the detection and its sigma; chi-square with 7 degrees of freedom for a consistent solution)
   /// is at most this. 18.48 is the chi2(7) 99% quantile; 0 accepts every solution.
   double acceptance_chi2 = 18.48;
+  RescoreOptions rescore{};
   InterpolationOptions interpolation{};
   /// Online mode: boxes of frame t are emitted when frame t + delay has been pushed, refined by
   /// OBA over the tracklet's entries in [t - window, t + delay]. With `online` false, push()
@@ -360,7 +362,7 @@ class Pipeline {
             {e.frame, s.id, e.detection, e.first_stage.cls, e.first_stage.score, e.refined, false});
         boxes.push_back({e.frame, e.refined, e.first_stage.score, false});
       }
-      rescore_tracklet(boxes);
+      rescore_tracklet(boxes, options_.rescore);
       for (std::size_t e = 0; e < s.frames.size(); ++e) {
         const auto& fe = s.frames[e];
         out.stages[3][static_cast<std::size_t>(fe.frame)].push_back(
@@ -560,7 +562,26 @@ class Pipeline {
     return rec;
   }
 
-  /// Boxes of frame t - delay, refined over each tracklet's recent window.
+  /// The rescored score of entry e of a tracklet from the entries seen so far: the offline rule
+  /// over what has arrived (a windowed mean with half_window <= online_delay is the offline one).
+  double online_score(const TrackState& s, std::size_t e) const {
+    std::vector<TrackletBox> boxes;
+    std::size_t own = 0;
+    for (std::size_t k = 0; k < s.frames.size(); ++k) {
+      const TrackletFrame& fe = s.frames[k];
+      if (options_.rescore.rule == RescoreRule::mean && options_.rescore.half_window >= 0 &&
+          std::abs(fe.frame - s.frames[e].frame) > options_.rescore.half_window) {
+        continue;
+      }
+      if (k == e) own = boxes.size();
+      boxes.push_back({fe.frame, fe.tracked, fe.first_stage.score, false});
+    }
+    rescore_tracklet(boxes, options_.rescore);
+    return boxes[own].score;
+  }
+
+  /// Boxes of frame t - delay, refined over each tracklet's recent window, with their rescored
+  /// scores.
   std::vector<OutputBox> online_output() {
     const int t = static_cast<int>(frames_.size()) - 1;
     const int f = t - options_.online_delay;
@@ -579,6 +600,7 @@ class Pipeline {
         const TrackletRecord rec = refine_tracklet(s, begin, s.frames.size(), false);
         ob.box = rec.frames[e - begin].refined;
       }
+      ob.score = online_score(s, e);
       out.push_back(ob);
     }
     return out;

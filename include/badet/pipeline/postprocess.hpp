@@ -23,13 +23,58 @@ struct TrackletBox {
   bool interpolated{false};  ///< made by interpolate_tracklet, not observed
 };
 
-/// Tracklet rescoring (Kang et al., T-CNN; the paper's appendix): every box takes the maximum
-/// score of its tracklet. A tracklet seen confidently once is confident everywhere.
-inline void rescore_tracklet(std::span<TrackletBox> boxes) {
-  if (boxes.empty()) return;
-  double best = boxes[0].score;
-  for (const auto& b : boxes) best = std::max(best, b.score);
-  for (auto& b : boxes) b.score = best;
+/// How rescore_tracklet sets the scores of a tracklet's boxes.
+enum class RescoreRule {
+  max,   ///< the tracklet's maximum score (Kang et al., T-CNN; the paper's appendix)
+  mean,  ///< the mean score over the tracklet's boxes within RescoreOptions::half_window frames
+  none,  ///< every box keeps its own score
+};
+
+/// The default is a local mean, not the paper's maximum: with an IoU-aware detector score (the
+/// simulated detector's, docs/sim.md) a tracklet's maximum gives its worst frames the score of its
+/// best, while a mean over nearby frames keeps the ranking by quality and averages out the
+/// per-frame score noise (docs/pipeline.md, "Rescoring").
+struct RescoreOptions {
+  RescoreRule rule = RescoreRule::mean;
+  /// For RescoreRule::mean: boxes at most this many frames apart share their scores (a negative
+  /// value: the whole tracklet). 5 is the paper's tau, half a second at 10 Hz, and the online
+  /// mode's default delay, so the online scores are the offline ones.
+  int half_window = 5;
+};
+
+/// Tracklet rescoring. With RescoreRule::max (the paper's) every box takes the maximum score of
+/// its tracklet: a tracklet seen confidently once is confident everywhere. With RescoreRule::mean
+/// every box takes the mean score of the tracklet's boxes within half_window frames of its own.
+/// Throws std::invalid_argument for a windowed mean over boxes not sorted by frame.
+inline void rescore_tracklet(std::span<TrackletBox> boxes, const RescoreOptions& options = {}) {
+  if (boxes.empty() || options.rule == RescoreRule::none) return;
+  if (options.rule == RescoreRule::mean && options.half_window >= 0) {
+    for (std::size_t k = 1; k < boxes.size(); ++k) {
+      detail::require(boxes[k].frame >= boxes[k - 1].frame, "rescore_tracklet",
+                      "boxes[" + std::to_string(k) + "].frame is before the previous box's (a windowed mean needs them sorted)");
+    }
+  }
+  if (options.rule == RescoreRule::max) {
+    double best = boxes[0].score;
+    for (const auto& b : boxes) best = std::max(best, b.score);
+    for (auto& b : boxes) b.score = best;
+    return;
+  }
+  std::vector<double> prefix(boxes.size() + 1, 0.0);
+  for (std::size_t k = 0; k < boxes.size(); ++k) prefix[k + 1] = prefix[k] + boxes[k].score;
+  std::vector<double> mean(boxes.size());
+  std::size_t lo = 0, hi = 0;
+  for (std::size_t k = 0; k < boxes.size(); ++k) {
+    if (options.half_window < 0) {
+      lo = 0;
+      hi = boxes.size();
+    } else {
+      while (boxes[lo].frame < boxes[k].frame - options.half_window) ++lo;
+      while (hi < boxes.size() && boxes[hi].frame <= boxes[k].frame + options.half_window) ++hi;
+    }
+    mean[k] = (prefix[hi] - prefix[lo]) / static_cast<double>(hi - lo);
+  }
+  for (std::size_t k = 0; k < boxes.size(); ++k) boxes[k].score = mean[k];
 }
 
 struct InterpolationOptions {
