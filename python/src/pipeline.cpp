@@ -155,7 +155,7 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
                                               "oba_min_frames", "oba_max_iterations", "pixel_sigma",
                                               "acceptance_chi2", "mask_occluded", "cell_quantisation_weights",
                                               "subcell", "constant_yaw_rate", "online", "upright",
-                                              "rescore", "rescore_half_window"};
+                                              "rescore", "rescore_half_window", "oba_function_tolerance"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -190,6 +190,8 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.oba.min_frames = get_as<int>(v, name);
     } else if (name == "oba_max_iterations") {
       o.oba.max_iterations = get_as<int>(v, name);
+    } else if (name == "oba_function_tolerance") {
+      o.oba.function_tolerance = get_as<double>(v, name);
     } else if (name == "pixel_sigma") {
       o.oba.pixel_sigma = get_as<double>(v, name);
     } else if (name == "acceptance_chi2") {
@@ -386,7 +388,7 @@ void bind_pipeline(py::module_& m) {
            py::arg("detector"), py::arg("camera"), py::arg("options") = py::none(),
            "Pipeline(detector, camera=(fx, fy, cx, cy), options=None, **options). Options: tau, k, "
            "min_track_length, refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
-           "oba_max_iterations, pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
+           "oba_max_iterations, oba_function_tolerance (default 1e-4), pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
            "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
            "with the 3-point upright essential matrix; false: 5-point), rescore ('max' the paper's, 'mean', 'none'), "
            "rescore_half_window (frames either side sharing the mean score; negative: the whole tracklet).")

@@ -105,6 +105,8 @@ def test_pipeline_acceptance_option_and_unknown_names():
     assert p is not None
     with pytest.raises(ValueError, match="acceptance_chi2"):
         badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), acceptance_chi2=-1.0)
+    with pytest.raises(ValueError, match="tolerances must be >= 0"):
+        badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), oba_function_tolerance=-1.0)
     with pytest.raises(ValueError, match="unknown name 'mask_ocluded'"):
         badet.Pipeline(Empty(), camera=(721.5, 721.5, 609.6, 172.9), mask_ocluded=True)
 

@@ -75,6 +75,10 @@ inline features::TrackletTrackOptions default_track_options() {
 inline oba::ObaOptions default_oba_options() {
   oba::ObaOptions o;
   o.loss = solver::Loss::cauchy(1.0);
+  // Stop once an accepted step lowers the cost by less than 1e-4 of it (ObaOptions: 1e-6, as
+  // Ceres): the pipeline's solves then take half the iterations (mean 20 against 39) for the
+  // same AP70 to within 0.05 (docs/pipeline.md, "OBA's stopping rule").
+  o.function_tolerance = 1e-4;
   return o;
 }
 
