@@ -22,13 +22,21 @@ Box3D<double> box_at(double x, double z, double yaw, double l = 4) {
 
 }  // namespace
 
-TEST_CASE("rescoring gives every box the tracklet's maximum score") {
+TEST_CASE("rescoring by the maximum (the paper's rule) gives every box the tracklet's maximum score") {
   std::vector<TrackletBox> t{{0, box_at(0, 10, 0), 0.2}, {1, box_at(0, 11, 0), 0.9}, {3, box_at(0, 12, 0), 0.5}};
-  badet::rescore_tracklet(t);
+  badet::rescore_tracklet(t, {badet::RescoreRule::max});
   for (const auto& b : t) CHECK(b.score == 0.9);
   std::vector<TrackletBox> empty;
   badet::rescore_tracklet(empty);
   CHECK(empty.empty());
+}
+
+TEST_CASE("the default rescoring is the mean over 5 frames either side") {
+  std::vector<TrackletBox> t{{0, box_at(0, 10, 0), 0.2}, {1, box_at(0, 11, 0), 0.9}, {6, box_at(0, 12, 0), 0.5}};
+  badet::rescore_tracklet(t);
+  CHECK(t[0].score == doctest::Approx(0.55));
+  CHECK(t[1].score == doctest::Approx((0.2 + 0.9 + 0.5) / 3));
+  CHECK(t[2].score == doctest::Approx((0.9 + 0.5) / 2));
 }
 
 TEST_CASE("rescoring by the mean: every box takes the mean score of the boxes within the window") {
