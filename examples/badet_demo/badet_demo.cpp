@@ -385,9 +385,7 @@ int main(int argc, char** argv) {
   app.add_option("--oracle-noise", oracle.noise_cells,
                  "measurement only: OBA observations at their true positions plus Gaussian noise of this many cells")
       ->check(CLI::NonNegativeNumber);
-  std::string rescore = options.rescore.rule == badet::RescoreRule::max    ? "max"
-                        : options.rescore.rule == badet::RescoreRule::mean ? "mean"
-                                                                           : "none";
+  std::string rescore = badet::rescore_rule_name(options.rescore.rule);
   app.add_option("--rescore", rescore, "tracklet rescoring: the tracklet's maximum score (the paper), the mean over nearby frames, or none")
       ->capture_default_str()
       ->check(CLI::IsMember({"max", "mean", "none"}));
@@ -399,9 +397,7 @@ int main(int argc, char** argv) {
                "measurement only: every stage's box scored as the simulated detector scores its own box "
                "(its logit moved by the IoU gain times the change of IoU with the ground truth)");
   CLI11_PARSE(app, argc, argv);
-  options.rescore.rule = rescore == "mean" ? badet::RescoreRule::mean
-                         : rescore == "none" ? badet::RescoreRule::none
-                                             : badet::RescoreRule::max;
+  options.rescore.rule = *badet::parse_rescore_rule(rescore);  // CLI11 checked the name
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
   options.cell_quantisation_weights = !no_cell_weights;
   options.oba_frame_times = !no_frame_times;

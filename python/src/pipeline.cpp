@@ -210,15 +210,9 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.tracks.filter.upright = get_as<bool>(v, name);
     } else if (name == "rescore") {
       const auto rule = get_as<std::string>(v, name);
-      if (rule == "max") {
-        o.rescore.rule = badet::RescoreRule::max;
-      } else if (rule == "mean") {
-        o.rescore.rule = badet::RescoreRule::mean;
-      } else if (rule == "none") {
-        o.rescore.rule = badet::RescoreRule::none;
-      } else {
-        value_error("options['rescore']: unknown rule '" + rule + "', expected one of max, mean, none");
-      }
+      const auto parsed = badet::parse_rescore_rule(rule);
+      if (!parsed) value_error("options['rescore']: unknown rule '" + rule + "', expected one of max, mean, none");
+      o.rescore.rule = *parsed;
     } else if (name == "rescore_half_window") {
       o.rescore.half_window = get_as<int>(v, name);
     } else {

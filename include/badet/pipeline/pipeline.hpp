@@ -9,7 +9,6 @@
 #include <array>
 #include <chrono>
 #include <cmath>
-#include <cstdlib>
 #include <cstdint>
 #include <cstddef>
 #include <deque>
@@ -570,18 +569,10 @@ class Pipeline {
   /// over what has arrived (a windowed mean with half_window <= online_delay is the offline one).
   double online_score(const TrackState& s, std::size_t e) const {
     std::vector<TrackletBox> boxes;
-    std::size_t own = 0;
-    for (std::size_t k = 0; k < s.frames.size(); ++k) {
-      const TrackletFrame& fe = s.frames[k];
-      if (options_.rescore.rule == RescoreRule::mean && options_.rescore.half_window >= 0 &&
-          std::abs(fe.frame - s.frames[e].frame) > options_.rescore.half_window) {
-        continue;
-      }
-      if (k == e) own = boxes.size();
-      boxes.push_back({fe.frame, fe.tracked, fe.first_stage.score, false});
-    }
+    boxes.reserve(s.frames.size());
+    for (const TrackletFrame& fe : s.frames) boxes.push_back({fe.frame, fe.tracked, fe.first_stage.score, false});
     rescore_tracklet(boxes, options_.rescore);
-    return boxes[own].score;
+    return boxes[e].score;
   }
 
   /// Boxes of frame t - delay, refined over each tracklet's recent window, with their rescored

@@ -4,8 +4,10 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <optional>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "badet/common/error.hpp"
@@ -29,6 +31,24 @@ enum class RescoreRule {
   mean,  ///< the mean score over the tracklet's boxes within RescoreOptions::half_window frames
   none,  ///< every box keeps its own score
 };
+
+/// The rule's name: "max", "mean" or "none".
+inline const char* rescore_rule_name(RescoreRule rule) {
+  switch (rule) {
+    case RescoreRule::max: return "max";
+    case RescoreRule::mean: return "mean";
+    case RescoreRule::none: return "none";
+  }
+  return "none";
+}
+
+/// A rule by its name (rescore_rule_name); nullopt otherwise.
+inline std::optional<RescoreRule> parse_rescore_rule(std::string_view name) {
+  for (const RescoreRule r : {RescoreRule::max, RescoreRule::mean, RescoreRule::none}) {
+    if (name == rescore_rule_name(r)) return r;
+  }
+  return std::nullopt;
+}
 
 /// The default is a local mean, not the paper's maximum: with an IoU-aware detector score (the
 /// simulated detector's, docs/sim.md) a tracklet's maximum gives its worst frames the score of its
@@ -62,19 +82,16 @@ inline void rescore_tracklet(std::span<TrackletBox> boxes, const RescoreOptions&
   }
   std::vector<double> prefix(boxes.size() + 1, 0.0);
   for (std::size_t k = 0; k < boxes.size(); ++k) prefix[k + 1] = prefix[k] + boxes[k].score;
-  std::vector<double> mean(boxes.size());
-  std::size_t lo = 0, hi = 0;
+  // The window [lo, hi) of box k; the prefix sums hold the original scores, so each box's new
+  // score can be written at once.
+  std::size_t lo = 0, hi = options.half_window < 0 ? boxes.size() : 0;
   for (std::size_t k = 0; k < boxes.size(); ++k) {
-    if (options.half_window < 0) {
-      lo = 0;
-      hi = boxes.size();
-    } else {
+    if (options.half_window >= 0) {
       while (boxes[lo].frame < boxes[k].frame - options.half_window) ++lo;
       while (hi < boxes.size() && boxes[hi].frame <= boxes[k].frame + options.half_window) ++hi;
     }
-    mean[k] = (prefix[hi] - prefix[lo]) / static_cast<double>(hi - lo);
+    boxes[k].score = (prefix[hi] - prefix[lo]) / static_cast<double>(hi - lo);
   }
-  for (std::size_t k = 0; k < boxes.size(); ++k) boxes[k].score = mean[k];
 }
 
 struct InterpolationOptions {
