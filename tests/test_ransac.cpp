@@ -604,6 +604,92 @@ TEST_CASE("RANSAC is deterministic for a seed") {
   CHECK(mean_transfer_error(c.model, p.clean1, p.clean2) < 0.5);
 }
 
+/// A 1D location model (m = 3) that records every sample it is given and can refuse them all.
+struct RecordingEstimator {
+  using Model = double;
+  static constexpr int sample_size = 3;
+  static constexpr int max_models = 1;
+  std::vector<double> x;
+  bool degenerate = false;
+  mutable std::vector<std::array<int, 3>> samples;
+  int num_data() const { return static_cast<int>(x.size()); }
+  int minimal_solve(std::span<const int> s, Model* out) const {
+    samples.push_back({s[0], s[1], s[2]});
+    if (degenerate) return 0;
+    out[0] = (x[static_cast<std::size_t>(s[0])] + x[static_cast<std::size_t>(s[1])] + x[static_cast<std::size_t>(s[2])]) / 3;
+    return 1;
+  }
+  double squared_residual(const Model& m, int i) const { return (x[static_cast<std::size_t>(i)] - m) * (x[static_cast<std::size_t>(i)] - m); }
+};
+
+TEST_CASE("few data: every distinct minimal sample is drawn once, in PROSAC order when a quality order is given") {
+  for (int n : {3, 4, 7, 12}) {
+    CAPTURE(n);
+    RecordingEstimator est;
+    est.x.assign(static_cast<std::size_t>(n), 0.0);
+    est.degenerate = true;  // no model: the loop would otherwise run to max_iterations
+    std::vector<int> order(static_cast<std::size_t>(n));
+    for (int i = 0; i < n; ++i) order[static_cast<std::size_t>(i)] = n - 1 - i;  // best first: the last datum
+    for (bool prosac : {false, true}) {
+      CAPTURE(prosac);
+      est.samples.clear();
+      const auto r = ransac(est, RansacOptions{}, prosac ? std::span<const int>(order) : std::span<const int>());
+      CHECK(r.stats.status == RansacStatus::no_model);
+      CHECK(r.stats.exhaustive);
+      const int combos = n * (n - 1) * (n - 2) / 6;
+      CHECK(r.stats.iterations == combos);
+      // The brute-force oracle: the recorded samples are exactly the 3-subsets, each once.
+      std::vector<std::array<int, 3>> seen = est.samples;
+      for (auto& smp : seen) std::sort(smp.begin(), smp.end());
+      std::sort(seen.begin(), seen.end());
+      CHECK(std::adjacent_find(seen.begin(), seen.end()) == seen.end());
+      CHECK(static_cast<int>(seen.size()) == combos);
+      if (prosac) {
+        // PROSAC's order: the worst rank of a sample never decreases.
+        std::vector<int> rank(static_cast<std::size_t>(n));
+        for (int k = 0; k < n; ++k) rank[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])] = k;
+        int prev = -1;
+        bool monotone = true;
+        for (const auto& smp : est.samples) {
+          int worst = 0;
+          for (int i : smp) worst = std::max(worst, rank[static_cast<std::size_t>(i)]);
+          monotone = monotone && worst >= prev;
+          prev = worst;
+        }
+        CHECK(monotone);
+      }
+    }
+  }
+  // Above the bound the sampler is random: C(40, 3) = 9880 < 10000 <= C(41, 3) = 10660.
+  RecordingEstimator est;
+  est.degenerate = true;
+  est.x.assign(41, 0.0);
+  const auto r = ransac(est);
+  CHECK_FALSE(r.stats.exhaustive);
+  CHECK(r.stats.iterations == 10000);
+  est.x.assign(40, 0.0);
+  CHECK(ransac(est).stats.iterations == 9880);
+}
+
+TEST_CASE("few data: the only all-inlier sample among 8 points is found, for every seed") {
+  // 4 inliers at 0 and 4 outliers far apart: 1 of the C(8, 3) = 56 samples is all inliers
+  // (C(4, 3) = 4 of them, in fact), and enumeration finds one whatever the seed.
+  RecordingEstimator est;
+  est.x = {0.0, 100.0, 0.01, -250.0, -0.01, 400.0, 0.0, -600.0};
+  RansacOptions o;
+  o.threshold = 0.1;
+  o.local_optimization = false;
+  for (std::uint64_t seed = 0; seed < 20; ++seed) {
+    o.seed = seed;
+    std::vector<int> inl;
+    const auto r = ransac(est, o, {}, &inl);
+    REQUIRE(r.ok());
+    CHECK(r.stats.exhaustive);
+    CHECK(inl == std::vector<int>{0, 2, 4, 6});
+    CHECK(std::abs(r.model) < 0.01);
+  }
+}
+
 TEST_CASE("PROSAC with a good quality order finds the model within a budget that uniform sampling misses") {
   // 80% outliers: uniform sampling needs about 1 / 0.2^4 = 625 samples per all-inlier sample.
   // With 30 samples, uniform sampling almost surely fails (probability of success about 5%, so

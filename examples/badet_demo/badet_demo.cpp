@@ -370,6 +370,13 @@ int main(int argc, char** argv) {
   app.add_flag("--no-subcell", no_subcell, "observations at the matched cells' centres (no sub-cell peaks)");
   bool no_upright = false;
   app.add_flag("--no-upright", no_upright, "RANSAC with the 5-point essential matrix (default: 3-point upright)");
+  app.add_option("--lo-inner-samples", options.tracks.filter.ransac.lo_inner_samples,
+                 "LO-RANSAC inner samples per new best model in the match filter")
+      ->check(CLI::NonNegativeNumber)
+      ->default_val(options.tracks.filter.ransac.lo_inner_samples);
+  bool no_fundamental = false;
+  app.add_flag("--no-fundamental-fallback", no_fundamental,
+               "no fundamental-matrix RANSAC when the essential matrix finds no model");
   app.add_flag("--no-occlusion-mask", no_occlusion_mask, "keep cells whose ray meets another detection first");
   app.add_option("--acceptance-chi2", options.acceptance_chi2,
                  "OBA boxes replace the tracked ones when their mean prior chi-square is at most this (0: always)")
@@ -404,6 +411,7 @@ int main(int argc, char** argv) {
   options.mask_occluded = !no_occlusion_mask;
   options.tracks.subcell = !no_subcell;
   options.tracks.filter.upright = !no_upright;
+  options.tracks.filter.fundamental_fallback = !no_fundamental;
   options.oba.constant_yaw_rate = !no_yaw_rate;
   options.oba.keypoint_prior = !no_keypoint_prior;
   options.oba.keypoint_prior_centre =
@@ -608,6 +616,10 @@ int main(int argc, char** argv) {
       total.frame_pairs += st.frame_pairs;
       total.matches += st.matches;
       total.inliers += st.inliers;
+      total.ransac_runs += st.ransac_runs;
+      total.ransac_iterations += st.ransac_iterations;
+      total.ransac_refinements += st.ransac_refinements;
+      for (std::size_t k = 0; k < total.pairs_by_model.size(); ++k) total.pairs_by_model[k] += st.pairs_by_model[k];
       total.tracklets += st.tracklets;
       total.refined_tracklets += st.refined_tracklets;
       total.rejected_tracklets += st.rejected_tracklets;
@@ -684,10 +696,17 @@ int main(int argc, char** argv) {
                   m(e2.dh), m(e0.dyaw), m(e1.dyaw), m(e2.dyaw), ComponentErrors::share_above(e0.iou, 0.7),
                   ComponentErrors::share_above(e1.iou, 0.7), ComponentErrors::share_above(e2.iou, 0.7));
     }
+    auto per_pair = [&](long v) {
+      return total.frame_pairs > 0 ? static_cast<double>(v) / static_cast<double>(total.frame_pairs) : 0.0;
+    };
     std::printf("\ntracklets %ld, solved by OBA %ld (rejected by the acceptance test %ld); frame pairs %ld, matches %ld, "
                 "RANSAC inliers %ld\n",
                 total.tracklets, total.refined_tracklets, total.rejected_tracklets, total.frame_pairs, total.matches,
                 total.inliers);
+    std::printf("RANSAC per frame pair: %.2f runs, %.1f samples, %.2f local optimisations; pairs accepted by the "
+                "essential matrix %ld, the fundamental matrix %ld, none %ld\n",
+                per_pair(total.ransac_runs), per_pair(total.ransac_iterations), per_pair(total.ransac_refinements),
+                total.pairs_by_model[1], total.pairs_by_model[2], total.pairs_by_model[0]);
     std::printf("keypoint tracks %ld, mean keypoint-track length %.2f frames\n", total.keypoint_tracks,
                 total.mean_keypoint_track_length);
     if (check_observations) {
@@ -737,6 +756,12 @@ int main(int argc, char** argv) {
       j["frame_pairs"] = total.frame_pairs;
       j["matches"] = total.matches;
       j["inliers"] = total.inliers;
+      j["ransac"] = {{"runs", total.ransac_runs},
+                     {"samples", total.ransac_iterations},
+                     {"local_optimisations", total.ransac_refinements},
+                     {"pairs_essential", total.pairs_by_model[1]},
+                     {"pairs_fundamental", total.pairs_by_model[2]},
+                     {"pairs_none", total.pairs_by_model[0]}};
       j["keypoint_tracks"] = total.keypoint_tracks;
       j["mean_keypoint_track_length"] = total.mean_keypoint_track_length;
       if (check_observations) {

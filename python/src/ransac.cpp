@@ -86,6 +86,7 @@ py::dict stats_dict(const rs::RansacStats& s) {
   d["models"] = s.models;
   d["degenerate_samples"] = s.degenerate_samples;
   d["refinements"] = s.refinements;
+  d["exhaustive"] = s.exhaustive;
   d["num_inliers"] = s.num_inliers;
   d["inlier_ratio"] = s.inlier_ratio;
   d["cost"] = s.cost;

@@ -261,7 +261,10 @@ struct MatchFilterResult {
   MatchModel model = MatchModel::none;
   ransac::RelativePose pose{};             ///< when model == essential: p_b = R p_a + t, |t| = 1
   Eigen::Matrix3d F = Eigen::Matrix3d::Zero();  ///< px_b^T F px_a = 0 (both models)
-  ransac::RansacStats stats{};
+  ransac::RansacStats stats{};             ///< the last RANSAC run's
+  int ransac_runs = 0;                     ///< RANSAC runs tried (upright, 5-point, fundamental)
+  long ransac_iterations = 0;              ///< samples drawn over those runs
+  long ransac_refinements = 0;             ///< local optimisations over those runs
   bool ok() const { return model != MatchModel::none; }
 };
 
@@ -297,8 +300,14 @@ inline MatchFilterResult filter_matches_essential(std::span<const FeatureMatch> 
   }
   MatchFilterResult out;
   out.inlier_mask.assign(n, 0);
+  auto count_run = [&](const ransac::RansacStats& st) {
+    out.stats = st;
+    ++out.ransac_runs;
+    out.ransac_iterations += st.iterations;
+    out.ransac_refinements += st.refinements;
+  };
   auto take_essential = [&](const ransac::TwoViewResult<ransac::RelativePose>& r) {
-    out.stats = r.stats;
+    count_run(r.stats);
     if (!r.ok()) return;
     out.model = MatchModel::essential;
     out.pose = r.model;
@@ -314,7 +323,7 @@ inline MatchFilterResult filter_matches_essential(std::span<const FeatureMatch> 
   if (!out.ok() && n >= 5) take_essential(ransac::find_essential(x1, x2, camera, camera, options.ransac, quality));
   if (!out.ok() && options.fundamental_fallback && n >= 8) {
     const auto r = ransac::find_fundamental(x1, x2, options.ransac, quality);
-    out.stats = r.stats;
+    count_run(r.stats);
     if (r.ok()) {
       out.model = MatchModel::fundamental;
       out.F = r.model;

@@ -75,6 +75,9 @@ struct FramePairStats {
   int inliers = 0;               ///< accepted (after the top-k when top_k_after_ransac)
   int ransac_inliers = 0;        ///< RANSAC's inliers (before that top-k)
   MatchModel model = MatchModel::none;
+  int ransac_runs = 0;           ///< RANSAC runs tried (MatchFilterResult)
+  long ransac_iterations = 0;    ///< samples drawn over those runs
+  long ransac_refinements = 0;   ///< local optimisations over those runs
   std::vector<FeatureMatch> accepted;  ///< the accepted matches, when options.keep_matches
 };
 
@@ -239,6 +242,9 @@ class TrackletTrackBuilder {
     ps.inliers = static_cast<int>(accepted.size());
     ps.ransac_inliers = static_cast<int>(r.inliers.size());
     ps.model = r.model;
+    ps.ransac_runs = r.ransac_runs;
+    ps.ransac_iterations = r.ransac_iterations;
+    ps.ransac_refinements = r.ransac_refinements;
     return ps;
   }
 

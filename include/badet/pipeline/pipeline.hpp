@@ -60,10 +60,14 @@ inline TrackerOptions immortal_tracker_options() {
 }
 
 /// Feature tracks of at least 3 frames: a 2-frame track adds one unknown point and only one
-/// independent constraint on the poses.
+/// independent constraint on the poses. The match filter's LO-RANSAC keeps its iterated refit on
+/// the inliers but draws no inner samples: on a pair's few dozen matches the refit converges
+/// alone, and the inner samples took about a quarter of matching + RANSAC for the same AP
+/// (docs/pipeline.md, "Matching and RANSAC time").
 inline features::TrackletTrackOptions default_track_options() {
   features::TrackletTrackOptions o;
   o.min_track_length = 3;
+  o.filter.ransac.lo_inner_samples = 0;
   return o;
 }
 
@@ -189,6 +193,10 @@ struct PipelineStats {
   long frame_pairs{0};
   long matches{0};         ///< before RANSAC
   long inliers{0};         ///< accepted by RANSAC
+  long ransac_runs{0};     ///< RANSAC runs over the frame pairs (a fallback model adds one)
+  long ransac_iterations{0};
+  long ransac_refinements{0};  ///< local optimisations (LO-RANSAC)
+  std::array<long, 3> pairs_by_model{};  ///< frame pairs accepted by none, the essential, the fundamental matrix
   long tracklets{0};
   long refined_tracklets{0};
   long rejected_tracklets{0};  ///< solved by OBA but failing the acceptance test (tracked boxes kept)
@@ -456,6 +464,10 @@ class Pipeline {
     ++stats_.frame_pairs;
     stats_.matches += st.matches;
     stats_.inliers += st.inliers;
+    stats_.ransac_runs += st.ransac_runs;
+    stats_.ransac_iterations += st.ransac_iterations;
+    stats_.ransac_refinements += st.ransac_refinements;
+    ++stats_.pairs_by_model[static_cast<std::size_t>(st.model)];
     for (const auto& m : accepted_) s.edges.push_back({a.entry, m.cell_a, b.entry, m.cell_b, m.similarity, m.offset});
   }
 

@@ -82,8 +82,12 @@ struct RansacOptions {
   /// Probability of having drawn at least one all-inlier sample when the loop stops early: it
   /// stops after k = log(1 - confidence) / log(1 - w^m) iterations, w the best inlier ratio so far.
   double confidence = 0.999;
-  int min_iterations = 0;       ///< iterations run whatever the adaptive bound says
-  int max_iterations = 10000;   ///< hard bound on the iterations (samples drawn)
+  /// Iterations run whatever the adaptive bound says (at most C(n, m) when the samples are
+  /// enumerated, RansacStats::exhaustive).
+  int min_iterations = 0;
+  /// Hard bound on the iterations (samples drawn). When the n data have at most this many
+  /// distinct minimal samples C(n, m), they are enumerated, each drawn once.
+  int max_iterations = 10000;
   Scoring scoring = Scoring::msac;
   /// Local optimisation (LO-RANSAC, Chum et al. 2003; Lebeda et al. 2012), run on every new best
   /// model: `lo_inner_samples` non-minimal samples of min(lo_sample_factor * m, inliers / 2)
@@ -141,6 +145,9 @@ struct RansacStats {
   int models = 0;              ///< models scored (a sample can give several)
   int degenerate_samples = 0;  ///< samples rejected by the check or the solver
   int refinements = 0;         ///< local optimisations run (one per new best model)
+  /// The data have at most max_iterations distinct minimal samples, C(n, m): each was drawn at
+  /// most once, in PROSAC's order (the quality order given) or a seeded random order of the data.
+  bool exhaustive = false;
   int num_inliers = 0;         ///< inliers of the returned model (r <= threshold)
   double inlier_ratio = 0;     ///< num_inliers / num_data
   double cost = std::numeric_limits<double>::infinity();  ///< score of the returned model
@@ -262,11 +269,20 @@ class Ransac {
     }
     rng_.state = opt_.seed;
     prosac_reset();
+    // Few data (for instance the handful of matches of a small RoI pair) have fewer distinct
+    // minimal samples than the iteration bound: random draws would repeat samples up to the
+    // bound whenever no model is found, so the samples are enumerated instead, each once.
+    const long long distinct = distinct_samples(n_, opt_.max_iterations);
+    exhaustive_ = distinct <= opt_.max_iterations;
+    st.exhaustive = exhaustive_;
+    if (exhaustive_) start_enumeration();
+    const long long limit = exhaustive_ ? distinct : opt_.max_iterations;
     Cost best{};
     long long needed = opt_.max_iterations;
-    for (int it = 0; it < opt_.max_iterations && (it < opt_.min_iterations || it < needed); ++it) {
+    for (int it = 0; it < limit && (it < opt_.min_iterations || it < needed); ++it) {
       ++st.iterations;
-      draw_sample(it);
+      if (exhaustive_) next_enumerated(it);
+      else draw_sample(it);
       if constexpr (SampleCheckingEstimator<E>) {
         if (est.sample_is_degenerate(std::span<const int>(sample_))) {
           ++st.degenerate_samples;
@@ -349,6 +365,43 @@ class Ransac {
     lo_sample_.reserve(cap);
     weights_.reserve(cap);
     inliers_.clear();
+  }
+
+  // C(n, m), or cap + 1 once it exceeds cap.
+  static long long distinct_samples(int n, int cap) {
+    long long c = 1;
+    for (int i = 0; i < m; ++i) {
+      c = c * (n - i) / (i + 1);  // exact: the product of i + 1 consecutive integers over (i + 1)!
+      if (c > cap) return static_cast<long long>(cap) + 1;
+    }
+    return c;
+  }
+
+  // The enumeration visits the samples by their worst-ranked member k = m-1, ..., n-1 (in
+  // order_), and for each k the (m-1)-subsets of the better-ranked data lexicographically: the
+  // order PROSAC's sampler converges to. Without a quality order, order_ is first shuffled
+  // (Fisher-Yates, seeded) so that early samples are not biased to the first data.
+  void start_enumeration() {
+    if (!prosac_) {
+      for (int i = n_ - 1; i > 0; --i) std::swap(order_[static_cast<std::size_t>(i)], order_[static_cast<std::size_t>(rng_.below(i + 1))]);
+    }
+    for (int j = 0; j < m; ++j) comb_[static_cast<std::size_t>(j)] = j;
+  }
+
+  void next_enumerated(int it) {
+    if (it > 0) {
+      const int k = comb_[static_cast<std::size_t>(m - 1)];
+      int i = m - 2;
+      while (i >= 0 && comb_[static_cast<std::size_t>(i)] >= k - (m - 1) + i) --i;
+      if (i >= 0) {
+        ++comb_[static_cast<std::size_t>(i)];
+        for (int j = i + 1; j < m - 1; ++j) comb_[static_cast<std::size_t>(j)] = comb_[static_cast<std::size_t>(j - 1)] + 1;
+      } else {
+        for (int j = 0; j < m - 1; ++j) comb_[static_cast<std::size_t>(j)] = j;
+        comb_[static_cast<std::size_t>(m - 1)] = k + 1;
+      }
+    }
+    for (int j = 0; j < m; ++j) sample_[static_cast<std::size_t>(j)] = order_[static_cast<std::size_t>(comb_[static_cast<std::size_t>(j)])];
   }
 
   // PROSAC's growth function (Chum and Matas 2005, Sec. 2.2): T_n, the expected number of the
@@ -513,6 +566,8 @@ class Ransac {
   double prosac_tn_ = 0;
   double prosac_tn_prime_ = 0;
   std::array<int, static_cast<std::size_t>(m)> sample_{};
+  std::array<int, static_cast<std::size_t>(m)> comb_{};  ///< positions in order_ of the enumerated sample
+  bool exhaustive_ = false;
   std::array<Model, static_cast<std::size_t>(E::max_models)> models_{};
   Model best_model_{};
   std::vector<int> order_, inliers_, work_, best_work_, lo_sample_;
