@@ -260,6 +260,10 @@ py::dict stats_dict(const badet::PipelineStats& s) {
   d["frame_pairs"] = s.frame_pairs;
   d["matches"] = s.matches;
   d["inliers"] = s.inliers;
+  d["ransac_runs"] = s.ransac_runs;
+  d["ransac_samples"] = s.ransac_iterations;
+  d["ransac_local_optimisations"] = s.ransac_refinements;
+  d["pairs_by_model"] = py::make_tuple(s.pairs_by_model[0], s.pairs_by_model[1], s.pairs_by_model[2]);
   d["tracklets"] = s.tracklets;
   d["refined_tracklets"] = s.refined_tracklets;
   d["rejected_tracklets"] = s.rejected_tracklets;

@@ -244,3 +244,8 @@ def test_matches_badet_demo_json(tmp_path):
         assert r["overall"]["tp"] == stage["ap"]["overall"]["tp"] and r["overall"]["fp"] == stage["ap"]["overall"]["fp"]
     for key in ("tracklets", "frame_pairs", "matches", "inliers"):
         assert sum(run["stats"][key] for run in runs) == demo_json[key], key
+    for key, demo_key in (("ransac_runs", "runs"), ("ransac_samples", "samples"),
+                          ("ransac_local_optimisations", "local_optimisations")):
+        assert sum(run["stats"][key] for run in runs) == demo_json["ransac"][demo_key], key
+    for k, demo_key in enumerate(("pairs_none", "pairs_essential", "pairs_fundamental")):
+        assert sum(run["stats"]["pairs_by_model"][k] for run in runs) == demo_json["ransac"][demo_key], demo_key
