@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <map>
 #include <numbers>
+#include <random>
 #include <set>
 #include <stdexcept>
 #include <vector>
@@ -226,6 +227,47 @@ TEST_CASE("cell masks: the detected box's silhouette without the cells an occlud
   CHECK(on_occluded < on_plain);  // the occluder removes cells
   CHECK(on_occluded > 0);         // but not all
   CHECK(removed_right == 0);      // the occluder is on the left
+}
+
+TEST_CASE("cell masks: random scenes against casting every ray at every box") {
+  // Boxes near and far, some straddling the camera plane or behind it (their image rectangle
+  // does not bound them, so cell_box_mask must cast those rays).
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> ux(-12, 12), uz(-3, 40), uyaw(-3.2, 3.2), usize(1, 5);
+  int culled_scenes = 0, straddling = 0, occluded_cells = 0;
+  for (int scene = 0; scene < 200; ++scene) {
+    FrameDetections dets(6);
+    for (auto& d : dets) {
+      d.box3d = badet::Box3D<double>{Eigen::Vector3d(ux(rng), 1, uz(rng)), usize(rng), 1.6, 0.5 * usize(rng), uyaw(rng)};
+      if ((d.box3d.corners().row(2).array() <= 0).any()) ++straddling;
+    }
+    dets[0].box3d.center.z() = 5 + std::abs(uz(rng));
+    const auto uv = kCamera.project(dets[0].box3d.center);
+    REQUIRE(uv.has_value());
+    const badet::Box2D<double> roi{uv->x() - 150, uv->y() - 60, uv->x() + 150, uv->y() + 60};
+    const badet::features::RoiGrid grid(roi, 12, 16);
+    std::vector<std::uint8_t> mask;
+    badet::cell_box_mask(kCamera, dets, 0, grid, true, mask);
+    bool any_outside = false;
+    for (int c = 0; c < grid.size(); ++c) {
+      const Eigen::Vector2d px = grid.cell_center(c);
+      const Eigen::Vector3d d((px.x() - kCamera.cx) / kCamera.fx, (px.y() - kCamera.cy) / kCamera.fy, 1.0);
+      const auto s0 = badet::ray_box_span(dets[0].box3d, Eigen::Vector3d::Zero(), d);
+      bool sees = s0 && s0->t_far > 0;
+      const double t_hit = sees ? std::max(0.0, s0->t_near) : 0.0;
+      for (std::size_t k = 1; sees && k < dets.size(); ++k) {
+        const auto s = badet::ray_box_span(dets[k].box3d, Eigen::Vector3d::Zero(), d);
+        if (s && s->t_far > 0 && std::max(0.0, s->t_near) < t_hit) sees = false;
+      }
+      if (s0 && s0->t_far > 0 && !sees) ++occluded_cells;
+      any_outside = any_outside || !sees;
+      CHECK((mask[static_cast<std::size_t>(c)] == 1) == sees);
+    }
+    culled_scenes += any_outside ? 1 : 0;
+  }
+  CHECK(straddling > 20);      // the unbounded path ran
+  CHECK(occluded_cells > 100);  // occluders removed cells
+  CHECK(culled_scenes > 100);
 }
 
 TEST_CASE("online mode emits the boxes of frame t - delay") {

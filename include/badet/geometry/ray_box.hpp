@@ -40,12 +40,23 @@ inline std::optional<RaySpan> ray_box_span(const Eigen::Vector3d& o, const Eigen
   return RaySpan{t0, t1};
 }
 
+/// A Box3D prepared for many rays from one origin: its rotation (a sine and a cosine) and the
+/// origin in box coordinates computed once. span(d) equals ray_box_span(box, o_cam, d) exactly.
+struct PreparedRayBox {
+  Eigen::Matrix3d Rt;    ///< camera to box axes
+  Eigen::Vector3d o;     ///< the rays' origin in box coordinates
+  Eigen::Vector3d half;  ///< half extents along the object x, y, z axes: (l, h, w) / 2
+
+  PreparedRayBox(const Box3D<double>& box, const Eigen::Vector3d& o_cam)
+      : Rt(box.rotation().transpose()), o(Rt * (o_cam - box.center)), half(0.5 * Eigen::Vector3d(box.l, box.h, box.w)) {}
+
+  std::optional<RaySpan> span(const Eigen::Vector3d& d_cam) const { return ray_box_span(o, Rt * d_cam, half); }
+};
+
 /// The same for a camera-frame ray and a Box3D; the span is in units of |d_cam|.
 inline std::optional<RaySpan> ray_box_span(const Box3D<double>& box, const Eigen::Vector3d& o_cam,
                                            const Eigen::Vector3d& d_cam) {
-  const Eigen::Matrix3d Rt = box.rotation().transpose();
-  const Eigen::Vector3d half = 0.5 * Eigen::Vector3d(box.l, box.h, box.w);  // object x, y, z
-  return ray_box_span(Rt * (o_cam - box.center), Rt * d_cam, half);
+  return PreparedRayBox(box, o_cam).span(d_cam);
 }
 
 }  // namespace badet

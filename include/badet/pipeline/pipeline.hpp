@@ -226,18 +226,46 @@ struct PipelineResult {
 /// cell sees the object, 0: background or an occluder).
 inline void cell_box_mask(const PinholeCamera<double>& camera, std::span<const Detection> dets, int self,
                           const features::RoiGrid& grid, bool occlusion, std::vector<std::uint8_t>& mask) {
-  const Box3D<double>& box = dets[static_cast<std::size_t>(self)].box3d;
+  const Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  const PreparedRayBox box(dets[static_cast<std::size_t>(self)].box3d, origin);
+  // The occluders, each with the image rectangle of its corners when all of them are in front
+  // of the camera: the box then projects inside it, so a cell centre more than a pixel outside
+  // sees no part of that box and its ray is not cast (the mask is the same).
+  struct Occluder {
+    PreparedRayBox box;
+    Eigen::Vector2d lo, hi;
+    bool bounded;
+  };
+  std::vector<Occluder> occluders;
+  if (occlusion) {
+    occluders.reserve(dets.size());
+    for (std::size_t k = 0; k < dets.size(); ++k) {
+      if (static_cast<int>(k) == self) continue;
+      Occluder o{PreparedRayBox(dets[k].box3d, origin), Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero(), false};
+      const auto corners = dets[k].box3d.corners();
+      if ((corners.row(2).array() > 0).all()) {
+        Eigen::Matrix<double, 2, 8> uv;
+        uv.row(0) = (corners.row(0).array() / corners.row(2).array() * camera.fx + camera.cx).matrix();
+        uv.row(1) = (corners.row(1).array() / corners.row(2).array() * camera.fy + camera.cy).matrix();
+        o.lo = uv.rowwise().minCoeff().array() - 1.0;
+        o.hi = uv.rowwise().maxCoeff().array() + 1.0;
+        o.bounded = o.lo.allFinite() && o.hi.allFinite();
+      }
+      occluders.push_back(o);
+    }
+  }
   mask.resize(static_cast<std::size_t>(grid.size()));
   for (int c = 0; c < grid.size(); ++c) {
     const Eigen::Vector2d px = grid.cell_center(c);
     const Eigen::Vector3d d((px.x() - camera.cx) / camera.fx, (px.y() - camera.cy) / camera.fy, 1.0);
-    const auto span = ray_box_span(box, Eigen::Vector3d::Zero(), d);
+    const auto span = box.span(d);
     bool on = span && span->t_far > 0;
     if (on && occlusion) {
       const double t_hit = std::max(0.0, span->t_near);
-      for (std::size_t k = 0; on && k < dets.size(); ++k) {
-        if (static_cast<int>(k) == self) continue;
-        const auto other = ray_box_span(dets[k].box3d, Eigen::Vector3d::Zero(), d);
+      for (std::size_t k = 0; on && k < occluders.size(); ++k) {
+        const Occluder& o = occluders[k];
+        if (o.bounded && ((px.array() < o.lo.array()).any() || (px.array() > o.hi.array()).any())) continue;
+        const auto other = o.box.span(d);
         on = !(other && other->t_far > 0 && std::max(0.0, other->t_near) < t_hit);
       }
     }
