@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <limits>
 #include <numbers>
+#include <numeric>
 #include <random>
 #include <stdexcept>
 #include <string>
@@ -372,33 +373,48 @@ TEST_CASE("fundamental RANSAC at 0-60% outliers and 0-1 px noise, and 90% with P
     for (const double sigma : {0.0, 0.5, 1.0}) {
       CAPTURE(outliers);
       CAPTURE(sigma);
-      const Scene s = random_scene(rng, outliers > 0.8 ? 1000 : 300);
-      const auto p = scene_problem(rng, s, outliers, sigma);
-      RansacOptions o;
-      // The Sampson distance is 1D with about sigma sqrt(2): 99% of the inliers lie within
-      // 2.58 sqrt(2) sigma = 3.6 sigma.
-      o.threshold = std::max(1.0, 3.6 * sigma);
-      std::vector<double> quality;
-      if (outliers > 0.8) {
-        o.max_iterations = 2000;  // uniform sampling would need ~10^7 samples
-        // Match scores that favour inliers (as descriptor similarities do), with overlap.
-        std::normal_distribution<double> n(0, 1);
-        for (int in : p.is_inlier) quality.push_back(n(rng) + (in ? 2.0 : 0.0));
+      // At 90% outliers the error has a heavy tail: over 120 seeded problems, 13-15% of them
+      // (with either PROSAC sampler badet has had) are above the bound below, the worst at
+      // 2.6x, and the recall is below 0.9 in up to 5%, the lowest 0.76. So that case checks the
+      // medians of 9 problems (off with probability about 0.003 at those rates) and a 4x
+      // ceiling and a 0.7 floor on each; the others check every problem.
+      const int problems = outliers > 0.8 ? 9 : 1;
+      std::vector<double> error_over_bound, recalls;
+      for (int k = 0; k < problems; ++k) {
+        const Scene s = random_scene(rng, outliers > 0.8 ? 1000 : 300);
+        const auto p = scene_problem(rng, s, outliers, sigma);
+        RansacOptions o;
+        // The Sampson distance is 1D with about sigma sqrt(2): 99% of the inliers lie within
+        // 2.58 sqrt(2) sigma = 3.6 sigma.
+        o.threshold = std::max(1.0, 3.6 * sigma);
+        std::vector<double> quality;
+        if (outliers > 0.8) {
+          o.max_iterations = 2000;  // uniform sampling would need ~10^7 samples
+          // Match scores that favour inliers (as descriptor similarities do), with overlap.
+          std::normal_distribution<double> n(0, 1);
+          for (int in : p.is_inlier) quality.push_back(n(rng) + (in ? 2.0 : 0.0));
+        }
+        const auto r = find_fundamental(p.x1, p.x2, o, quality);
+        REQUIRE(r.ok());
+        // Against a least-squares fit of 7 parameters (factor 2 of slack). With outliers, about
+        // 1% of them (uniform over the image) fall inside the epipolar band and count as
+        // inliers, pulling the fit: at 60% outliers that is ~2% contamination, at 90% ~10%,
+        // which the bound allows for with a factor 2 more.
+        const double n_in = static_cast<double>(p.clean1.size());
+        const double bound = sigma == 0 ? (outliers == 0 ? 1e-6 : 0.1)
+                                        : (outliers >= 0.6 ? 4.0 : 2.0) * sigma * std::sqrt(14 / n_in);
+        error_over_bound.push_back(mean_epipolar_distance(r.model, p.clean1, p.clean2) / bound);
+        CHECK(std::abs(r.model.determinant()) < 1e-12);
+        const auto [recall, precision] = recall_precision(r.inlier_mask, p.is_inlier);
+        recalls.push_back(recall);
+        if (outliers <= 0.6) CHECK(precision > 0.85);
       }
-      const auto r = find_fundamental(p.x1, p.x2, o, quality);
-      REQUIRE(r.ok());
-      // Against a least-squares fit of 7 parameters (factor 2 of slack). With outliers, about 1%
-      // of them (uniform over the image) fall inside the epipolar band and count as inliers,
-      // pulling the fit: at 60% outliers that is ~2% contamination, at 90% ~10%, which the bound
-      // allows for with a factor 2 more.
-      const double n_in = static_cast<double>(p.clean1.size());
-      const double bound = sigma == 0 ? (outliers == 0 ? 1e-6 : 0.1)
-                                      : (outliers >= 0.6 ? 4.0 : 2.0) * sigma * std::sqrt(14 / n_in);
-      CHECK(mean_epipolar_distance(r.model, p.clean1, p.clean2) < bound);
-      CHECK(std::abs(r.model.determinant()) < 1e-12);
-      const auto [recall, precision] = recall_precision(r.inlier_mask, p.is_inlier);
-      CHECK(recall > 0.9);
-      if (outliers <= 0.6) CHECK(precision > 0.85);
+      std::sort(error_over_bound.begin(), error_over_bound.end());
+      std::sort(recalls.begin(), recalls.end());
+      CHECK(error_over_bound[error_over_bound.size() / 2] < 1);
+      CHECK(error_over_bound.back() < (problems > 1 ? 4 : 1));
+      CHECK(recalls[recalls.size() / 2] > 0.9);
+      CHECK(recalls.front() > (problems > 1 ? 0.7 : 0.9));
     }
   }
 }
@@ -688,6 +704,51 @@ TEST_CASE("few data: the only all-inlier sample among 8 points is found, for eve
     CHECK(inl == std::vector<int>{0, 2, 4, 6});
     CHECK(std::abs(r.model) < 0.01);
   }
+}
+
+TEST_CASE("PROSAC's samples follow Chum and Matas's growth function: the n-th best datum and m - 1 better ones") {
+  // The oracle, written from the paper (Sec. 2.2, Algorithm 1) apart from the sampler:
+  // T_m = T_N prod_{i<m} (m - i) / (N - i), T_{n+1} = T_n (n + 1) / (n + 1 - m),
+  // T'_m = 1, T'_{n+1} = T'_n + ceil(T_{n+1} - T_n); sample t uses the smallest n with T'_n >= t.
+  const int N = 60, m = 3;  // C(60, 3) = 34220 > max_iterations: the random sampler, not enumeration
+  RecordingEstimator est;
+  est.x.assign(static_cast<std::size_t>(N), 0.0);
+  est.degenerate = true;  // every sample is drawn: no model stops the loop early
+  std::vector<int> order(static_cast<std::size_t>(N)), rank(static_cast<std::size_t>(N));
+  std::mt19937 rng(3);
+  std::iota(order.begin(), order.end(), 0);
+  std::shuffle(order.begin(), order.end(), rng);
+  for (int k = 0; k < N; ++k) rank[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])] = k;
+  RansacOptions o;
+  o.max_iterations = 30000;
+  o.prosac_max_samples = 20000;  // growth reaches all N data, then 10000 or so uniform samples
+  const auto r = ransac(est, o, order);
+  REQUIRE(r.stats.iterations == o.max_iterations);
+  REQUIRE(static_cast<int>(est.samples.size()) == o.max_iterations);
+  double Tn = o.prosac_max_samples, Tn_prime = 1;
+  for (int i = 0; i < m; ++i) Tn *= static_cast<double>(m - i) / (N - i);
+  int n = m, wrong = 0, reached_all = 0;
+  for (int t = 1; t <= o.max_iterations; ++t) {
+    while (Tn_prime < t && n < N) {
+      const double next = Tn * (n + 1) / (n + 1 - m);
+      Tn_prime += std::ceil(next - Tn);
+      Tn = next;
+      ++n;
+    }
+    std::array<int, 3> ranks{};
+    for (int j = 0; j < m; ++j) ranks[static_cast<std::size_t>(j)] = rank[static_cast<std::size_t>(est.samples[static_cast<std::size_t>(t - 1)][static_cast<std::size_t>(j)])];
+    std::sort(ranks.begin(), ranks.end());
+    const bool distinct = ranks[0] < ranks[1] && ranks[1] < ranks[2];
+    if (n == N && Tn_prime < t) {
+      ++reached_all;  // uniform over all data
+      wrong += distinct ? 0 : 1;
+    } else {
+      wrong += distinct && ranks[2] == n - 1 ? 0 : 1;  // the n-th best and m - 1 better ones
+    }
+  }
+  CHECK(wrong == 0);
+  CHECK(reached_all > 0);
+  CHECK(n == N);
 }
 
 TEST_CASE("PROSAC with a good quality order finds the model within a budget that uniform sampling misses") {

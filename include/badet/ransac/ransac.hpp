@@ -415,22 +415,25 @@ class Ransac {
   }
 
   void draw_sample(int it) {
-    if (!prosac_ || prosac_n_ >= n_) {
+    if (!prosac_) {
       draw_distinct(0, n_, m);
+      return;
+    }
+    const double t = it + 1;
+    if (t > prosac_tn_prime_ && prosac_n_ < n_) {
+      const double tn_next = prosac_tn_ * (prosac_n_ + 1) / (prosac_n_ + 1 - m);
+      prosac_tn_prime_ += std::ceil(tn_next - prosac_tn_);
+      prosac_tn_ = tn_next;
+      ++prosac_n_;
+    }
+    // Chum and Matas's Algorithm 1, step 2: while t <= T'_n the sample is the n-th best datum
+    // plus m - 1 of the n - 1 better ones (so each sample's worst-ranked member is the n-th);
+    // after T'_N, m of all the data (plain RANSAC).
+    if (t <= prosac_tn_prime_) {
+      draw_distinct(0, prosac_n_ - 1, m - 1);
+      sample_[static_cast<std::size_t>(m - 1)] = order_[static_cast<std::size_t>(prosac_n_ - 1)];
     } else {
-      const double t = it + 1;
-      if (t > prosac_tn_prime_ && prosac_n_ < n_) {
-        const double tn_next = prosac_tn_ * (prosac_n_ + 1) / (prosac_n_ + 1 - m);
-        prosac_tn_prime_ += std::ceil(tn_next - prosac_tn_);
-        prosac_tn_ = tn_next;
-        ++prosac_n_;
-      }
-      if (prosac_tn_prime_ < t) {
-        draw_distinct(0, prosac_n_ - 1, m - 1);  // m - 1 from the n - 1 best, plus the n-th
-        sample_[static_cast<std::size_t>(m - 1)] = order_[static_cast<std::size_t>(prosac_n_ - 1)];
-      } else {
-        draw_distinct(0, prosac_n_, m);
-      }
+      draw_distinct(0, prosac_n_, m);
     }
   }
 
