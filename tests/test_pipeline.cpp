@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <map>
 #include <numbers>
+#include <optional>
 #include <random>
 #include <set>
 #include <stdexcept>
@@ -197,6 +198,15 @@ TEST_CASE("the acceptance test keeps the tracked boxes of the tracklets it rejec
   }
 }
 
+/// The ray from the camera centre through pixel px and its span in `box` (brute force, for the
+/// cell-mask tests).
+namespace {
+std::optional<badet::RaySpan> pixel_ray_span(const badet::Box3D<double>& box, const Eigen::Vector2d& px) {
+  const Eigen::Vector3d d((px.x() - kCamera.cx) / kCamera.fx, (px.y() - kCamera.cy) / kCamera.fy, 1.0);
+  return badet::ray_box_span(box, Eigen::Vector3d::Zero(), d);
+}
+}  // namespace
+
 TEST_CASE("cell masks: the detected box's silhouette without the cells an occluder covers") {
   // A car at 20 m straight ahead and a second one at 10 m covering the left half of its image.
   FrameDetections dets(2);
@@ -211,9 +221,8 @@ TEST_CASE("cell masks: the detected box's silhouette without the cells an occlud
   for (int c = 0; c < grid.size(); ++c) {
     const Eigen::Vector2d px = grid.cell_center(c);
     // The oracle: does the cell's ray meet box 0, and box 1 first?
-    const Eigen::Vector3d d((px.x() - kCamera.cx) / kCamera.fx, (px.y() - kCamera.cy) / kCamera.fy, 1.0);
-    const auto s0 = badet::ray_box_span(dets[0].box3d, Eigen::Vector3d::Zero(), d);
-    const auto s1 = badet::ray_box_span(dets[1].box3d, Eigen::Vector3d::Zero(), d);
+    const auto s0 = pixel_ray_span(dets[0].box3d, px);
+    const auto s1 = pixel_ray_span(dets[1].box3d, px);
     const bool sees0 = s0 && s0->t_far > 0;
     CHECK((plain[static_cast<std::size_t>(c)] == 1) == sees0);
     CHECK((occluded[static_cast<std::size_t>(c)] == 1) == (sees0 && !(s1 && s1->t_near < s0->t_near)));
@@ -251,12 +260,11 @@ TEST_CASE("cell masks: random scenes against casting every ray at every box") {
     bool any_outside = false;
     for (int c = 0; c < grid.size(); ++c) {
       const Eigen::Vector2d px = grid.cell_center(c);
-      const Eigen::Vector3d d((px.x() - kCamera.cx) / kCamera.fx, (px.y() - kCamera.cy) / kCamera.fy, 1.0);
-      const auto s0 = badet::ray_box_span(dets[0].box3d, Eigen::Vector3d::Zero(), d);
+      const auto s0 = pixel_ray_span(dets[0].box3d, px);
       bool sees = s0 && s0->t_far > 0;
       const double t_hit = sees ? std::max(0.0, s0->t_near) : 0.0;
       for (std::size_t k = 1; sees && k < dets.size(); ++k) {
-        const auto s = badet::ray_box_span(dets[k].box3d, Eigen::Vector3d::Zero(), d);
+        const auto s = pixel_ray_span(dets[k].box3d, px);
         if (s && s->t_far > 0 && std::max(0.0, s->t_near) < t_hit) sees = false;
       }
       if (s0 && s0->t_far > 0 && !sees) ++occluded_cells;
