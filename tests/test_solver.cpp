@@ -123,6 +123,52 @@ TEST_CASE("Schur solvers give the same step and optimum as the dense solver on b
   CHECK(final_costs[0] < 0.5 * 300 * 0.25 * 1.5);
 }
 
+TEST_CASE("Schur dense: points on shared strips of cameras give the dense solver's steps") {
+  // 16 cameras (14 free, 84 reduced columns); points seen by every camera, by cameras 2-13 or
+  // 5-15 (three strips of at least 64 columns, updated by one product each), by every other
+  // camera (not contiguous) or by 3 cameras (narrow): every path of the reduced system at once.
+  std::vector<std::vector<double>> traces;
+  std::vector<double> final_costs;
+  for (const auto solver : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::schur_dense}) {
+    CAPTURE(bs::to_string(solver));
+    badet::test::SyntheticBA ba(16, 40, 11);
+    auto seen = [](int cam, int point) {
+      switch (point % 5) {
+        case 0: return true;
+        case 1: return cam >= 2 && cam <= 13;
+        case 2: return cam >= 5;
+        case 3: return cam % 2 == 0;
+        default: return cam >= point % 13 && cam < point % 13 + 3;
+      }
+    };
+    std::erase_if(ba.obs, [&](const auto& o) { return !seen(std::get<0>(o), std::get<1>(o)); });
+    bs::Problem problem;
+    ba.add_to(problem);
+    bs::Options options = tight_options(solver);
+    std::vector<double> trace;
+    options.callback = [&](const bs::IterationSummary& it) {
+      trace.push_back(it.step_norm);
+      trace.push_back(it.cost);
+      return true;
+    };
+    const auto s = bs::solve(options, problem);
+    CAPTURE(s.message);
+    CHECK(s.converged());
+    traces.push_back(trace);
+    final_costs.push_back(s.final_cost);
+  }
+  // The same path, step by step, until the last steps at the 1e-12 tolerances (rounding there
+  // decides when each stops).
+  constexpr std::size_t kCompared = 2 * 12;
+  REQUIRE(traces[0].size() >= kCompared);
+  REQUIRE(traces[1].size() >= kCompared);
+  for (std::size_t i = 0; i < kCompared; ++i) {
+    CAPTURE(i);
+    CHECK(traces[1][i] == doctest::Approx(traces[0][i]).epsilon(1e-6));
+  }
+  CHECK(final_costs[1] == doctest::Approx(final_costs[0]).epsilon(1e-9));
+}
+
 TEST_CASE("geodesic acceleration: every linear solver takes the same accelerated steps to the same optimum") {
   // The acceleration reuses each solver's factorisation for a second right-hand side
   // (LinearSolver::resolve); a wrong Schur back-substitution would change the steps.

@@ -23,7 +23,7 @@ TEST_CASE("robust losses: rho' and rho'' match central differences, rho(0) = 0, 
     for (double s : {0.01, 0.3, 0.8, 1.5, 3.0, 10.0}) {
       if (loss.kind == bs::LossKind::tukey && std::abs(s - 4.0) < 0.1) continue;  // kink at s = a^2
       if (loss.kind == bs::LossKind::huber && std::abs(s - 1.69) < 0.1) continue;
-      double r[3], rp[3], rm[3];
+      double r[3]{}, rp[3]{}, rm[3]{};
       const double h = 1e-6;
       loss.evaluate(s, r);
       loss.evaluate(s + h, rp);

@@ -59,6 +59,86 @@ class PreorderedLDLT
   void refactorize(const Eigen::SparseMatrix<double>& a) { this->template factorize_preordered<true>(a); }
 };
 
+/// dst (ca x cb, row-major) += A^T B, A (rows x ca) and B (rows x cb) row-major.
+template <int R, int CA, int CB>
+void add_at_b_fixed(double* dst, const double* a, const double* b) {
+  using MA = Eigen::Matrix<double, R, CA, Eigen::RowMajor>;
+  using MB = Eigen::Matrix<double, R, CB, Eigen::RowMajor>;
+  using MD = Eigen::Matrix<double, CA, CB, Eigen::RowMajor>;
+  // lazyProduct: Eigen sends fixed products with rows + cols + depth > 20 (9 x 9 blocks) to its
+  // GEMM kernel, whose packing costs more than the product at these sizes.
+  Eigen::Map<MD>(dst).noalias() += Eigen::Map<const MA>(a).transpose().lazyProduct(Eigen::Map<const MB>(b));
+}
+
+template <int R, int CA>
+void add_at_b_cb(double* dst, const double* a, const double* b, int cb) {
+  switch (cb) {
+    case 3: return add_at_b_fixed<R, CA, 3>(dst, a, b);
+    case 4: return add_at_b_fixed<R, CA, 4>(dst, a, b);
+    case 6: return add_at_b_fixed<R, CA, 6>(dst, a, b);
+    case 9: return add_at_b_fixed<R, CA, 9>(dst, a, b);
+    default: break;
+  }
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  Eigen::Map<RowMat>(dst, CA, cb).noalias() +=
+      Eigen::Map<const RowMat>(a, R, CA).transpose().lazyProduct(Eigen::Map<const RowMat>(b, R, cb));
+}
+
+/// dst += A^T B as add_at_b_fixed, with the common sizes (2-row reprojection residuals; blocks
+/// of 3, 4, 6 and 9: points, yaw-only and SE3 poses, BAL cameras) at compile time, where Eigen
+/// unrolls the product instead of running its dynamic-size loops.
+inline void add_at_b(double* dst, const double* a, const double* b, int rows, int ca, int cb) {
+  if (rows == 2) {
+    switch (ca) {
+      case 3: return add_at_b_cb<2, 3>(dst, a, b, cb);
+      case 4: return add_at_b_cb<2, 4>(dst, a, b, cb);
+      case 6: return add_at_b_cb<2, 6>(dst, a, b, cb);
+      case 9: return add_at_b_cb<2, 9>(dst, a, b, cb);
+      default: break;
+    }
+  }
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  Eigen::Map<RowMat>(dst, ca, cb).noalias() +=
+      Eigen::Map<const RowMat>(a, rows, ca).transpose().lazyProduct(Eigen::Map<const RowMat>(b, rows, cb));
+}
+
+/// dst (na x nb, row-major) -= A^T B, A (3 x na) and B (3 x nb) column-major: one block pair of
+/// F^T (H_ee^-1 F) in the Schur complement, at compile-time sizes for the common blocks.
+template <int NA, int NB>
+void sub_ft_hf_fixed(double* dst, const double* a, const double* b) {
+  using MD = Eigen::Matrix<double, NA, NB, Eigen::RowMajor>;
+  Eigen::Map<MD>(dst).noalias() -=
+      Eigen::Map<const Eigen::Matrix<double, 3, NA>>(a).transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, 3, NB>>(b));
+}
+
+template <int NA>
+void sub_ft_hf_nb(double* dst, const double* a, const double* b, int nb) {
+  switch (nb) {
+    case 3: return sub_ft_hf_fixed<NA, 3>(dst, a, b);
+    case 4: return sub_ft_hf_fixed<NA, 4>(dst, a, b);
+    case 6: return sub_ft_hf_fixed<NA, 6>(dst, a, b);
+    case 9: return sub_ft_hf_fixed<NA, 9>(dst, a, b);
+    default: break;
+  }
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  Eigen::Map<RowMat>(dst, NA, nb).noalias() -=
+      Eigen::Map<const Eigen::Matrix<double, 3, NA>>(a).transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic>>(b, 3, nb));
+}
+
+inline void sub_ft_hf(double* dst, const double* a, const double* b, int na, int nb) {
+  switch (na) {
+    case 3: return sub_ft_hf_nb<3>(dst, a, b, nb);
+    case 4: return sub_ft_hf_nb<4>(dst, a, b, nb);
+    case 6: return sub_ft_hf_nb<6>(dst, a, b, nb);
+    case 9: return sub_ft_hf_nb<9>(dst, a, b, nb);
+    default: break;
+  }
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  using ColMat3 = Eigen::Matrix<double, 3, Eigen::Dynamic>;
+  Eigen::Map<RowMat>(dst, na, nb).noalias() -=
+      Eigen::Map<const ColMat3>(a, 3, na).transpose().lazyProduct(Eigen::Map<const ColMat3>(b, 3, nb));
+}
+
 }  // namespace detail
 
 class LinearSolver {
@@ -198,6 +278,12 @@ class LinearSolver {
   }
 
  private:
+  struct Strip {
+    int col{0}, width{0};  ///< the columns [col, col + width) of the reduced system
+    int rank{0};           ///< 3 per e-block on the strip
+    int value{0};          ///< offset of the width x rank column-major G^T in strip_values_
+  };
+
   struct Slot {
     int row_block{0}, col_block{0};  ///< c-block indices, row_block >= col_block
     int value{0};                    ///< offset of the dense rows x cols block in slot_values_
@@ -280,10 +366,9 @@ class LinearSolver {
       }
       max_width = std::max(max_width, e_width_[static_cast<std::size_t>(k)]);
     }
-    local_.setZero(static_cast<Eigen::Index>(max_width) * max_width);
     // E-blocks whose c-blocks occupy one contiguous column range (a feature track over
-    // consecutive frames, or a point seen by every camera) update a dense reduced system with one
-    // symmetric rank-3 update instead of block by block.
+    // consecutive frames, or a point seen by every camera) are candidates for the strip update
+    // below.
     e_contiguous_.assign(static_cast<std::size_t>(num_e), 0);
     for (int k = 0; k < num_e; ++k) {
       const int b = f_begin_[static_cast<std::size_t>(k)], e = f_begin_[static_cast<std::size_t>(k) + 1];
@@ -297,6 +382,46 @@ class LinearSolver {
       // block-by-block path at 80 columns, slower at 36).
       const bool wide = e_width_[static_cast<std::size_t>(k)] >= kMinRankUpdateWidth;
       e_contiguous_[static_cast<std::size_t>(k)] = contiguous && wide && type_ == LinearSolverType::schur_dense ? 1 : 0;
+    }
+    // E-blocks on the same strip share one update S -= G G^T with their G^T = F^T L^-T side by
+    // side (width x 3 count, column-major). Eigen's matrix kernel pays for itself only on many
+    // e-blocks at once: measured on the benchmark's problems, a strip of 50 points (the
+    // OBA-shaped problem, every point in every frame) is faster this way than block pair by block
+    // pair, while strips of one or two points (Dubrovnik) took 1.6x longer. Strips of fewer than
+    // kMinStripBlocks e-blocks take the block-pair path.
+    strips_.clear();
+    e_strip_value_.assign(static_cast<std::size_t>(num_e), -1);
+    {
+      std::vector<int> order;
+      for (int k = 0; k < num_e; ++k)
+        if (e_contiguous_[static_cast<std::size_t>(k)]) order.push_back(k);
+      auto first_col = [&](int k) {
+        return c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(f_begin_[static_cast<std::size_t>(k)])])];
+      };
+      auto same_strip = [&](int a, int b) {
+        return first_col(a) == first_col(b) && e_width_[static_cast<std::size_t>(a)] == e_width_[static_cast<std::size_t>(b)];
+      };
+      std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+        const int ca = first_col(a), cb = first_col(b);
+        return ca != cb ? ca < cb : e_width_[static_cast<std::size_t>(a)] < e_width_[static_cast<std::size_t>(b)];
+      });
+      int gv = 0;
+      for (std::size_t i = 0; i < order.size();) {
+        std::size_t j = i + 1;
+        while (j < order.size() && same_strip(order[i], order[j])) ++j;
+        if (j - i < static_cast<std::size_t>(kMinStripBlocks)) {
+          for (std::size_t u = i; u < j; ++u) e_contiguous_[static_cast<std::size_t>(order[u])] = 0;
+        } else {
+          const int width = e_width_[static_cast<std::size_t>(order[i])];
+          strips_.push_back({first_col(order[i]), width, 3 * static_cast<int>(j - i), gv});
+          for (std::size_t u = i; u < j; ++u) {
+            e_strip_value_[static_cast<std::size_t>(order[u])] = gv;
+            gv += 3 * width;
+          }
+        }
+        i = j;
+      }
+      strip_values_.setZero(gv);
     }
     local_rhs_.setZero(max_width);
     // Which F each c entry of a residual block feeds.
@@ -453,14 +578,15 @@ class LinearSolver {
         const auto& e = L.entries[static_cast<std::size_t>(ee)];
         const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> Je(J + e.value, rows, 3);
         const int k = (e.col - nc_) / 3;
-        Hee_[static_cast<std::size_t>(k)].noalias() += Je.transpose().lazyProduct(Je);
+        detail::add_at_b(Hee_[static_cast<std::size_t>(k)].data(), J + e.value, J + e.value, rows, 3, 3);  // symmetric
         ge_[static_cast<std::size_t>(k)].noalias() += Je.transpose().lazyProduct(rb);
         for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
           const int f = entry_f_[static_cast<std::size_t>(i)];
           if (f < 0) continue;
           const auto& ec = L.entries[static_cast<std::size_t>(i)];
-          FMap F(f_values_.data() + f_value_[static_cast<std::size_t>(f)], 3, ec.cols);
-          F.noalias() += Je.transpose().lazyProduct(ConstBlock(J + ec.value, rows, ec.cols));
+          // F (3 x cols, column-major) is F^T (cols x 3) row-major: F^T += J_c^T J_e.
+          detail::add_at_b(f_values_.data() + f_value_[static_cast<std::size_t>(f)], J + ec.value, J + e.value, rows,
+                           ec.cols, 3);
         }
       }
       int p = entry_pair_begin_[ub];
@@ -472,12 +598,11 @@ class LinearSolver {
           const auto& ej = L.entries[static_cast<std::size_t>(j)];
           const Slot& sl = slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(p++)])];
           // The slot is (max block, min block); entries i >= j within the block may be either way.
+          double* dst = hcc_values_.data() + sl.value;
           if (entry_cblock_[static_cast<std::size_t>(i)] >= entry_cblock_[static_cast<std::size_t>(j)]) {
-            slot_map(hcc_values_, sl).noalias() +=
-                ConstBlock(J + ei.value, rows, ei.cols).transpose().lazyProduct(ConstBlock(J + ej.value, rows, ej.cols));
+            detail::add_at_b(dst, J + ei.value, J + ej.value, rows, ei.cols, ej.cols);
           } else {
-            slot_map(hcc_values_, sl).noalias() +=
-                ConstBlock(J + ej.value, rows, ej.cols).transpose().lazyProduct(ConstBlock(J + ei.value, rows, ei.cols));
+            detail::add_at_b(dst, J + ej.value, J + ei.value, rows, ej.cols, ei.cols);
           }
         }
       }
@@ -519,17 +644,19 @@ class LinearSolver {
       const ConstFMap F(f_values_.data() + off0, 3, width);
       FMap HF(hinv_f_.data() + off0, 3, width);
       Eigen::Map<Eigen::VectorXd> local_rhs(local_rhs_.data(), width);
-      local_rhs.noalias() = F.transpose() * Hg;
+      local_rhs.noalias() = F.transpose().lazyProduct(Hg);
       if (e_contiguous_[uk]) {
-        // Keep G = L^-1 F (H_ee = L L^T), so that F^T H_ee^-1 F = G^T G, for the rank update below.
-        HF = F;
-        llt.matrixL().solveInPlace(HF);
+        // Keep G^T = F^T L^-T (H_ee = L L^T), so that F^T H_ee^-1 F = G^T G, for the strip update
+        // in solve_reduced.
+        Eigen::Map<Eigen::MatrixXd> Gt(strip_values_.data() + e_strip_value_[uk], width, 3);
+        Gt = F.transpose();
+        llt.matrixU().solveInPlace<Eigen::OnTheRight>(Gt);
         rhs_.segment(c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(begin)])], width) += local_rhs;
         continue;
       }
-      HF.noalias() = Hinv * F;
-      Eigen::Map<Eigen::MatrixXd> local(local_.data(), width, width);
-      local.noalias() = F.transpose() * HF;
+      HF.noalias() = Hinv.lazyProduct(F);  // coefficient-wise: a GEMM call costs more than 3 rows
+      // Block pair by block pair, the lower triangle only: the c-blocks of an e-block are sorted,
+      // so t <= s is the slot (c_s, c_t) with c_s >= c_t.
       int p = e_pair_begin_[uk];
       for (int s = begin; s < end; ++s) {
         const int cs = f_cblock_[static_cast<std::size_t>(s)];
@@ -539,13 +666,9 @@ class LinearSolver {
         for (int t = begin; t <= s; ++t) {
           const int ct = f_cblock_[static_cast<std::size_t>(t)];
           const int nt = c_cols_[static_cast<std::size_t>(ct)];
-          const int ot = (f_value_[static_cast<std::size_t>(t)] - off0) / 3;
           const Slot& sl = slots_[static_cast<std::size_t>(e_pair_slot_[static_cast<std::size_t>(p++)])];
-          if (cs >= ct) {
-            slot_map(s_values_, sl) -= local.block(os, ot, ns, nt);
-          } else {
-            slot_map(s_values_, sl) -= local.block(ot, os, nt, ns);
-          }
+          detail::sub_ft_hf(s_values_.data() + sl.value, f_values_.data() + f_value_[static_cast<std::size_t>(s)],
+                            hinv_f_.data() + f_value_[static_cast<std::size_t>(t)], ns, nt);
         }
       }
     }
@@ -614,14 +737,9 @@ class LinearSolver {
                        c_cols_[static_cast<std::size_t>(sl.row_block)], c_cols_[static_cast<std::size_t>(sl.col_block)]) =
             slot_map(s_values_, sl);
       }
-      for (int k = 0; k < num_e_; ++k) {
-        const auto uk = static_cast<std::size_t>(k);
-        if (!e_contiguous_[uk]) continue;
-        const int begin = f_begin_[uk];
-        const int c0 = c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(begin)])];
-        const int width = e_width_[uk];
-        const ConstFMap G(hinv_f_.data() + f_value_[static_cast<std::size_t>(begin)], 3, width);
-        S_dense_.block(c0, c0, width, width).selfadjointView<Eigen::Lower>().rankUpdate(G.transpose(), -1.0);
+      for (const Strip& st : strips_) {
+        const Eigen::Map<const Eigen::MatrixXd> Gt(strip_values_.data() + st.value, st.width, st.rank);
+        S_dense_.block(st.col, st.col, st.width, st.width).selfadjointView<Eigen::Lower>().rankUpdate(Gt, -1.0);
       }
       llt_.compute(S_dense_);
       if (llt_.info() != Eigen::Success) return false;
@@ -711,6 +829,7 @@ class LinearSolver {
   }
 
   static constexpr int kMinRankUpdateWidth = 64;
+  static constexpr int kMinStripBlocks = 8;
 
   LinearSolverType type_{LinearSolverType::dense_normal};
   const JacobianLayout* L_{nullptr};
@@ -729,9 +848,12 @@ class LinearSolver {
   std::vector<int> c_col_, c_cols_, e_col_;
   std::vector<int> entry_e_, entry_cblock_, entry_f_;
   std::vector<int> f_begin_, f_cblock_, f_value_;
-  Eigen::VectorXd f_values_, hinv_f_, local_, local_rhs_;
+  Eigen::VectorXd f_values_, hinv_f_, local_rhs_;
   std::vector<int> e_width_;
   std::vector<char> e_contiguous_;
+  std::vector<Strip> strips_;
+  std::vector<int> e_strip_value_;
+  Eigen::VectorXd strip_values_;
   std::vector<Slot> slots_;
   std::vector<int> diag_slot_, entry_pair_begin_, entry_pair_slot_, e_pair_begin_, e_pair_slot_;
   Eigen::VectorXd hcc_values_, s_values_;
