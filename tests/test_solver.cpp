@@ -1,4 +1,5 @@
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <random>
 #include <vector>
@@ -62,6 +63,18 @@ bs::Options tight_options(bs::LinearSolverType solver) {
   options.parameter_tolerance = 1e-12;
   options.linear_tolerance = 1e-12;
   return options;
+}
+
+/// An iteration callback that appends (step norm, cost) of iterations 1..last to `trace`.
+std::function<bool(const bs::IterationSummary&)> record_steps(std::vector<double>& trace,
+                                                              int last = std::numeric_limits<int>::max()) {
+  return [&trace, last](const bs::IterationSummary& it) {
+    if (it.iteration <= last) {
+      trace.push_back(it.step_norm);
+      trace.push_back(it.cost);
+    }
+    return true;
+  };
 }
 
 }  // namespace
@@ -146,11 +159,7 @@ TEST_CASE("Schur dense: points on shared strips of cameras give the dense solver
     ba.add_to(problem);
     bs::Options options = tight_options(solver);
     std::vector<double> trace;
-    options.callback = [&](const bs::IterationSummary& it) {
-      trace.push_back(it.step_norm);
-      trace.push_back(it.cost);
-      return true;
-    };
+    options.callback = record_steps(trace);
     const auto s = bs::solve(options, problem);
     CAPTURE(s.message);
     CHECK(s.converged());
@@ -185,13 +194,7 @@ TEST_CASE("geodesic acceleration: every linear solver takes the same accelerated
       bs::Options options = tight_options(solver);
       options.geodesic_acceleration = geodesic;
       std::vector<double> trace;
-      options.callback = [&](const bs::IterationSummary& it) {
-        if (it.iteration <= 4) {
-          trace.push_back(it.step_norm);
-          trace.push_back(it.cost);
-        }
-        return true;
-      };
+      options.callback = record_steps(trace, 4);
       const auto s = bs::solve(options, problem);
       CAPTURE(s.message);
       CHECK(s.converged());
