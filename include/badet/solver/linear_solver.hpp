@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <type_traits>
 #include <unordered_map>
 #include <vector>
 
@@ -59,84 +60,48 @@ class PreorderedLDLT
   void refactorize(const Eigen::SparseMatrix<double>& a) { this->template factorize_preordered<true>(a); }
 };
 
-/// dst (ca x cb, row-major) += A^T B, A (rows x ca) and B (rows x cb) row-major.
-template <int R, int CA, int CB>
-void add_at_b_fixed(double* dst, const double* a, const double* b) {
-  using MA = Eigen::Matrix<double, R, CA, Eigen::RowMajor>;
-  using MB = Eigen::Matrix<double, R, CB, Eigen::RowMajor>;
-  using MD = Eigen::Matrix<double, CA, CB, Eigen::RowMajor>;
-  // lazyProduct: Eigen sends fixed products with rows + cols + depth > 20 (9 x 9 blocks) to its
-  // GEMM kernel, whose packing costs more than the product at these sizes.
-  Eigen::Map<MD>(dst).noalias() += Eigen::Map<const MA>(a).transpose().lazyProduct(Eigen::Map<const MB>(b));
-}
-
-template <int R, int CA>
-void add_at_b_cb(double* dst, const double* a, const double* b, int cb) {
-  switch (cb) {
-    case 3: return add_at_b_fixed<R, CA, 3>(dst, a, b);
-    case 4: return add_at_b_fixed<R, CA, 4>(dst, a, b);
-    case 6: return add_at_b_fixed<R, CA, 6>(dst, a, b);
-    case 9: return add_at_b_fixed<R, CA, 9>(dst, a, b);
-    default: break;
+/// Calls f(std::integral_constant<int, N>) with N = n for the common block sizes (3, 4, 6, 9:
+/// points, yaw-only and SE3 poses, BAL cameras), N = Eigen::Dynamic otherwise: the products below
+/// are then unrolled at compile time instead of running Eigen's dynamic-size loops.
+template <class F>
+void with_block_size(int n, F&& f) {
+  switch (n) {
+    case 3: return f(std::integral_constant<int, 3>{});
+    case 4: return f(std::integral_constant<int, 4>{});
+    case 6: return f(std::integral_constant<int, 6>{});
+    case 9: return f(std::integral_constant<int, 9>{});
+    default: return f(std::integral_constant<int, Eigen::Dynamic>{});
   }
-  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  Eigen::Map<RowMat>(dst, CA, cb).noalias() +=
-      Eigen::Map<const RowMat>(a, R, CA).transpose().lazyProduct(Eigen::Map<const RowMat>(b, R, cb));
 }
 
-/// dst += A^T B as add_at_b_fixed, with the common sizes (2-row reprojection residuals; blocks
-/// of 3, 4, 6 and 9: points, yaw-only and SE3 poses, BAL cameras) at compile time, where Eigen
-/// unrolls the product instead of running its dynamic-size loops.
+/// dst (ca x cb, row-major) += A^T B, A (rows x ca) and B (rows x cb) row-major; 2-row blocks
+/// (reprojection residuals) of the common sizes at compile time. lazyProduct: Eigen sends fixed
+/// products with rows + cols + depth > 20 (9 x 9 blocks) to its GEMM kernel, whose packing costs
+/// more than the product at these sizes.
 inline void add_at_b(double* dst, const double* a, const double* b, int rows, int ca, int cb) {
-  if (rows == 2) {
-    switch (ca) {
-      case 3: return add_at_b_cb<2, 3>(dst, a, b, cb);
-      case 4: return add_at_b_cb<2, 4>(dst, a, b, cb);
-      case 6: return add_at_b_cb<2, 6>(dst, a, b, cb);
-      case 9: return add_at_b_cb<2, 9>(dst, a, b, cb);
-      default: break;
-    }
-  }
-  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  Eigen::Map<RowMat>(dst, ca, cb).noalias() +=
-      Eigen::Map<const RowMat>(a, rows, ca).transpose().lazyProduct(Eigen::Map<const RowMat>(b, rows, cb));
+  auto product = [&](auto R, auto CA, auto CB) {
+    using MA = Eigen::Matrix<double, decltype(R)::value, decltype(CA)::value, Eigen::RowMajor>;
+    using MB = Eigen::Matrix<double, decltype(R)::value, decltype(CB)::value, Eigen::RowMajor>;
+    using MD = Eigen::Matrix<double, decltype(CA)::value, decltype(CB)::value, Eigen::RowMajor>;
+    Eigen::Map<MD>(dst, ca, cb).noalias() +=
+        Eigen::Map<const MA>(a, rows, ca).transpose().lazyProduct(Eigen::Map<const MB>(b, rows, cb));
+  };
+  const std::integral_constant<int, Eigen::Dynamic> dynamic{};
+  if (rows != 2) return product(dynamic, dynamic, dynamic);
+  with_block_size(ca, [&](auto CA) { with_block_size(cb, [&](auto CB) { product(std::integral_constant<int, 2>{}, CA, CB); }); });
 }
 
 /// dst (na x nb, row-major) -= A^T B, A (3 x na) and B (3 x nb) column-major: one block pair of
 /// F^T (H_ee^-1 F) in the Schur complement, at compile-time sizes for the common blocks.
-template <int NA, int NB>
-void sub_ft_hf_fixed(double* dst, const double* a, const double* b) {
-  using MD = Eigen::Matrix<double, NA, NB, Eigen::RowMajor>;
-  Eigen::Map<MD>(dst).noalias() -=
-      Eigen::Map<const Eigen::Matrix<double, 3, NA>>(a).transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, 3, NB>>(b));
-}
-
-template <int NA>
-void sub_ft_hf_nb(double* dst, const double* a, const double* b, int nb) {
-  switch (nb) {
-    case 3: return sub_ft_hf_fixed<NA, 3>(dst, a, b);
-    case 4: return sub_ft_hf_fixed<NA, 4>(dst, a, b);
-    case 6: return sub_ft_hf_fixed<NA, 6>(dst, a, b);
-    case 9: return sub_ft_hf_fixed<NA, 9>(dst, a, b);
-    default: break;
-  }
-  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  Eigen::Map<RowMat>(dst, NA, nb).noalias() -=
-      Eigen::Map<const Eigen::Matrix<double, 3, NA>>(a).transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, 3, Eigen::Dynamic>>(b, 3, nb));
-}
-
 inline void sub_ft_hf(double* dst, const double* a, const double* b, int na, int nb) {
-  switch (na) {
-    case 3: return sub_ft_hf_nb<3>(dst, a, b, nb);
-    case 4: return sub_ft_hf_nb<4>(dst, a, b, nb);
-    case 6: return sub_ft_hf_nb<6>(dst, a, b, nb);
-    case 9: return sub_ft_hf_nb<9>(dst, a, b, nb);
-    default: break;
-  }
-  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  using ColMat3 = Eigen::Matrix<double, 3, Eigen::Dynamic>;
-  Eigen::Map<RowMat>(dst, na, nb).noalias() -=
-      Eigen::Map<const ColMat3>(a, 3, na).transpose().lazyProduct(Eigen::Map<const ColMat3>(b, 3, nb));
+  with_block_size(na, [&](auto NA) {
+    with_block_size(nb, [&](auto NB) {
+      using MD = Eigen::Matrix<double, decltype(NA)::value, decltype(NB)::value, Eigen::RowMajor>;
+      Eigen::Map<MD>(dst, na, nb).noalias() -= Eigen::Map<const Eigen::Matrix<double, 3, decltype(NA)::value>>(a, 3, na)
+                                                   .transpose()
+                                                   .lazyProduct(Eigen::Map<const Eigen::Matrix<double, 3, decltype(NB)::value>>(b, 3, nb));
+    });
+  });
 }
 
 }  // namespace detail
@@ -369,7 +334,7 @@ class LinearSolver {
     // E-blocks whose c-blocks occupy one contiguous column range (a feature track over
     // consecutive frames, or a point seen by every camera) are candidates for the strip update
     // below.
-    e_contiguous_.assign(static_cast<std::size_t>(num_e), 0);
+    std::vector<char> contiguous_wide(static_cast<std::size_t>(num_e), 0);
     for (int k = 0; k < num_e; ++k) {
       const int b = f_begin_[static_cast<std::size_t>(k)], e = f_begin_[static_cast<std::size_t>(k) + 1];
       bool contiguous = b < e;
@@ -381,7 +346,7 @@ class LinearSolver {
       // The blocked rank update only pays for itself on wide strips (measured: faster than the
       // block-by-block path at 80 columns, slower at 36).
       const bool wide = e_width_[static_cast<std::size_t>(k)] >= kMinRankUpdateWidth;
-      e_contiguous_[static_cast<std::size_t>(k)] = contiguous && wide && type_ == LinearSolverType::schur_dense ? 1 : 0;
+      contiguous_wide[static_cast<std::size_t>(k)] = contiguous && wide && type_ == LinearSolverType::schur_dense ? 1 : 0;
     }
     // E-blocks on the same strip share one update S -= G G^T with their G^T = F^T L^-T side by
     // side (width x 3 count, column-major). Eigen's matrix kernel pays for itself only on many
@@ -394,7 +359,7 @@ class LinearSolver {
     {
       std::vector<int> order;
       for (int k = 0; k < num_e; ++k)
-        if (e_contiguous_[static_cast<std::size_t>(k)]) order.push_back(k);
+        if (contiguous_wide[static_cast<std::size_t>(k)]) order.push_back(k);
       auto first_col = [&](int k) {
         return c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(f_begin_[static_cast<std::size_t>(k)])])];
       };
@@ -409,9 +374,7 @@ class LinearSolver {
       for (std::size_t i = 0; i < order.size();) {
         std::size_t j = i + 1;
         while (j < order.size() && same_strip(order[i], order[j])) ++j;
-        if (j - i < static_cast<std::size_t>(kMinStripBlocks)) {
-          for (std::size_t u = i; u < j; ++u) e_contiguous_[static_cast<std::size_t>(order[u])] = 0;
-        } else {
+        if (j - i >= static_cast<std::size_t>(kMinStripBlocks)) {
           const int width = e_width_[static_cast<std::size_t>(order[i])];
           strips_.push_back({first_col(order[i]), width, 3 * static_cast<int>(j - i), gv});
           for (std::size_t u = i; u < j; ++u) {
@@ -645,7 +608,7 @@ class LinearSolver {
       FMap HF(hinv_f_.data() + off0, 3, width);
       Eigen::Map<Eigen::VectorXd> local_rhs(local_rhs_.data(), width);
       local_rhs.noalias() = F.transpose().lazyProduct(Hg);
-      if (e_contiguous_[uk]) {
+      if (e_strip_value_[uk] >= 0) {
         // Keep G^T = F^T L^-T (H_ee = L L^T), so that F^T H_ee^-1 F = G^T G, for the strip update
         // in solve_reduced.
         Eigen::Map<Eigen::MatrixXd> Gt(strip_values_.data() + e_strip_value_[uk], width, 3);
@@ -850,9 +813,8 @@ class LinearSolver {
   std::vector<int> f_begin_, f_cblock_, f_value_;
   Eigen::VectorXd f_values_, hinv_f_, local_rhs_;
   std::vector<int> e_width_;
-  std::vector<char> e_contiguous_;
   std::vector<Strip> strips_;
-  std::vector<int> e_strip_value_;
+  std::vector<int> e_strip_value_;  ///< per e-block: offset of its G^T in strip_values_, -1 off strips
   Eigen::VectorXd strip_values_;
   std::vector<Slot> slots_;
   std::vector<int> diag_slot_, entry_pair_begin_, entry_pair_slot_, e_pair_begin_, e_pair_slot_;
