@@ -46,18 +46,18 @@ TEST_CASE("SE3Manifold: Plus and Minus invert each other and the Jacobians match
       d[i] = 0.1 * n(rng);
     }
     const Vector7d x = storage_of(SE3<double>::exp(xi));
-    Vector7d y;
+    Vector7d y = Vector7d::Zero();
     REQUIRE(M.Plus(x.data(), d.data(), y.data()));
-    Vector6d back;
+    Vector6d back = Vector6d::Zero();
     REQUIRE(M.Minus(y.data(), x.data(), back.data()));
     CHECK((back - d).norm() <= 1e-10);
 
-    Eigen::Matrix<double, 7, 6, Eigen::RowMajor> P;
-    Eigen::Matrix<double, 6, 7, Eigen::RowMajor> Mi;
+    Eigen::Matrix<double, 7, 6, Eigen::RowMajor> P = decltype(P)::Zero();
+    Eigen::Matrix<double, 6, 7, Eigen::RowMajor> Mi = decltype(Mi)::Zero();
     REQUIRE(M.PlusJacobian(x.data(), P.data()));
     REQUIRE(M.MinusJacobian(x.data(), Mi.data()));
     auto plus = [&](const Vector6d& e) {
-      Vector7d out;
+      Vector7d out = Vector7d::Zero();
       M.Plus(x.data(), e.data(), out.data());
       return out;
     };
@@ -70,10 +70,11 @@ TEST_CASE("SO3Manifold: Plus matches badet's right perturbation") {
   const SO3Manifold M;
   const SO3<double> R = SO3<double>::exp(Eigen::Vector3d(0.3, -1.0, 2.0));
   const Eigen::Vector3d d(0.01, 0.02, -0.03);
-  Eigen::Vector4d x = R.unit_quaternion().coeffs(), y;
+  Eigen::Vector4d x = R.unit_quaternion().coeffs();
+  Eigen::Vector4d y = Eigen::Vector4d::Zero();
   REQUIRE(M.Plus(x.data(), d.data(), y.data()));
   CHECK(((R * SO3<double>::exp(d)).matrix() - Eigen::Quaterniond(y).toRotationMatrix()).norm() <= 1e-12);
-  Eigen::Vector3d back;
+  Eigen::Vector3d back = Eigen::Vector3d::Zero();
   REQUIRE(M.Minus(y.data(), x.data(), back.data()));
   CHECK((back - d).norm() <= 1e-12);
 }

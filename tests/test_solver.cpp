@@ -1,3 +1,4 @@
+#include <array>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -176,6 +177,98 @@ TEST_CASE("Schur dense: points on shared strips of cameras give the dense solver
     CHECK(traces[1][i] == doctest::Approx(traces[0][i]).epsilon(1e-6));
   }
   CHECK(final_costs[1] == doctest::Approx(final_costs[0]).epsilon(1e-9));
+}
+
+namespace {
+
+// Residuals of the shapes the Schur build treats apart: a 2-row block on a c-block of width 5
+// (no compile-time size) and a point; a 3-row block on two c-blocks and a point; priors on a
+// c-block alone and on a point alone.
+struct Width5 {
+  double u, v;
+  template <class T>
+  bool operator()(const T* c, const T* X, T* r) const {
+    r[0] = c[0] * X[0] + c[1] * X[1] * X[1] + c[2] - u;
+    r[1] = c[3] * X[2] + c[4] * X[0] * X[1] - v;
+    return true;
+  }
+};
+struct Pair3 {
+  double w[3];
+  template <class T>
+  bool operator()(const T* a, const T* b, const T* X, T* r) const {
+    r[0] = a[0] * X[0] - b[0] * X[1] - w[0];
+    r[1] = a[1] * X[2] + b[2] * X[0] - w[1];
+    r[2] = a[4] * b[4] * X[1] - w[2];
+    return true;
+  }
+};
+template <int N>
+struct Prior {
+  std::array<double, N> mean;
+  double weight;
+  template <class T>
+  bool operator()(const T* x, T* r) const {
+    for (int i = 0; i < N; ++i) r[i] = weight * (x[i] - mean[static_cast<std::size_t>(i)]);
+    return true;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("Schur solvers: blocks of uncommon widths and shapes give the dense solver's steps") {
+  std::vector<std::vector<double>> traces;
+  for (const auto solver : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::schur_dense,
+                            bs::LinearSolverType::schur_sparse}) {
+    CAPTURE(bs::to_string(solver));
+    std::mt19937_64 rng(21);
+    std::normal_distribution<double> n;
+    std::vector<std::array<double, 5>> cams(6);
+    std::vector<std::array<double, 3>> points(20);
+    for (auto& c : cams) c = {1.0 + 0.2 * n(rng), 0.5 * n(rng), n(rng), 1.0 + 0.2 * n(rng), 0.3 * n(rng)};
+    for (auto& X : points) X = {n(rng), n(rng), 2.0 + n(rng)};
+    bs::Problem problem;
+    for (std::size_t j = 0; j < points.size(); ++j) {
+      const auto& X = points[j];
+      for (std::size_t i = 0; i < cams.size(); ++i) {
+        if ((i + j) % 4 == 3) continue;
+        const auto& c = cams[i];
+        problem.add_autodiff_residual<2, 5, 3>(Width5{c[0] * X[0] + c[1] * X[1] * X[1] + c[2] + 0.01 * n(rng),
+                                                      c[3] * X[2] + c[4] * X[0] * X[1] + 0.01 * n(rng)},
+                                               bs::Loss::trivial(), cams[i].data(), points[j].data());
+      }
+      auto& a = cams[j % cams.size()];
+      auto& b = cams[(j + 2) % cams.size()];
+      problem.add_autodiff_residual<3, 5, 5, 3>(Pair3{{a[0] * X[0] - b[0] * X[1], a[1] * X[2] + b[2] * X[0], a[4] * b[4] * X[1]}},
+                                                bs::Loss::trivial(), a.data(), b.data(), points[j].data());
+      problem.add_autodiff_residual<3, 3>(Prior<3>{X, 0.1}, bs::Loss::trivial(), points[j].data());
+    }
+    for (auto& c : cams) problem.add_autodiff_residual<5, 5>(Prior<5>{c, 0.1}, bs::Loss::trivial(), c.data());
+    for (auto& X : points) {
+      problem.set_eliminate(X.data());
+      for (double& x : X) x += 0.05 * n(rng);
+    }
+    for (auto& c : cams) {
+      for (double& x : c) x += 0.05 * n(rng);
+    }
+    bs::Options options = tight_options(solver);
+    std::vector<double> trace;
+    options.callback = record_steps(trace, 8);
+    const auto s = bs::solve(options, problem);
+    CAPTURE(s.message);
+    CHECK(s.converged());
+    if (solver != bs::LinearSolverType::dense_normal) CHECK(s.num_eliminated_blocks == 20);
+    traces.push_back(trace);
+  }
+  REQUIRE(traces[0].size() >= 2 * 4);
+  for (std::size_t k = 1; k < traces.size(); ++k) {
+    REQUIRE(traces[k].size() == traces[0].size());
+    for (std::size_t i = 0; i < traces[0].size(); ++i) {
+      CAPTURE(k);
+      CAPTURE(i);
+      CHECK(traces[k][i] == doctest::Approx(traces[0][i]).epsilon(1e-6));
+    }
+  }
 }
 
 TEST_CASE("geodesic acceleration: every linear solver takes the same accelerated steps to the same optimum") {

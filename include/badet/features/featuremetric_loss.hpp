@@ -84,10 +84,10 @@ double correspondence_loss(const Eigen::MatrixBase<Derived>& C, std::span<const 
   int valid = 0;
   for (Eigen::Index i = 0; i < C.rows(); ++i) {
     const int t = target[static_cast<std::size_t>(i)];
-    badet::detail::require(t >= -1 && t < C.cols(), where, "target[" + std::to_string(i) + "] must be in [-1, C.cols())");
+    if (t < -1 || t >= C.cols()) badet::detail::require(false, where, "target[" + std::to_string(i) + "] must be in [-1, C.cols())");
     if (t < 0) continue;
     const Eigen::VectorXd row = C.row(i).transpose().template cast<double>();
-    badet::detail::require(row.allFinite(), where, "C row " + std::to_string(i) + " must be finite");
+    if (!row.allFinite()) badet::detail::require(false, where, "C row " + std::to_string(i) + " must be finite");
     const double mx = row.maxCoeff();
     const double lse = mx + std::log((row.array() - mx).exp().sum());
     loss += lse - row[t];

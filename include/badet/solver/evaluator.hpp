@@ -7,6 +7,7 @@
 #include <cmath>
 #include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -155,18 +156,35 @@ class Evaluator {
     return result;
   }
 
-  /// g = J^T r over the current Jacobian values.
-  void gradient(const Eigen::VectorXd& r, Eigen::VectorXd& g) const {
-    g.setZero();
+  /// Calls f(J, row, entry) for every Jacobian block: J maps the row-major rows x cols block of
+  /// the value buffer, at compile-time sizes for 2-row blocks of the common widths
+  /// (detail::with_block_shape); row is the block's first residual row.
+  template <class F>
+  void for_each_block(F&& f) {
     const auto& L = layout_;
     for (int b = 0; b < L.num_residual_blocks(); ++b) {
-      const int rows = L.rows[static_cast<std::size_t>(b)];
-      const Eigen::Map<const Eigen::VectorXd> rb(r.data() + L.row[static_cast<std::size_t>(b)], rows);
-      for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
+      const auto ub = static_cast<std::size_t>(b);
+      const int rows = L.rows[ub];
+      for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
         const auto& e = L.entries[static_cast<std::size_t>(i)];
-        g.segment(e.col, e.cols).noalias() += LinearSolver::ConstBlock(jacobians_.data() + e.value, rows, e.cols).transpose().lazyProduct(rb);
+        detail::with_block_shape(rows, e.cols, [&](auto R, auto C) {
+          Eigen::Map<Eigen::Matrix<double, decltype(R)::value, decltype(C)::value, Eigen::RowMajor>> J(
+              jacobians_.data() + e.value, rows, e.cols);
+          f(J, L.row[ub], e);
+        });
       }
     }
+  }
+
+  /// g = J^T r over the current Jacobian values.
+  void gradient(const Eigen::VectorXd& r, Eigen::VectorXd& g) {
+    g.setZero();
+    for_each_block([&](const auto& J, int row, const JacobianLayout::Entry& e) {
+      constexpr int R = std::decay_t<decltype(J)>::RowsAtCompileTime;
+      constexpr int C = std::decay_t<decltype(J)>::ColsAtCompileTime;
+      g.template segment<C>(e.col, e.cols).noalias() +=
+          J.transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, R, 1>>(r.data() + row, J.rows()));
+    });
   }
 
   /// The state vector from the caller's parameter memory, and back (free blocks only).

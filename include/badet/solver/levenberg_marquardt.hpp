@@ -19,6 +19,7 @@
 #include <cmath>
 #include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -328,16 +329,31 @@ class LevenbergMarquardt {
   }
 
   // Jacobi scaling, the LM diagonal, the gradient, and the linear solver's mu-independent part.
+  // Once the scaling is known (every Jacobian after the first) the column norms, the scaling and
+  // the gradient take one pass over the Jacobian blocks.
   void prepare_jacobian(bool first_jacobian) {
-    const auto& L = eval_.layout();
+    const bool scale = options_.jacobi_scaling;
+    const bool scale_known = scale && !first_jacobian;
     D_.setZero();
-    for (int b = 0; b < L.num_residual_blocks(); ++b) {
-      const int rows = L.rows[static_cast<std::size_t>(b)];
-      for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
-        const auto& e = L.entries[static_cast<std::size_t>(i)];
-        const LinearSolver::ConstBlock J(eval_.jacobians().data() + e.value, rows, e.cols);
-        D_.segment(e.col, e.cols) += J.colwise().squaredNorm().transpose();
-      }
+    g_.setZero();
+    auto pass = [&]<bool kNorms, bool kScale, bool kGradient>() {
+      eval_.for_each_block([&](auto& J, int row, const JacobianLayout::Entry& e) {
+        constexpr int R = std::decay_t<decltype(J)>::RowsAtCompileTime;
+        constexpr int C = std::decay_t<decltype(J)>::ColsAtCompileTime;
+        if constexpr (kNorms) D_.template segment<C>(e.col, e.cols) += J.colwise().squaredNorm().transpose();
+        if constexpr (kScale) J.array().rowwise() *= scale_.template segment<C>(e.col, e.cols).transpose().array();
+        if constexpr (kGradient) {
+          g_.template segment<C>(e.col, e.cols).noalias() +=
+              J.transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, R, 1>>(residuals_.data() + row, J.rows()));
+        }
+      });
+    };
+    if (scale_known) {
+      pass.template operator()<true, true, true>();
+    } else if (scale) {
+      pass.template operator()<true, false, false>();  // the scaling needs every column norm first
+    } else {
+      pass.template operator()<true, false, true>();
     }
     // A column whose norm fell below kVanishedColumn times its first one: the model no longer
     // depends on that coordinate (see restart_on_vanished_column).
@@ -347,22 +363,16 @@ class LevenbergMarquardt {
     } else {
       vanished_column_ = ((D_.array() < kVanishedColumn * kVanishedColumn * D_first_.array()) && (D_first_.array() > 0)).any();
     }
-    if (options_.jacobi_scaling) {
+    if (scale) {
       // The scaling is fixed by the first Jacobian (as Ceres does), so that the trust region keeps
       // one metric for the whole solve.
-      if (first_jacobian) scale_ = (D_.cwiseSqrt().array() + 1.0).inverse().matrix();
-      for (int b = 0; b < L.num_residual_blocks(); ++b) {
-        const int rows = L.rows[static_cast<std::size_t>(b)];
-        for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
-          const auto& e = L.entries[static_cast<std::size_t>(i)];
-          Eigen::Map<LinearSolver::RowMat> J(eval_.jacobians().data() + e.value, rows, e.cols);
-          J.array().rowwise() *= scale_.segment(e.col, e.cols).transpose().array();
-        }
+      if (first_jacobian) {
+        scale_ = (D_.cwiseSqrt().array() + 1.0).inverse().matrix();
+        pass.template operator()<false, true, true>();
       }
       D_ = D_.cwiseProduct(scale_).cwiseProduct(scale_);
     }
     D_ = D_.cwiseMax(options_.min_lm_diagonal).cwiseMin(options_.max_lm_diagonal);
-    eval_.gradient(residuals_, g_);
     linear_.build(eval_.jacobians().data(), residuals_.data(), g_);
     if (eval_.has_bounds()) {
       // Coordinates on a bound that the gradient pushes outward are held (an active set): their
@@ -383,16 +393,12 @@ class LevenbergMarquardt {
 
   // out = J v on the scaled Jacobian.
   void jacobian_times(const Eigen::VectorXd& v, Eigen::VectorXd& out) {
-    const auto& L = eval_.layout();
     out.setZero();
-    for (int b = 0; b < L.num_residual_blocks(); ++b) {
-      const int rows = L.rows[static_cast<std::size_t>(b)];
-      auto seg = out.segment(L.row[static_cast<std::size_t>(b)], rows);
-      for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
-        const auto& e = L.entries[static_cast<std::size_t>(i)];
-        seg.noalias() += LinearSolver::ConstBlock(eval_.jacobians().data() + e.value, rows, e.cols).lazyProduct(v.segment(e.col, e.cols));
-      }
-    }
+    eval_.for_each_block([&](const auto& J, int row, const JacobianLayout::Entry& e) {
+      constexpr int R = std::decay_t<decltype(J)>::RowsAtCompileTime;
+      constexpr int C = std::decay_t<decltype(J)>::ColsAtCompileTime;
+      out.template segment<R>(row, J.rows()).noalias() += J.lazyProduct(v.template segment<C>(e.col, e.cols));
+    });
   }
 
   // Residuals only at x into r (the geodesic-acceleration probe); false when not evaluable.

@@ -74,6 +74,14 @@ void with_block_size(int n, F&& f) {
   }
 }
 
+/// Calls f(R, C) with a Jacobian block's rows and cols as compile-time constants for 2-row blocks
+/// of the common widths (reprojection residuals), Eigen::Dynamic otherwise.
+template <class F>
+void with_block_shape(int rows, int cols, F&& f) {
+  if (rows == 2) return with_block_size(cols, [&](auto C) { f(std::integral_constant<int, 2>{}, C); });
+  return f(std::integral_constant<int, Eigen::Dynamic>{}, std::integral_constant<int, Eigen::Dynamic>{});
+}
+
 /// dst (ca x cb, row-major) += A^T B, A (rows x ca) and B (rows x cb) row-major; 2-row blocks
 /// (reprojection residuals) of the common sizes at compile time. lazyProduct: Eigen sends fixed
 /// products with rows + cols + depth > 20 (9 x 9 blocks) to its GEMM kernel, whose packing costs
@@ -254,6 +262,17 @@ class LinearSolver {
     int value{0};                    ///< offset of the dense rows x cols block in slot_values_
   };
 
+  /// A 2-row residual block on one c-block and one e-block (a reprojection): where build_schur
+  /// reads and writes, found once by setup_schur. cols == 0 for blocks on the general path.
+  struct Reprojection {
+    int je{0}, jc{0};  ///< value offsets of J_e (2 x 3) and J_c (2 x cols)
+    int row{0};        ///< first residual row
+    int e{0};          ///< e-block
+    int cols{0};       ///< width of the c-block
+    int f{0};          ///< offset of its F^T block (cols x 3) in f_values_
+    int hcc{0};        ///< offset of the c-block's diagonal slot in hcc_values_
+  };
+
   void setup_schur(const JacobianLayout& L, const std::vector<int>& e_index) {
     const int nb = L.num_residual_blocks();
     int num_e = 0;
@@ -261,7 +280,7 @@ class LinearSolver {
     num_e_ = num_e;
     nc_ = L.num_cols_c;
     // c-blocks, identified by their first column.
-    std::unordered_map<int, int> c_of_col;
+    std::vector<int> c_of_col(static_cast<std::size_t>(L.num_cols_c), -1);
     std::vector<std::pair<int, int>> cblocks;  // (col, cols)
     for (const auto& e : L.entries) {
       if (e_index[static_cast<std::size_t>(e.param)] < 0) cblocks.emplace_back(e.col, e.cols);
@@ -271,7 +290,7 @@ class LinearSolver {
     c_col_.clear();
     c_cols_.clear();
     for (std::size_t i = 0; i < cblocks.size(); ++i) {
-      c_of_col[cblocks[i].first] = static_cast<int>(i);
+      c_of_col[static_cast<std::size_t>(cblocks[i].first)] = static_cast<int>(i);
       c_col_.push_back(cblocks[i].first);
       c_cols_.push_back(cblocks[i].second);
     }
@@ -290,7 +309,7 @@ class LinearSolver {
           entry_e_[static_cast<std::size_t>(b)] = i;
           e_col_[static_cast<std::size_t>(ei)] = e.col;
         } else {
-          entry_cblock_[static_cast<std::size_t>(i)] = c_of_col[e.col];
+          entry_cblock_[static_cast<std::size_t>(i)] = c_of_col[static_cast<std::size_t>(e.col)];
         }
       }
       const int ee = entry_e_[static_cast<std::size_t>(b)];
@@ -306,15 +325,15 @@ class LinearSolver {
     f_begin_.assign(static_cast<std::size_t>(num_e) + 1, 0);
     f_cblock_.clear();
     f_value_.clear();
+    f_cblock_.reserve(L.entries.size());
+    f_value_.reserve(L.entries.size());
     int fv = 0;
-    std::vector<std::unordered_map<int, int>> f_slot(static_cast<std::size_t>(num_e));
     for (int k = 0; k < num_e; ++k) {
       auto& list = e_cblocks[static_cast<std::size_t>(k)];
       std::sort(list.begin(), list.end());
       list.erase(std::unique(list.begin(), list.end()), list.end());
       f_begin_[static_cast<std::size_t>(k)] = static_cast<int>(f_cblock_.size());
       for (int c : list) {
-        f_slot[static_cast<std::size_t>(k)][c] = static_cast<int>(f_cblock_.size());
         f_cblock_.push_back(c);
         f_value_.push_back(fv);
         fv += 3 * c_cols_[static_cast<std::size_t>(c)];
@@ -395,7 +414,11 @@ class LinearSolver {
       const int ei = e_index[static_cast<std::size_t>(L.entries[static_cast<std::size_t>(ee)].param)];
       for (int i = L.entry_begin[static_cast<std::size_t>(b)]; i < L.entry_begin[static_cast<std::size_t>(b) + 1]; ++i) {
         const int c = entry_cblock_[static_cast<std::size_t>(i)];
-        if (c >= 0) entry_f_[static_cast<std::size_t>(i)] = f_slot[static_cast<std::size_t>(ei)][c];
+        if (c < 0) continue;
+        // The c-blocks of an e-block are sorted: its F block for c by binary search.
+        const auto first = f_cblock_.begin() + f_begin_[static_cast<std::size_t>(ei)];
+        const auto last = f_cblock_.begin() + f_begin_[static_cast<std::size_t>(ei) + 1];
+        entry_f_[static_cast<std::size_t>(i)] = static_cast<int>(std::lower_bound(first, last, c) - f_cblock_.begin());
       }
     }
 
@@ -432,8 +455,23 @@ class LinearSolver {
     entry_pair_begin_[static_cast<std::size_t>(nb)] = static_cast<int>(entry_pair_slot_.size());
     e_pair_begin_.assign(static_cast<std::size_t>(num_e) + 1, 0);
     e_pair_slot_.clear();
+    std::size_t num_e_pairs = 0;
+    for (int k = 0; k < num_e; ++k) {
+      const auto n = static_cast<std::size_t>(f_begin_[static_cast<std::size_t>(k) + 1] - f_begin_[static_cast<std::size_t>(k)]);
+      num_e_pairs += n * (n + 1) / 2;
+    }
+    e_pair_slot_.reserve(num_e_pairs);
     for (int k = 0; k < num_e; ++k) {
       e_pair_begin_[static_cast<std::size_t>(k)] = static_cast<int>(e_pair_slot_.size());
+      // A point seen by the same c-blocks as the one before (an object's keypoints over the same
+      // frames) has the same slots: copied instead of looked up pair by pair.
+      if (k > 0 && std::equal(f_cblock_.begin() + f_begin_[static_cast<std::size_t>(k) - 1], f_cblock_.begin() + f_begin_[static_cast<std::size_t>(k)],
+                              f_cblock_.begin() + f_begin_[static_cast<std::size_t>(k)], f_cblock_.begin() + f_begin_[static_cast<std::size_t>(k) + 1])) {
+        const auto prev = static_cast<std::size_t>(e_pair_begin_[static_cast<std::size_t>(k) - 1]);
+        const auto count = e_pair_slot_.size() - prev;
+        for (std::size_t n = 0; n < count; ++n) e_pair_slot_.push_back(e_pair_slot_[prev + n]);
+        continue;
+      }
       for (int s = f_begin_[static_cast<std::size_t>(k)]; s < f_begin_[static_cast<std::size_t>(k) + 1]; ++s) {
         for (int t = f_begin_[static_cast<std::size_t>(k)]; t <= s; ++t) {
           e_pair_slot_.push_back(slot(f_cblock_[static_cast<std::size_t>(s)], f_cblock_[static_cast<std::size_t>(t)]));
@@ -441,6 +479,24 @@ class LinearSolver {
       }
     }
     e_pair_begin_[static_cast<std::size_t>(num_e)] = static_cast<int>(e_pair_slot_.size());
+    reprojection_.assign(static_cast<std::size_t>(nb), Reprojection{});
+    for (int b = 0; b < nb; ++b) {
+      const auto ub = static_cast<std::size_t>(b);
+      const int ee = entry_e_[ub];
+      const int begin = L.entry_begin[ub];
+      if (ee < 0 || L.rows[ub] != 2 || L.entry_begin[ub + 1] - begin != 2) continue;
+      const int ic = ee == begin ? begin + 1 : begin;
+      if (entry_cblock_[static_cast<std::size_t>(ic)] < 0) continue;
+      const auto& e = L.entries[static_cast<std::size_t>(ee)];
+      const auto& ec = L.entries[static_cast<std::size_t>(ic)];
+      reprojection_[ub] = {e.value,
+                           ec.value,
+                           L.row[ub],
+                           (e.col - nc_) / 3,
+                           ec.cols,
+                           f_value_[static_cast<std::size_t>(entry_f_[static_cast<std::size_t>(ic)])],
+                           slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(entry_pair_begin_[ub])])].value};
+    }
     hcc_values_.setZero(sv);
     s_values_.setZero(sv);
     Hee_.assign(static_cast<std::size_t>(num_e), Eigen::Matrix3d::Zero());
@@ -534,6 +590,14 @@ class LinearSolver {
     for (auto& g : ge_) g.setZero();
     for (int b = 0; b < L.num_residual_blocks(); ++b) {
       const auto ub = static_cast<std::size_t>(b);
+      if (const Reprojection& q = reprojection_[ub]; q.cols > 0) {
+        // The common reprojection block, one c-block and the point: all four products at
+        // compile-time sizes under one dispatch.
+        detail::with_block_size(q.cols, [&](auto C) {
+          add_reprojection<decltype(C)::value>(q, J, r, Hee_[static_cast<std::size_t>(q.e)], ge_[static_cast<std::size_t>(q.e)]);
+        });
+        continue;
+      }
       const int rows = L.rows[ub];
       const Eigen::Map<const Eigen::VectorXd> rb(r + L.row[ub], rows);
       const int ee = entry_e_[ub];
@@ -570,6 +634,21 @@ class LinearSolver {
         }
       }
     }
+  }
+
+  // H_ee += J_e^T J_e, g_e += J_e^T r, F^T += J_c^T J_e and H_cc += J_c^T J_c for one
+  // reprojection block, kC its c-block's width (a function of its own, small enough that the
+  // compiler inlines the fixed-size products).
+  template <int kC>
+  void add_reprojection(const Reprojection& q, const double* J, const double* r, Eigen::Matrix3d& Hee, Eigen::Vector3d& ge) {
+    const Eigen::Map<const Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
+    const Eigen::Map<const Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
+    const Eigen::Map<const Eigen::Vector2d> r2(r + q.row);
+    Hee.noalias() += Je.transpose().lazyProduct(Je);
+    ge.noalias() += Je.transpose().lazyProduct(r2);
+    Eigen::Map<Eigen::Matrix<double, kC, 3, Eigen::RowMajor>>(f_values_.data() + q.f, q.cols, 3).noalias() += Jc.transpose().lazyProduct(Je);
+    Eigen::Map<Eigen::Matrix<double, kC, kC, Eigen::RowMajor>>(hcc_values_.data() + q.hcc, q.cols, q.cols).noalias() +=
+        Jc.transpose().lazyProduct(Jc);
   }
 
   Eigen::Map<RowMat> slot_map(Eigen::VectorXd& values, const Slot& sl) {
@@ -611,9 +690,11 @@ class LinearSolver {
       if (e_strip_value_[uk] >= 0) {
         // Keep G^T = F^T L^-T (H_ee = L L^T), so that F^T H_ee^-1 F = G^T G, for the strip update
         // in solve_reduced.
-        Eigen::Map<Eigen::MatrixXd> Gt(strip_values_.data() + e_strip_value_[uk], width, 3);
-        Gt = F.transpose();
-        llt.matrixU().solveInPlace<Eigen::OnTheRight>(Gt);
+        // (U^-1 at 3 x 3 and one coefficient-wise product: Eigen's triangular solve with a
+        // run-time width costs more than the product.)
+        const Eigen::Matrix3d U_inv = llt.matrixU().solve(Eigen::Matrix3d::Identity());
+        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 3>>(strip_values_.data() + e_strip_value_[uk], width, 3).noalias() =
+            F.transpose().lazyProduct(U_inv);
         rhs_.segment(c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(begin)])], width) += local_rhs;
         continue;
       }
@@ -636,18 +717,29 @@ class LinearSolver {
       }
     }
     if (!solve_reduced(iterations)) return false;
+    back_substitute([&](std::size_t k) -> Eigen::Vector3d { return ge_[k]; }, d);
+    return d.allFinite();
+  }
+
+  // d = [dc; d_e] with d_e = H_ee^-1 (-g_e - F dc) for every e-block, g_e from ge(k).
+  template <class Ge>
+  void back_substitute(Ge&& ge, Eigen::VectorXd& d) const {
     d.head(nc_) = dc_;
     for (int k = 0; k < num_e_; ++k) {
       const auto uk = static_cast<std::size_t>(k);
-      Eigen::Vector3d v = -ge_[uk];
+      Eigen::Vector3d v = -ge(uk);
       for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
         const int cs = f_cblock_[static_cast<std::size_t>(s)];
-        const ConstFMap Fs(f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
-        v.noalias() -= Fs.lazyProduct(dc_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]));
+        const int n = c_cols_[static_cast<std::size_t>(cs)];
+        const double* f = f_values_.data() + f_value_[static_cast<std::size_t>(s)];
+        const double* x = dc_.data() + c_col_[static_cast<std::size_t>(cs)];
+        detail::with_block_size(n, [&](auto N) {
+          constexpr int kN = decltype(N)::value;
+          v.noalias() -= Eigen::Map<const Eigen::Matrix<double, 3, kN>>(f, 3, n).lazyProduct(Eigen::Map<const Eigen::Matrix<double, kN, 1>>(x, n));
+        });
       }
       d.segment<3>(e_col_[uk]).noalias() = Hee_inv_[uk] * v;
     }
-    return d.allFinite();
   }
 
   // The reduced right-hand side and the back-substitution for gradient g2, with the damped H_ee
@@ -678,17 +770,7 @@ class LinearSolver {
         return false;
       }
     }
-    d.head(nc_) = dc_;
-    for (int k = 0; k < num_e_; ++k) {
-      const auto uk = static_cast<std::size_t>(k);
-      Eigen::Vector3d v = -g2.segment<3>(e_col_[uk]);
-      for (int s = f_begin_[uk]; s < f_begin_[uk + 1]; ++s) {
-        const int cs = f_cblock_[static_cast<std::size_t>(s)];
-        const ConstFMap Fs(f_values_.data() + f_value_[static_cast<std::size_t>(s)], 3, c_cols_[static_cast<std::size_t>(cs)]);
-        v.noalias() -= Fs.lazyProduct(dc_.segment(c_col_[static_cast<std::size_t>(cs)], c_cols_[static_cast<std::size_t>(cs)]));
-      }
-      d.segment<3>(e_col_[uk]).noalias() = Hee_inv_[uk] * v;
-    }
+    back_substitute([&](std::size_t k) -> Eigen::Vector3d { return g2.segment<3>(e_col_[k]); }, d);
     return d.allFinite();
   }
 
@@ -817,6 +899,7 @@ class LinearSolver {
   std::vector<int> e_strip_value_;  ///< per e-block: offset of its G^T in strip_values_, -1 off strips
   Eigen::VectorXd strip_values_;
   std::vector<Slot> slots_;
+  std::vector<Reprojection> reprojection_;
   std::vector<int> diag_slot_, entry_pair_begin_, entry_pair_slot_, e_pair_begin_, e_pair_slot_;
   Eigen::VectorXd hcc_values_, s_values_;
   std::vector<Eigen::Matrix3d> Hee_, Hee_inv_;

@@ -91,10 +91,8 @@ namespace detail {
 // Applies the loss (Triggs correction) to a block's residual and tangent Jacobians in place,
 // returning 1/2 rho(|r|^2).
 template <int kNumResiduals>
-double apply_loss(const Loss& loss, Eigen::Matrix<double, kNumResiduals, 1>& r, double* const* J, const int* cols,
-                  int num_parameters) {
-  const double s = r.squaredNorm();
-  if (loss.kind == LossKind::trivial) return 0.5 * s;
+double apply_robust_loss(const Loss& loss, double s, Eigen::Matrix<double, kNumResiduals, 1>& r, double* const* J,
+                         const int* cols, int num_parameters) {
   double rho[3] = {s, 1.0, 0.0};
   loss.evaluate(s, rho);
   const Corrector c(s, rho);
@@ -115,6 +113,15 @@ double apply_loss(const Loss& loss, Eigen::Matrix<double, kNumResiduals, 1>& r, 
   }
   r *= c.residual_scale;
   return 0.5 * rho[0];
+}
+
+// The trivial loss is the common case and stays inline.
+template <int kNumResiduals>
+double apply_loss(const Loss& loss, Eigen::Matrix<double, kNumResiduals, 1>& r, double* const* J, const int* cols,
+                  int num_parameters) {
+  const double s = r.squaredNorm();
+  if (loss.kind == LossKind::trivial) return 0.5 * s;
+  return apply_robust_loss<kNumResiduals>(loss, s, r, J, cols, num_parameters);
 }
 
 }  // namespace detail
@@ -138,37 +145,41 @@ class ResidualGroup final : public ResidualGroupBase {
     const auto& blocks = *ctx.blocks;
     // The ambient Jacobian of every parameter, then the tangent one it maps to.
     std::array<double, kNumResiduals * kTotal> J_ambient{};
+    Seeds x = seeded_jets();
     for (std::size_t k = begin; k < end; ++k) {
       std::array<const double*, kNumParameters> p{};
       const int* idx = &parameter_index[k * kNumParameters];
       for (int i = 0; i < kNumParameters; ++i) p[static_cast<std::size_t>(i)] = ctx.state + blocks[static_cast<std::size_t>(idx[i])].state_offset;
       Residual r;
       const bool want_J = ctx.jacobians != nullptr;
-      if (!evaluate_one(functors[k], p, r, want_J ? J_ambient.data() : nullptr)) return EvalResult::functor_failed;
+      if (!evaluate_one(functors[k], p, r, want_J ? J_ambient.data() : nullptr, x)) return EvalResult::functor_failed;
       if (!r.allFinite()) return EvalResult::not_finite;
 
       std::array<double*, kNumParameters> J{};
       std::array<int, kNumParameters> cols{};
       if (want_J) {
-        for (int i = 0; i < kNumParameters; ++i) {
-          const auto ui = static_cast<std::size_t>(i);
-          const int off = jacobian_offset[k * kNumParameters + ui];
-          if (off < 0) continue;
+        for_each_parameter([&](auto I) {
+          constexpr std::size_t i = decltype(I)::value;
+          const int off = jacobian_offset[k * kNumParameters + i];
+          if (off < 0) return;
           const auto& blk = blocks[static_cast<std::size_t>(idx[i])];
-          J[ui] = ctx.jacobians + off;
-          cols[ui] = blk.tangent;
-          to_tangent(J_ambient.data() + kNumResiduals * kOffsets[ui], kBlockSizes[ui], blk, idx[i], ctx, J[ui]);
-        }
+          J[i] = ctx.jacobians + off;
+          cols[i] = blk.tangent;
+          to_tangent<kBlockSizes[i]>(J_ambient.data() + kNumResiduals * kOffsets[i], blk, idx[i], ctx, J[i]);
+        });
       }
       cost += detail::apply_loss<kNumResiduals>(losses[k], r, want_J ? J.data() : nullptr, cols.data(), kNumParameters);
       Eigen::Map<Residual>{ctx.residuals + static_cast<std::ptrdiff_t>(k) * kNumResiduals} = r;
       if (want_J) {
-        for (int i = 0; i < kNumParameters; ++i) {
-          const auto ui = static_cast<std::size_t>(i);
-          if (J[ui] != nullptr && !Eigen::Map<const Eigen::VectorXd>(J[ui], kNumResiduals * cols[ui]).allFinite()) {
-            return EvalResult::not_finite;
-          }
-        }
+        bool finite = true;
+        for_each_parameter([&](auto I) {
+          constexpr std::size_t i = decltype(I)::value;
+          constexpr int kAmbient = kNumResiduals * kBlockSizes[i];
+          if (J[i] == nullptr || !finite) return;
+          finite = cols[i] == kBlockSizes[i] ? Eigen::Map<const Eigen::Matrix<double, kAmbient, 1>>(J[i]).allFinite()
+                                             : Eigen::Map<const Eigen::VectorXd>(J[i], kNumResiduals * cols[i]).allFinite();
+        });
+        if (!finite) return EvalResult::not_finite;
       }
     }
     return EvalResult::ok;
@@ -180,7 +191,8 @@ class ResidualGroup final : public ResidualGroupBase {
     Residual r;
     std::array<double, kNumResiduals * kTotal> J_ambient{};
     const bool want_J = J != nullptr;
-    if (!evaluate_one(functors[k], p, r, want_J ? J_ambient.data() : nullptr)) return false;
+    Seeds x = seeded_jets();
+    if (!evaluate_one(functors[k], p, r, want_J ? J_ambient.data() : nullptr, x)) return false;
     Eigen::Map<Residual>{residuals} = r;
     if (want_J) {
       for (int i = 0; i < kNumParameters; ++i) {
@@ -197,30 +209,50 @@ class ResidualGroup final : public ResidualGroupBase {
   std::vector<F> functors;
 
  private:
+  using Seeds = std::array<JetT, kTotal>;
+
+  // g(std::integral_constant<std::size_t, i>) for every parameter block i, unrolled.
+  template <class G>
+  static void for_each_parameter(G&& g) {
+    [&]<std::size_t... I>(std::index_sequence<I...>) {
+      (g(std::integral_constant<std::size_t, I>{}), ...);
+    }(std::make_index_sequence<kNumParameters>{});
+  }
+
+  // The independent variables with zero values: x[i].v is the i-th unit vector. A call to
+  // evaluate() seeds them once and then writes only the values, block after block: building each
+  // Jet afresh stored its derivative part in 8-byte pieces that the functor read back 16 bytes at a
+  // time, a stall on every load (a fifth of the OBA-shaped solve).
+  static Seeds seeded_jets() {
+    Seeds x;
+    if constexpr (std::is_same_v<Diff, AutoDiff>) {
+      for (int i = 0; i < kTotal; ++i) x[static_cast<std::size_t>(i)].v[i] = 1.0;
+    }
+    return x;
+  }
+
   // J_ambient is stored column block after column block: parameter i occupies kNumResiduals x
-  // kSizes_i, row-major, at kNumResiduals * kOffsets[i].
-  static bool evaluate_one(const F& f, const std::array<const double*, kNumParameters>& p, Residual& r, double* J_ambient) {
+  // kSizes_i, row-major, at kNumResiduals * kOffsets[i]. x comes from seeded_jets().
+  static bool evaluate_one(const F& f, const std::array<const double*, kNumParameters>& p, Residual& r, double* J_ambient,
+                           Seeds& x) {
     if constexpr (std::is_same_v<Diff, AutoDiff>) {
       if (J_ambient == nullptr) {
         return call(f, p, r.data(), std::make_index_sequence<kNumParameters>{});
       }
-      std::array<JetT, kTotal> x;
       for (int i = 0; i < kNumParameters; ++i) {
         const auto ui = static_cast<std::size_t>(i);
-        for (int j = 0; j < kBlockSizes[ui]; ++j) {
-          x[static_cast<std::size_t>(kOffsets[ui] + j)] = JetT(p[ui][j], kOffsets[ui] + j);
-        }
+        for (int j = 0; j < kBlockSizes[ui]; ++j) x[static_cast<std::size_t>(kOffsets[ui] + j)].a = p[ui][j];
       }
       std::array<JetT, kNumResiduals> rj;
       if (!call_jet(f, x, rj.data(), std::make_index_sequence<kNumParameters>{})) return false;
       for (int row = 0; row < kNumResiduals; ++row) {
         const auto& jr = rj[static_cast<std::size_t>(row)];
         r[row] = jr.a;
-        for (int i = 0; i < kNumParameters; ++i) {
-          const auto ui = static_cast<std::size_t>(i);
-          double* Ji = J_ambient + kNumResiduals * kOffsets[ui];
-          for (int j = 0; j < kBlockSizes[ui]; ++j) Ji[row * kBlockSizes[ui] + j] = jr.v[kOffsets[ui] + j];
-        }
+        for_each_parameter([&](auto I) {
+          constexpr std::size_t i = decltype(I)::value;
+          using Row = Eigen::Matrix<double, kBlockSizes[i], 1>;
+          Eigen::Map<Row>{J_ambient + kNumResiduals * kOffsets[i] + row * kBlockSizes[i]} = jr.v.template segment<kBlockSizes[i]>(kOffsets[i]);
+        });
       }
       return true;
     } else {
@@ -245,11 +277,13 @@ class ResidualGroup final : public ResidualGroupBase {
 
   // Maps an ambient Jacobian block (rows x ambient) to the tangent space through the manifold's
   // plus Jacobian; a copy for identity manifolds.
-  static void to_tangent(const double* J_amb, int ambient, const ParameterBlock& blk, int block_index,
-                         const EvaluationContext& ctx, double* J_tan) {
+  template <int ambient>
+  static void to_tangent(const double* J_amb, const ParameterBlock& blk, int block_index, const EvaluationContext& ctx,
+                         double* J_tan) {
     const int pj = ctx.plus_jacobian_offset[block_index];
     if (pj < 0) {
-      std::copy(J_amb, J_amb + kNumResiduals * ambient, J_tan);
+      using Block = Eigen::Matrix<double, kNumResiduals * ambient, 1>;
+      Eigen::Map<Block>{J_tan} = Eigen::Map<const Block>{J_amb};
       return;
     }
     using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -374,9 +408,11 @@ class Problem {
     constexpr std::string_view where = "Problem::add_parameter_block";
     badet::detail::require(x != nullptr, where, "x must not be null");
     badet::detail::require(size > 0, where, "size must be positive");
-    badet::detail::require(manifold.ambient_size(size) == size, where,
-                    "size " + std::to_string(size) + " does not match the manifold's ambient size " +
-                        std::to_string(manifold.ambient_size(size)));
+    if (manifold.ambient_size(size) != size) {
+      badet::detail::require(false, where,
+                             "size " + std::to_string(size) + " does not match the manifold's ambient size " +
+                                 std::to_string(manifold.ambient_size(size)));
+    }
     if (const auto it = index_.find(x); it != index_.end()) {
       auto& b = blocks_[static_cast<std::size_t>(it->second)];
       badet::detail::require(b.size == size, where, "block re-declared with another size");
@@ -455,11 +491,12 @@ class Problem {
                            "need one size per parameter block");
     std::vector<int> ids;
     for (std::size_t i = 0; i < parameters.size(); ++i) {
-      badet::detail::require(parameters[i] != nullptr, where, "parameter block " + std::to_string(i) + " is null");
+      if (parameters[i] == nullptr) badet::detail::require(false, where, "parameter block " + std::to_string(i) + " is null");
       int id = find(parameters[i]);
       if (id < 0) id = add_parameter_block(parameters[i], sizes[i]);
-      badet::detail::require(blocks_[static_cast<std::size_t>(id)].size == sizes[i], where,
-                             "parameter block " + std::to_string(i) + " has another size");
+      if (blocks_[static_cast<std::size_t>(id)].size != sizes[i]) {
+        badet::detail::require(false, where, "parameter block " + std::to_string(i) + " has another size");
+      }
       for (int seen : ids) badet::detail::require(seen != id, where, "the same parameter block appears twice");
       ids.push_back(id);
     }
@@ -523,17 +560,20 @@ class Problem {
     constexpr std::string_view where = "Problem::add_residual";
     const std::array<double*, sizeof...(Ptrs)> ptrs{parameters...};
     std::array<int, sizeof...(Ptrs)> ids{};
+    // Messages are built only on failure: this runs once per residual block.
     for (std::size_t i = 0; i < ptrs.size(); ++i) {
-      badet::detail::require(ptrs[i] != nullptr, where, "parameter block " + std::to_string(i) + " is null");
+      if (ptrs[i] == nullptr) badet::detail::require(false, where, "parameter block " + std::to_string(i) + " is null");
       const int size = Group::kBlockSizes[i];
       const int id = find(ptrs[i]);
       if (id < 0) {
         ids[i] = add_parameter_block(ptrs[i], size);
       } else {
-        badet::detail::require(blocks_[static_cast<std::size_t>(id)].size == size, where,
-                        "parameter block " + std::to_string(i) + " was added with size " +
-                            std::to_string(blocks_[static_cast<std::size_t>(id)].size) + ", the functor uses " +
-                            std::to_string(size));
+        const int declared = blocks_[static_cast<std::size_t>(id)].size;
+        if (declared != size) {
+          badet::detail::require(false, where,
+                                 "parameter block " + std::to_string(i) + " was added with size " +
+                                     std::to_string(declared) + ", the functor uses " + std::to_string(size));
+        }
         ids[i] = id;
       }
       for (std::size_t j = 0; j < i; ++j) {
