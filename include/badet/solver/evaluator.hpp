@@ -176,15 +176,19 @@ class Evaluator {
     }
   }
 
+  /// g += J^T r for one block J of for_each_block (first residual row `row`, first column `col`).
+  template <class Block>
+  static void add_block_gradient(const Block& J, const Eigen::VectorXd& r, int row, int col, Eigen::VectorXd& g) {
+    constexpr int R = Block::RowsAtCompileTime;
+    constexpr int C = Block::ColsAtCompileTime;
+    g.template segment<C>(col, J.cols()).noalias() +=
+        J.transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, R, 1>>(r.data() + row, J.rows()));
+  }
+
   /// g = J^T r over the current Jacobian values.
   void gradient(const Eigen::VectorXd& r, Eigen::VectorXd& g) {
     g.setZero();
-    for_each_block([&](const auto& J, int row, const JacobianLayout::Entry& e) {
-      constexpr int R = std::decay_t<decltype(J)>::RowsAtCompileTime;
-      constexpr int C = std::decay_t<decltype(J)>::ColsAtCompileTime;
-      g.template segment<C>(e.col, e.cols).noalias() +=
-          J.transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, R, 1>>(r.data() + row, J.rows()));
-    });
+    for_each_block([&](const auto& J, int row, const JacobianLayout::Entry& e) { add_block_gradient(J, r, row, e.col, g); });
   }
 
   /// The state vector from the caller's parameter memory, and back (free blocks only).

@@ -338,14 +338,10 @@ class LevenbergMarquardt {
     g_.setZero();
     auto pass = [&]<bool kNorms, bool kScale, bool kGradient>() {
       eval_.for_each_block([&](auto& J, int row, const JacobianLayout::Entry& e) {
-        constexpr int R = std::decay_t<decltype(J)>::RowsAtCompileTime;
         constexpr int C = std::decay_t<decltype(J)>::ColsAtCompileTime;
         if constexpr (kNorms) D_.template segment<C>(e.col, e.cols) += J.colwise().squaredNorm().transpose();
         if constexpr (kScale) J.array().rowwise() *= scale_.template segment<C>(e.col, e.cols).transpose().array();
-        if constexpr (kGradient) {
-          g_.template segment<C>(e.col, e.cols).noalias() +=
-              J.transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, R, 1>>(residuals_.data() + row, J.rows()));
-        }
+        if constexpr (kGradient) Evaluator::add_block_gradient(J, residuals_, row, e.col, g_);
       });
     };
     if (scale_known) {
