@@ -7,6 +7,7 @@
 #include <cmath>
 #include <initializer_list>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <pybind11/numpy.h>
@@ -95,6 +96,21 @@ T get_as(const py::handle& v, const std::string& name) {
   } catch (const py::cast_error&) {
     value_error("options['" + name + "']: wrong type " + std::string(py::str(py::type::handle_of(v))));
   }
+}
+
+/// The value of the choice named by option `name` (a string), raising
+/// ValueError("options['name']: expected 'a', 'b' or 'c'") for any other string.
+template <class E>
+E get_choice(const py::handle& v, const std::string& name, std::initializer_list<std::pair<const char*, E>> choices) {
+  const auto s = get_as<std::string>(v, name);
+  std::string expected;
+  std::size_t k = 0;
+  for (const auto& [text, value] : choices) {
+    if (s == text) return value;
+    expected.append(k == 0 ? "'" : k + 1 == choices.size() ? " or '" : ", '").append(text).append("'");
+    ++k;
+  }
+  value_error("options['" + name + "']: expected " + expected);
 }
 
 /// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted.

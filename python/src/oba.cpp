@@ -21,6 +21,7 @@ using badet::python::Array;
 using badet::python::as_float64;
 using badet::python::check_shape;
 using badet::python::get_as;
+using badet::python::get_choice;
 using badet::python::merged;
 using badet::python::value_error;
 using IntArray = py::array_t<long long, py::array::c_style | py::array::forcecast>;
@@ -42,23 +43,11 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
     const auto& v = item.second;
     auto dbl = [&](double& field) { field = get_as<double>(v, name); };
     if (name == "pose_model") {
-      const auto s = get_as<std::string>(v, name);
-      if (s == "yaw_only") {
-        o.pose_model = badet::oba::PoseModel::yaw_only;
-      } else if (s == "se3") {
-        o.pose_model = badet::oba::PoseModel::se3;
-      } else {
-        value_error("options['pose_model']: expected 'yaw_only' or 'se3'");
-      }
+      o.pose_model = get_choice<badet::oba::PoseModel>(
+          v, name, {{"yaw_only", badet::oba::PoseModel::yaw_only}, {"se3", badet::oba::PoseModel::se3}});
     } else if (name == "keypoint_init") {
-      const auto s = get_as<std::string>(v, name);
-      if (s == "origin") {
-        o.keypoint_init = badet::oba::KeypointInit::origin;
-      } else if (s == "ray_cast") {
-        o.keypoint_init = badet::oba::KeypointInit::ray_cast;
-      } else {
-        value_error("options['keypoint_init']: expected 'origin' or 'ray_cast'");
-      }
+      o.keypoint_init = get_choice<badet::oba::KeypointInit>(
+          v, name, {{"origin", badet::oba::KeypointInit::origin}, {"ray_cast", badet::oba::KeypointInit::ray_cast}});
     } else if (name == "max_iterations") {
       o.max_iterations = get_as<int>(v, name);
     } else if (name == "min_frames") {
@@ -100,14 +89,8 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
     } else if (name == "keypoint_prior_scale") {
       dbl(o.keypoint_prior_scale);
     } else if (name == "keypoint_prior_centre") {
-      const auto s = get_as<std::string>(v, name);
-      if (s == "start") {
-        o.keypoint_prior_centre = badet::oba::KeypointPriorCentre::start;
-      } else if (s == "box_centre") {
-        o.keypoint_prior_centre = badet::oba::KeypointPriorCentre::box_centre;
-      } else {
-        value_error("options['keypoint_prior_centre']: expected 'start' or 'box_centre'");
-      }
+      o.keypoint_prior_centre = get_choice<badet::oba::KeypointPriorCentre>(
+          v, name, {{"start", badet::oba::KeypointPriorCentre::start}, {"box_centre", badet::oba::KeypointPriorCentre::box_centre}});
     } else if (name == "keypoints_inside_box") {
       o.keypoints_inside_box = get_as<bool>(v, name);
     } else if (name == "inside_box_sigma") {

@@ -102,16 +102,9 @@ badet::sim::SequenceOptions sequence_options(const py::object& options, const py
   boolean("render", o.render);
   boolean("rgb", o.rgb);
   s["road"] = [&o](const py::handle& v) {
-    const auto r = v.cast<std::string>();
-    if (r == "from_seed") {
-      o.road = badet::sim::RoadKind::from_seed;
-    } else if (r == "city") {
-      o.road = badet::sim::RoadKind::city;
-    } else if (r == "highway") {
-      o.road = badet::sim::RoadKind::highway;
-    } else {
-      value_error("options['road']: expected 'from_seed', 'city' or 'highway'");
-    }
+    o.road = badet::python::get_choice<badet::sim::RoadKind>(
+        v, "road",
+        {{"from_seed", badet::sim::RoadKind::from_seed}, {"city", badet::sim::RoadKind::city}, {"highway", badet::sim::RoadKind::highway}});
   };
   apply_options(options, kwargs, s, "options");
   std::string why;

@@ -125,8 +125,12 @@ def test_bad_input_raises_value_error():
         solve_oba(truth, frame, keypoint, px, cam, nonsense=1)
     with pytest.raises(ValueError, match="yaw_rate_sigma"):
         solve_oba(truth, frame, keypoint, px, cam, yaw_rate_sigma=-0.1)
-    with pytest.raises(ValueError, match="pose_model"):
+    with pytest.raises(ValueError, match=r"pose_model'\]: expected 'yaw_only' or 'se3'"):
         solve_oba(truth, frame, keypoint, px, cam, pose_model="affine")
+    with pytest.raises(ValueError, match=r"keypoint_init'\]: expected 'origin' or 'ray_cast'"):
+        solve_oba(truth, frame, keypoint, px, cam, keypoint_init="surface")
+    with pytest.raises(ValueError, match="keypoint_init.*wrong type"):
+        solve_oba(truth, frame, keypoint, px, cam, keypoint_init=3)
     with pytest.raises(ValueError, match="keypoint_prior_centre"):
         solve_oba(truth, frame, keypoint, px, cam, keypoint_prior_centre="centroid")
     bad = truth.copy()

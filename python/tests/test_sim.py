@@ -69,7 +69,9 @@ def test_bad_options():
         sim.generate_sequence(0, num_frames=0)
     with pytest.raises(ValueError, match="frames"):
         sim.generate_sequence(0, frames=[200])
-    with pytest.raises(ValueError, match="road"):
+    with pytest.raises(ValueError, match=r"road'\]: expected 'from_seed', 'city' or 'highway'"):
         sim.generate_sequence(0, road="motorway", render=False)
+    with pytest.raises(ValueError, match="road.*wrong type"):
+        sim.generate_sequence(0, road=1, render=False)
     with pytest.raises(ValueError, match="detector_options"):
         sim.simulate_detections(0, frames=[0], detector_options={"persistent_share": 2.0})
