@@ -78,10 +78,12 @@ inline features::TrackletTrackOptions default_track_options() {
 inline oba::ObaOptions default_oba_options() {
   oba::ObaOptions o;
   o.loss = solver::Loss::cauchy(1.0);
-  // Stop once an accepted step lowers the cost by less than 1e-4 of it (ObaOptions: 1e-6, as
-  // Ceres): the pipeline's solves then take half the iterations (mean 20 against 39) for the
-  // same AP70 to within 0.05 (docs/pipeline.md, "OBA's stopping rule").
-  o.function_tolerance = 1e-4;
+  // Stop once an accepted step lowers the cost by less than 1e-3 of it (ObaOptions: 1e-6, as
+  // Ceres). A Cauchy-weighted solve converges linearly near its end: the pipeline's solves take
+  // 0.6x the LM steps of 1e-4 and 0.3x those of 1e-6, for the same AP70 to within 0.06, and
+  // the boxes stay within 3.5 cm (mean) of the 1e-6 solutions (docs/pipeline.md, "OBA's
+  // stopping rule").
+  o.function_tolerance = 1e-3;
   return o;
 }
 
