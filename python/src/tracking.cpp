@@ -29,6 +29,7 @@ using badet::python::box2d_to_array;
 using badet::python::boxes_from;
 using badet::python::boxes_to_array;
 using badet::python::get_as;
+using badet::python::get_choice;
 using badet::python::joined;
 using badet::python::merged;
 using badet::python::value_error;
@@ -55,9 +56,8 @@ badet::TrackerOptions tracker_options(const py::dict& d) {
     } else if (name == "threshold") {
       o.threshold = get_as<double>(v, name);
     } else if (name == "assignment") {
-      const auto a = get_as<std::string>(v, name);
-      if (a != "optimal" && a != "greedy") value_error("options['assignment']: expected 'optimal' or 'greedy'");
-      o.assignment = a == "greedy" ? badet::AssignmentMethod::greedy : badet::AssignmentMethod::optimal;
+      o.assignment = get_choice<badet::AssignmentMethod>(
+          v, name, {{"optimal", badet::AssignmentMethod::optimal}, {"greedy", badet::AssignmentMethod::greedy}});
     } else if (name == "policy") {
       const auto p = badet::parse_track_policy(get_as<std::string>(v, name));
       if (!p) value_error("options['policy']: expected 'max_age' or 'immortal'");

@@ -84,6 +84,9 @@ def test_tracker_rejects_bad_options_and_input():
         badet.Tracker(metric="iou")
     with pytest.raises(ValueError, match="threshold"):
         badet.Tracker(threshold="high")
+    badet.Tracker(assignment="greedy")
+    with pytest.raises(ValueError, match=r"assignment'\]: expected 'optimal' or 'greedy'"):
+        badet.Tracker(assignment="auction")
     with pytest.raises(ValueError, match="given twice"):
         badet.Tracker({"min_hits": 1}, min_hits=2)
     tr = badet.Tracker()
