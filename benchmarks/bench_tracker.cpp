@@ -122,7 +122,9 @@ const KittiFrames* kitti_frames() {
   return &data;
 }
 
-// Every KITTI sequence in the data folder, AB3DMOT defaults; one iteration tracks them all.
+// Every KITTI sequence in the data folder; one iteration tracks them all. Arg 0: AB3DMOT's
+// defaults; 1: the same with the immortal policy; 2: ImmortalTracker's settings (3D GIoU >= -0.5,
+// immortal), which the pipeline uses.
 void BM_TrackerKitti(benchmark::State& state) {
   const auto* d = kitti_frames();
   if (d->frames == 0) {
@@ -130,7 +132,11 @@ void BM_TrackerKitti(benchmark::State& state) {
     return;
   }
   badet::TrackerOptions o;
-  if (state.range(0) == 1) o.policy = badet::TrackPolicy::immortal;
+  if (state.range(0) >= 1) o.policy = badet::TrackPolicy::immortal;
+  if (state.range(0) == 2) {
+    o.metric = badet::AssociationMetric::giou_3d;
+    o.threshold = -0.5;
+  }
   for (auto _ : state) {
     for (std::size_t s = 0; s < d->boxes.size(); ++s) {
       badet::Tracker<double> tracker(o);
@@ -141,9 +147,9 @@ void BM_TrackerKitti(benchmark::State& state) {
   }
   state.counters["frames_per_second"] =
       benchmark::Counter(static_cast<double>(state.iterations() * d->frames), benchmark::Counter::kIsRate);
-  state.SetLabel(state.range(0) == 1 ? "immortal" : "max_age (AB3DMOT)");
+  state.SetLabel(state.range(0) == 2 ? "giou immortal (ImmortalTracker)" : state.range(0) == 1 ? "immortal" : "max_age (AB3DMOT)");
 }
-BENCHMARK(BM_TrackerKitti)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_TrackerKitti)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -9,6 +9,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -419,6 +420,34 @@ TEST_CASE("giou_3d properties") {
     CHECK(badet::giou_3d(big, small) == doctest::Approx(expected).epsilon(1e-9));
     CHECK(badet::giou_3d(small, big) == doctest::Approx(expected).epsilon(1e-9));
   }
+}
+
+TEST_CASE_TEMPLATE("giou_3d_upper_bound is an upper bound of giou_3d, informative for far pairs", T, float, double) {
+  // The tracker skips a pair whose bound is below its GIoU threshold, so the bound must never
+  // fall below the GIoU it stands for: random pairs at every distance (random_box spreads them
+  // over 40 x 55 m), shapes from flat to tall, both orders.
+  std::mt19937_64 rng(41);
+  int bounded = 0, far_below = 0;
+  for (int n = 0; n < badet::test::num_cases(20000); ++n) {
+    const Box3D<double> a = random_box(rng);
+    Box3D<double> b = random_box(rng);
+    if (n % 2 == 0) b.center = a.center + Vec3(uniform(rng, -12, 12), uniform(rng, -2, 2), uniform(rng, -12, 12));
+    const badet::detail::PreparedBox<T> pa(a.template cast<T>()), pb(b.template cast<T>());
+    const T bound = badet::detail::giou_3d_upper_bound(pa, pb);
+    CHECK(bound == badet::detail::giou_3d_upper_bound(pb, pa));
+    const double g = badet::giou_3d(a, b);
+    CAPTURE(n);
+    CAPTURE(g);
+    CHECK(static_cast<double>(bound) >= g - (std::is_same_v<T, float> ? 1e-4 : 1e-12));
+    if (bound < T(1)) {
+      ++bounded;
+      CHECK(badet::iou_3d(a, b) == 0.0);
+      if (bound < T(-0.5)) ++far_below;
+    }
+  }
+  // Most random pairs are disjoint and far: the bound rules out a GIoU of -0.5 for most of them.
+  MESSAGE("pairs with a bound: " << bounded << ", below -0.5: " << far_below);
+  CHECK(far_below > bounded / 2);
 }
 
 TEST_CASE_TEMPLATE("hand-computed IoUs", T, float, double) {

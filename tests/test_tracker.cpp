@@ -1,6 +1,7 @@
 // Tracker on synthetic scenes with known answers (constant-velocity cars, a heading flip, gaps
 // under both policies, association metrics, a moving ego frame), bad input, determinism, and a
 // real-data check on KITTI sequence 0000 when the data is present.
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <map>
@@ -187,6 +188,74 @@ TEST_CASE("GIoU and centre distance associate a car too fast for IoU at its seco
   TrackerOptions greedy = dist;
   greedy.assignment = badet::AssignmentMethod::greedy;
   CHECK(ids(greedy) == ids(dist));
+}
+
+TEST_CASE("GIoU association skips only inadmissible pairs: it equals the assignment on the full GIoU matrix") {
+  // Frame 0 starts one track per box (zero velocity, so its prediction is its box); frame 1
+  // re-detects the near ones, moved, among new boxes. The tracker skips tracks out of reach and
+  // pairs whose GIoU bound is below the threshold; the ids it reports must still be those of the
+  // optimal assignment on the GIoU of every pair.
+  std::mt19937_64 rng(17);
+  auto uni = [&](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng); };
+  auto random_car = [&](double z_max) {
+    return Box{Eigen::Vector3d(uni(-30, 30), uni(0.5, 2.0), uni(4, z_max)), uni(3, 5), uni(1.5, 2.2), uni(1.3, 2.0),
+               uni(-std::numbers::pi, std::numbers::pi)};
+  };
+  int matched = 0, near_threshold = 0;
+  for (const double tau : {-0.9, -0.5, 0.0, 0.3}) {
+    for (int scene = 0; scene < 10; ++scene) {
+      CAPTURE(tau);
+      CAPTURE(scene);
+      std::vector<Box> first;
+      for (int i = 0; i < 60; ++i) first.push_back(random_car(120));
+      std::vector<Box> second;
+      for (const auto& b : first) {
+        if (b.center.z() > 50 || uni(0, 1) < 0.2) continue;
+        Box m = b;
+        m.center += Eigen::Vector3d(uni(-4, 4), uni(-0.3, 0.3), uni(-4, 4));
+        m.yaw += uni(-0.5, 0.5);
+        second.push_back(m);
+      }
+      for (int i = 0; i < 15; ++i) second.push_back(random_car(50));
+      std::shuffle(second.begin(), second.end(), rng);
+
+      TrackerOptions o;
+      o.metric = badet::AssociationMetric::giou_3d;
+      o.threshold = tau;
+      o.policy = badet::TrackPolicy::immortal;
+      Tracker<double> tr(o);
+      REQUIRE(step(tr, first).size() == first.size());
+      const auto out = step(tr, second);
+
+      Eigen::MatrixXd cost(first.size(), second.size());
+      for (std::size_t i = 0; i < first.size(); ++i) {
+        for (std::size_t j = 0; j < second.size(); ++j) {
+          const double g = badet::giou_3d(first[i], second[j]);
+          cost(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = -g;
+          if (std::abs(g - tau) < 0.05) ++near_threshold;
+        }
+      }
+      badet::LinearAssignment<double> la;
+      std::vector<int> expected_id(second.size(), 0);  // 0: a new track
+      for (const auto& p : la.solve(cost, -tau, badet::AssignmentMethod::optimal)) {
+        expected_id[static_cast<std::size_t>(p.col)] = p.row + 1;
+        ++matched;
+      }
+      REQUIRE(out.size() == second.size());
+      for (const auto& x : out) {
+        const int want = expected_id[static_cast<std::size_t>(x.detection)];
+        CAPTURE(x.detection);
+        if (want > 0) {
+          CHECK(x.id == want);
+        } else {
+          CHECK(x.id > static_cast<int>(first.size()));
+        }
+      }
+    }
+  }
+  // Not vacuous: many matches, and pairs close to every threshold.
+  CHECK(matched > 400);
+  CHECK(near_threshold > 100);
 }
 
 TEST_CASE("with ego poses, a parked car seen from a moving camera has zero world velocity") {

@@ -159,12 +159,12 @@ Scalar convex_hull_area(std::array<Vec2<Scalar>, N> pts) {
 }
 
 /// Per-box quantities reused by every pair: BEV centre, footprint offsets from it (CCW),
-/// vertical extent, area, volume and circumradius of the footprint.
+/// vertical extent, area, volume, and the circumradius and inradius of the footprint.
 template <class Scalar>
 struct PreparedBox {
   Vec2<Scalar> center;
   std::array<Vec2<Scalar>, 4> offsets;
-  Scalar top, bottom, height, area, volume, radius;
+  Scalar top, bottom, height, area, volume, radius, inradius;
 
   explicit PreparedBox(const Box3D<Scalar>& b) {
     using std::sqrt;
@@ -178,6 +178,7 @@ struct PreparedBox {
     area = b.l * b.w;
     volume = area * b.h;
     radius = sqrt(b.l * b.l + b.w * b.w) / Scalar(2);
+    inradius = (b.l < b.w ? b.l : b.w) / Scalar(2);
   }
 
   /// The footprint relative to `origin`, which keeps the clipping arithmetic near zero.
@@ -251,6 +252,24 @@ Scalar giou_3d_prepared(const PreparedBox<Scalar>& a, const PreparedBox<Scalar>&
   const Scalar height = max(a.bottom, b.bottom) - min(a.top, b.top);
   const Scalar enclosing = max(Scalar(convex_hull_area(pts) * height), uni);
   return inter / uni - (enclosing - uni) / enclosing;
+}
+
+/// An upper bound of giou_3d_prepared(a, b) that costs a few operations: for footprints whose
+/// circumscribed circles are disjoint (no intersection, U = V_a + V_b) the enclosing prism is at
+/// least d (rho_a + rho_b) H, d the distance of the centres, rho the inradii, H the vertical
+/// extent of the union: the convex hull holds both inscribed discs, hence the trapezoid on the
+/// discs' diameters normal to the centre line (parallel sides 2 rho_a and 2 rho_b, height d). So
+/// GIoU = U / C - 1 <= U / max(U, d (rho_a + rho_b) H) - 1. Returns 1 (no bound) otherwise.
+template <class Scalar>
+Scalar giou_3d_upper_bound(const PreparedBox<Scalar>& a, const PreparedBox<Scalar>& b) {
+  using std::max;
+  using std::min;
+  using std::sqrt;
+  if (bev_circles_overlap(a, b)) return Scalar(1);
+  const Scalar d = sqrt((a.center - b.center).squaredNorm());
+  const Scalar uni = a.volume + b.volume;
+  const Scalar height = max(a.bottom, b.bottom) - min(a.top, b.top);
+  return uni / max(uni, d * (a.inradius + b.inradius) * height) - Scalar(1);
 }
 
 }  // namespace detail

@@ -15,9 +15,9 @@
 //
 // Cost: an unmatched track's covariance is predicted lazily (the pending predictions are applied
 // when it is matched again; its mean and overlap footprint move by the velocity each frame), and
-// for overlap metrics with a positive threshold, or centre distance, tracks out of reach of every
-// detection are skipped before any pair is scored, so the many lost tracks of the immortal policy
-// cost a few comparisons per frame each.
+// for overlap metrics with a positive threshold, GIoU with a threshold above -1, or centre
+// distance, tracks out of reach of every detection are skipped before any pair is scored, so the
+// many lost tracks of the immortal policy cost a few comparisons per frame each.
 #pragma once
 
 #include <algorithm>
@@ -411,34 +411,58 @@ class Tracker {
     det_prepared_.clear();
     for (const auto& b : det_boxes_) det_prepared_.emplace_back(b);
     const bool distance = options_.metric == AssociationMetric::center_distance;
-    const Scalar max_cost = distance ? Scalar(options_.threshold) : Scalar(-options_.threshold);
-    // Reach: a track farther than this (BEV, plus its own radius for overlaps) from the box
-    // around all detections has no admissible pair. GIoU and non-positive thresholds admit
-    // disjoint boxes, so nothing is skipped then.
-    const bool prune = distance || (options_.metric != AssociationMetric::giou_3d && options_.threshold > 0);
+    const bool giou = options_.metric == AssociationMetric::giou_3d;
+    const Scalar tau = Scalar(options_.threshold);
+    const Scalar max_cost = distance ? tau : -tau;
+    // Reach: a track farther than this (BEV) from the box around all detections has no
+    // admissible pair. Overlaps with a positive threshold need intersecting footprints: the two
+    // circumradii. GIoU admits disjoint boxes, but only while GIoU >= tau > -1, and for disjoint
+    // boxes GIoU <= (V_a + V_b) / (d (rho_a + rho_b) H) - 1 (detail::giou_3d_upper_bound), which
+    // bounds d. Non-positive IoU thresholds (and tau <= -1 for GIoU) admit every pair.
+    const bool giou_prune = giou && tau > Scalar(-1);
+    const bool prune = distance || (!giou && tau > Scalar(0)) || giou_prune;
+    // Slack for round-off: a pair is declared inadmissible only when clearly so.
+    const Scalar slack = Scalar(1000) * std::numeric_limits<Scalar>::epsilon();
     Scalar lo_x = det_prepared_[0].center.x(), hi_x = lo_x, lo_z = det_prepared_[0].center.y(), hi_z = lo_z;
-    Scalar reach(0);
+    Scalar reach(0), max_volume(0);
+    Scalar min_inradius = det_prepared_[0].inradius, min_height = det_prepared_[0].height;
     for (std::size_t j = 0; j < nd; ++j) {
       const auto& d = det_prepared_[j];
       lo_x = min(lo_x, d.center.x());
       hi_x = max(hi_x, d.center.x());
       lo_z = min(lo_z, d.center.y());
       hi_z = max(hi_z, d.center.y());
-      reach = max(reach, distance ? Scalar(options_.threshold) : d.radius);
+      reach = max(reach, distance ? tau : d.radius);
+      max_volume = max(max_volume, d.volume);
+      min_inradius = min(min_inradius, d.inradius);
+      min_height = min(min_height, d.height);
     }
     cand_rows_.clear();
     cost_.clear();
     for (std::size_t i = 0; i < tracks_.size(); ++i) {
       const auto& t = tracks_[i];
+      const auto& tp = *t.prepared;
       if (prune) {
-        const Scalar r = reach + (distance ? Scalar(0) : t.prepared->radius);
-        const auto& c = t.prepared->center;
+        Scalar r = distance ? reach : reach + tp.radius;
+        if (giou_prune) {
+          // Beyond both distances every detection is disjoint and its GIoU bound below tau.
+          const Scalar apart = (tp.volume + max_volume) / ((Scalar(1) + tau) * (tp.inradius + min_inradius) *
+                                                           max(tp.height, min_height));
+          r = max(r, apart) * (Scalar(1) + slack);
+        }
+        const auto& c = tp.center;
         if (c.x() < lo_x - r || c.x() > hi_x + r || c.y() < lo_z - r || c.y() > hi_z + r) continue;
       }
       const std::size_t base = cost_.size();
       bool any = false;
       for (std::size_t j = 0; j < nd; ++j) {
-        const Scalar c = pair_cost(t, j);
+        Scalar c(0);
+        const Scalar bound = giou_prune ? detail::giou_3d_upper_bound(tp, det_prepared_[j]) : Scalar(1);
+        if (bound < tau - slack) {
+          c = -bound;  // inadmissible: -GIoU >= -bound > max_cost
+        } else {
+          c = pair_cost(t, j);
+        }
         any = any || c <= max_cost;
         cost_.push_back(c);
       }
