@@ -13,7 +13,7 @@ option(BADET_BUILD_EXAMPLES "Build the examples" ${PROJECT_IS_TOP_LEVEL})
 option(BADET_BUILD_PYTHON "Build the Python module badet._core" ${PROJECT_IS_TOP_LEVEL})
 option(BADET_INSTALL "Generate the install and package-config rules" ${PROJECT_IS_TOP_LEVEL})
 option(BADET_WARNINGS_AS_ERRORS "Treat warnings on badet's own targets as errors" OFF)
-option(BADET_SANITIZE "Build badet's own targets with AddressSanitizer and UBSan" OFF)
+option(BADET_SANITIZE "Build badet's own targets with AddressSanitizer, UBSan and libstdc++ assertions" OFF)
 
 # Real data lives outside the repository; tests and examples that need it skip when it is absent.
 set(BADET_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Reference data folder (tests and examples)")
@@ -59,6 +59,7 @@ target_compile_options(badet_dev_flags INTERFACE
 if(BADET_SANITIZE)
   target_compile_options(badet_dev_flags INTERFACE
     -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  target_compile_definitions(badet_dev_flags INTERFACE _GLIBCXX_ASSERTIONS)
   target_link_options(badet_dev_flags INTERFACE -fsanitize=address,undefined)
 endif()
 
