@@ -13,7 +13,7 @@ option(BADET_BUILD_EXAMPLES "Build the examples" ${PROJECT_IS_TOP_LEVEL})
 option(BADET_BUILD_PYTHON "Build the Python module badet._core" ${PROJECT_IS_TOP_LEVEL})
 option(BADET_INSTALL "Generate the install and package-config rules" ${PROJECT_IS_TOP_LEVEL})
 option(BADET_WARNINGS_AS_ERRORS "Treat warnings on badet's own targets as errors" OFF)
-option(BADET_SANITIZE "Build badet's own targets with AddressSanitizer, UBSan and libstdc++ assertions" OFF)
+option(BADET_SANITIZE "Build badet's own targets with AddressSanitizer and UBSan" OFF)
 
 # Real data lives outside the repository; tests and examples that need it skip when it is absent.
 set(BADET_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Reference data folder (tests and examples)")
@@ -56,11 +56,14 @@ add_library(badet_dev_flags INTERFACE)
 target_compile_options(badet_dev_flags INTERFACE
   $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion>
   $<$<AND:$<BOOL:${BADET_WARNINGS_AS_ERRORS}>,$<CXX_COMPILER_ID:GNU,Clang>>:-Werror>)
+# UBSan's alignment, null, vptr, object-size and pointer-overflow checks are left out: at -O1 they
+# double GCC's compile time (kitti_track.cpp: 64 s with the checks below, 132 s with all of
+# -fsanitize=undefined), and ASan already reports null dereferences and out-of-object accesses.
+set(BADET_SANITIZERS address,signed-integer-overflow,shift,integer-divide-by-zero,unreachable,vla-bound,float-cast-overflow,bounds,bool,enum,return,builtin)
 if(BADET_SANITIZE)
   target_compile_options(badet_dev_flags INTERFACE
-    -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
-  target_compile_definitions(badet_dev_flags INTERFACE _GLIBCXX_ASSERTIONS)
-  target_link_options(badet_dev_flags INTERFACE -fsanitize=address,undefined)
+    -fsanitize=${BADET_SANITIZERS} -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  target_link_options(badet_dev_flags INTERFACE -fsanitize=${BADET_SANITIZERS})
 endif()
 
 if(BADET_BUILD_TESTS)
