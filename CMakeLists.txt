@@ -56,11 +56,11 @@ add_library(badet_dev_flags INTERFACE)
 target_compile_options(badet_dev_flags INTERFACE
   $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion>
   $<$<AND:$<BOOL:${BADET_WARNINGS_AS_ERRORS}>,$<CXX_COMPILER_ID:GNU,Clang>>:-Werror>)
-# UBSan's alignment, null, vptr, object-size and pointer-overflow checks are left out: at -O1 they
-# double GCC's compile time (kitti_track.cpp: 64 s with the checks below, 132 s with all of
-# -fsanitize=undefined), and ASan already reports null dereferences and out-of-object accesses.
-set(BADET_SANITIZERS address,signed-integer-overflow,shift,integer-divide-by-zero,unreachable,vla-bound,float-cast-overflow,bounds,bool,enum,return,builtin)
 if(BADET_SANITIZE)
+  # UBSan's alignment, null, vptr, object-size and pointer-overflow checks are left out: at -O1 they
+  # double GCC's compile time (kitti_track.cpp: 64 s with the checks below, 132 s with all of
+  # -fsanitize=undefined), and ASan already reports null dereferences and out-of-object accesses.
+  set(BADET_SANITIZERS address,signed-integer-overflow,shift,integer-divide-by-zero,unreachable,vla-bound,float-cast-overflow,bounds,bool,enum,return,builtin)
   target_compile_options(badet_dev_flags INTERFACE
     -fsanitize=${BADET_SANITIZERS} -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(badet_dev_flags INTERFACE -fsanitize=${BADET_SANITIZERS})
