@@ -1,7 +1,10 @@
 """Side-by-side, in one run: badet's tracker and assignment against the same algorithm written in
 Python on filterpy's KalmanFilter and scipy's linear_sum_assignment (AB3DMOT's building blocks),
 on the KITTI PointRCNN car detections. Prints frames/s of both, their ratio, how often the two
-report the same (detection, id-partition) per frame, and assignment timings.
+report the same (detection, id-partition) per frame, and assignment timings. Then the quality of
+both on the same sequences: each writes KITTI tracking results (its filtered boxes, the matched
+detections' 2D boxes and scores) and badet's KITTI evaluation scores them (sAMOTA, MOTA at 3D IoU
+0.25, as AB3DMOT reports them).
 
 Usage: PYTHONPATH=build/python python benchmarks/bench_tracker_python.py [--data DIR]
 Needs: numpy, scipy, filterpy (pip install scipy filterpy).
@@ -10,6 +13,7 @@ Needs: numpy, scipy, filterpy (pip install scipy filterpy).
 import argparse
 import math
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -45,6 +49,11 @@ class PyTrack:
             self.hit_streak = 0
         self.tsu += 1
 
+    def box(self):
+        """The filtered state as a box (x, y, z, l, w, h, yaw)."""
+        x = self.kf.x[:, 0]
+        return np.array([x[0], x[1], x[2], x[4], x[5], x[6], x[3]])
+
     def update(self, box):
         z = box[[0, 1, 2, 6, 3, 4, 5]].copy()  # box (x, y, z, l, w, h, yaw) to state order
         d = wrap(z[3] - self.kf.x[3, 0])
@@ -71,19 +80,57 @@ def py_ab3dmot(frames, max_age=2, min_hits=3, thr=0.01):
             matched = {c: r for r, c in zip(rows, cols) if iou[r, c] >= thr}
         for c, r in matched.items():
             tracks[r].update(dets[c])
+        det_of = {r: c for c, r in matched.items()}  # track index -> its detection this frame
         # boxes are (x, y, z, l, w, h, yaw); the state is (x, y, z, yaw, l, w, h)
         for c in range(len(dets)):
             if c not in matched:
+                det_of[len(tracks)] = c
                 tracks.append(PyTrack(dets[c][[0, 1, 2, 6, 3, 4, 5]], next_id))
                 next_id += 1
         frame_out = []
-        det_of = {r: c for c, r in matched.items()}
         for i, t in enumerate(tracks):
             if t.tsu == 0 and (t.hit_streak >= min_hits or k <= min_hits):
-                frame_out.append((det_of.get(i, -1), t.id))
+                frame_out.append((det_of[i], t.id, t.box()))
         out.append(frame_out)
         tracks = [t for t in tracks if t.tsu < max_age]
     return out
+
+
+def evaluate_quality(data, seqs, names, box2d, py_results):
+    """Writes both trackers' KITTI results and scores them with badet's KITTI evaluation."""
+    labels = [str(data / "label_02" / f"{n}.txt") for n in names]
+    if not all(Path(f).is_file() for f in labels):
+        print("quality: ground-truth labels not found, skipped")
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        files = {"badet": [], "filterpy + scipy": []}
+        for s, (boxes, scores) in enumerate(seqs):
+            rows = {k: {"frame": [], "id": [], "box2d": [], "box3d": [], "score": []} for k in files}
+            tr = badet.Tracker()
+            for k, (b, sc) in enumerate(zip(boxes, scores)):
+                tr.update(b, sc)
+                out = tr.tracks()
+                reported = [(int(d), int(t), bx) for d, t, bx in zip(out["detections"], out["ids"], out["boxes"])]
+                for name, frame_rows in (("badet", reported), ("filterpy + scipy", py_results[s][k])):
+                    r = rows[name]
+                    for d, t, bx in frame_rows:
+                        r["frame"].append(k)
+                        r["id"].append(t)
+                        r["box2d"].append(box2d[s][k][d])
+                        r["box3d"].append(bx)
+                        r["score"].append(sc[d])
+            for name, r in rows.items():
+                path = os.path.join(tmp, f"{name.split()[0]}_{names[s]}.txt")
+                tracking.write_kitti_tracking_results(
+                    path, r["frame"], r["id"], np.array(r["box2d"]).reshape(-1, 4),
+                    np.array(r["box3d"]).reshape(-1, 7), np.array(r["score"]))
+                files[name].append(path)
+        print("quality, all sequences, 3D IoU 0.25 (badet's KITTI evaluation):")
+        for name, result_files in files.items():
+            e = tracking.evaluate_kitti_mot(labels, result_files)
+            b = e["best"]
+            print(f"  {name:17s} sAMOTA {100 * e['samota']:6.2f}  AMOTA {100 * e['amota']:6.2f}  MOTA {100 * b['mota']:6.2f}"
+                  f"  MOTP {100 * b['motp']:6.2f}  FP {b['fp']:5d}  FN {b['fn']:5d}  IDS {b['id_switches']:3d}  FRAG {b['fragments']:3d}")
 
 
 def main():
@@ -92,12 +139,14 @@ def main():
     ap.add_argument("--data", type=Path, default=default / "kitti-tracking")
     args = ap.parse_args()
     det_dir = args.data / "detections" / "pointrcnn_Car"
-    seqs = []
+    seqs, names, box2d = [], [], []
     for f in sorted(det_dir.glob("*.txt")):
         d = tracking.read_kitti_detections(str(f))
         n = int(d["frame"].max()) + 1
         seqs.append([np.ascontiguousarray(d["box3d"][d["frame"] == k]) for k in range(n)])
         seqs[-1] = (seqs[-1], [np.ascontiguousarray(d["score"][d["frame"] == k]) for k in range(n)])
+        names.append(f.stem)
+        box2d.append([np.ascontiguousarray(d["box2d"][d["frame"] == k]) for k in range(n)])
     frames = sum(len(s[0]) for s in seqs)
 
     def run_badet():
@@ -109,11 +158,14 @@ def main():
                 outs.append(sorted((int(i), int(t)) for i, t in enumerate(ids) if t > 0))
         return outs
 
+    py_results = []
+
     def run_python():
         outs = []
         for boxes, _ in seqs:
-            for fo in py_ab3dmot(boxes):
-                outs.append(sorted(fo))
+            py_results.append(py_ab3dmot(boxes))
+            for fo in py_results[-1]:
+                outs.append(sorted((d, t) for d, t, _ in fo))
         return outs
 
     t0 = time.perf_counter()
@@ -126,6 +178,8 @@ def main():
     print(f"badet.Tracker (from Python):       {frames / (t1 - t0):10.0f} frames/s")
     print(f"filterpy + scipy (same algorithm): {frames / (t2 - t1):10.0f} frames/s")
     print(f"ratio: {(t2 - t1) / (t1 - t0):.1f}x; frames with identical (detection, id) output: {same}/{frames}")
+
+    evaluate_quality(args.data, seqs, names, box2d, py_results)
 
     rng = np.random.default_rng(0)
     for n in (10, 50, 200):
