@@ -6,15 +6,24 @@
 // under the ground-truth relative motion of that car, T_b_a = T_cam_obj(b) T_cam_obj(a)^-1 from
 // the labels (E = [t]x R, F = K^-T E K^-1). Target: for pairs where the car is at least 40 px
 // tall in both frames, >= 20 accepted matches and a median epipolar error below 2 px.
+// A label-noise diagnostic goes with it: the same error under the median label motion of the
+// other cars seen in both frames (the ego motion where most cars are parked, as in 0001); the
+// angle between the car's own label translation and that median; and how far the two references
+// disagree on this car: the median epipolar error, under the car's own labels, of its labelled
+// box surface seen in both frames and moved by the other cars' median motion; and the image area
+// that surface covers in each frame.
 // Exit code 2 when the data folder is missing.
 // ctest: ../shared/data/kitti-frames/0001
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <limits>
 #include <map>
+#include <numbers>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -53,6 +62,9 @@ double median(std::vector<double> v) {
   return v.size() % 2 == 1 ? v[m] : 0.5 * (v[m - 1] + v[m]);
 }
 
+/// A JSON number, or null for NaN (JSON has no NaN).
+nlohmann::json number_or_null(double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); }
+
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
 Eigen::Matrix3d skew(const Eigen::Vector3d& t) {
@@ -65,6 +77,96 @@ struct CarFrame {
   int frame_index = 0;  // into the frames list
   const badet::KittiLabel* label = nullptr;
 };
+
+/// Fundamental matrix of the relative motion T_b_a: F = K^-T [t]x R K^-1.
+Eigen::Matrix3d fundamental_of(const badet::SE3<double>& T_b_a, const Eigen::Matrix3d& K) {
+  const Eigen::Matrix3d Kinv = K.inverse();
+  return Kinv.transpose() * skew(T_b_a.translation()) * T_b_a.rotation_matrix() * Kinv;
+}
+
+/// The label motion T_b_a = T_cam_obj(b) T_cam_obj(a)^-1 of every car labelled in frames a and b.
+std::map<int, badet::SE3<double>> label_motions(const std::vector<badet::KittiLabel>& labels, int frame_a, int frame_b,
+                                                 const badet::KittiProjection& P2) {
+  std::map<int, badet::SE3<double>> T_a, out;
+  const auto pose = [&](const badet::KittiLabel& l) {
+    return P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(l.box3d.yaw), l.box3d.center);
+  };
+  for (const auto& l : labels) {
+    if (l.type == "Car" && l.frame == frame_a) T_a.emplace(l.track_id, pose(l));
+  }
+  for (const auto& l : labels) {
+    if (l.type != "Car" || l.frame != frame_b) continue;
+    const auto it = T_a.find(l.track_id);
+    if (it != T_a.end()) out.emplace(l.track_id, pose(l) * it->second.inverse());
+  }
+  return out;
+}
+
+/// Points of a box's faces seen in two frames: their median epipolar distance under F and the
+/// image area (square pixels) they cover in each frame; NaN when no point is seen in both.
+struct CovisibleSurface {
+  double median_epipolar = std::numeric_limits<double>::quiet_NaN();
+  double area_a = std::numeric_limits<double>::quiet_NaN(), area_b = std::numeric_limits<double>::quiet_NaN();
+};
+
+/// The points of the box's faces (an s x s grid per face, bottom excluded) that face the camera
+/// and fall inside the width x height image in frame a (pose T_a) and, moved by T_b_a, in frame b.
+/// A face patch of area dA at X with unit normal n covers fx fy |n . X| dA / Z^3 square pixels.
+CovisibleSurface covisible_surface(const badet::Box3D<double>& box, const badet::SE3<double>& T_a,
+                                   const badet::SE3<double>& T_b_a, const Eigen::Matrix3d& F,
+                                   const badet::PinholeCamera<double>& camera, double width, double height, int s = 40) {
+  const auto seen = [&](const Eigen::Vector3d& X, const Eigen::Vector3d& n) -> std::optional<Eigen::Vector2d> {
+    if (X.z() < 0.3 || n.dot(X) >= 0) return std::nullopt;
+    const auto x = camera.project(X);
+    if (!x || x->x() < 0 || x->y() < 0 || x->x() >= width || x->y() >= height) return std::nullopt;
+    return x;
+  };
+  const Eigen::Vector3d half(box.l / 2, box.h / 2, box.w / 2);
+  std::vector<double> err;
+  double area_a = 0, area_b = 0;
+  for (const auto& [axis, sign] : {std::pair{0, 1.0}, {0, -1.0}, {2, 1.0}, {2, -1.0}, {1, -1.0}}) {
+    const int u_axis = axis == 1 ? 0 : 1, v_axis = axis == 2 ? 0 : 2;
+    for (int i = 0; i < s; ++i) {
+      for (int j = 0; j < s; ++j) {
+        Eigen::Vector3d p, n = Eigen::Vector3d::Zero();
+        p[axis] = sign * half[axis];
+        p[u_axis] = ((i + 0.5) / s - 0.5) * 2 * half[u_axis];
+        p[v_axis] = ((j + 0.5) / s - 0.5) * 2 * half[v_axis];
+        const double dA = 4 * half[u_axis] * half[v_axis] / (s * s);
+        n[axis] = sign;
+        const Eigen::Vector3d Xa = T_a * p, na = T_a.rotation_matrix() * n;
+        const Eigen::Vector3d Xb = T_b_a * Xa, nb = T_b_a.rotation_matrix() * na;
+        const auto xa = seen(Xa, na), xb = seen(Xb, nb);
+        if (!xa || !xb) continue;
+        err.push_back(bf::epipolar_distance(F, *xa, *xb));
+        area_a += camera.fx * camera.fy * std::abs(na.dot(Xa)) * dA / std::pow(Xa.z(), 3);
+        area_b += camera.fx * camera.fy * std::abs(nb.dot(Xb)) * dA / std::pow(Xb.z(), 3);
+      }
+    }
+  }
+  CovisibleSurface out;
+  if (err.empty()) return out;
+  out.median_epipolar = median(err);
+  out.area_a = area_a;
+  out.area_b = area_b;
+  return out;
+}
+
+/// Component-wise median translation and median yaw of the label motions of every car but
+/// `exclude` (labels rotate about the camera y axis only); nullopt when no other car is left.
+std::optional<badet::SE3<double>> median_motion(const std::map<int, badet::SE3<double>>& motions, int exclude) {
+  std::vector<double> tx, ty, tz, yaw;
+  for (const auto& [id, T] : motions) {
+    if (id == exclude) continue;
+    const Eigen::Matrix3d R = T.rotation_matrix();
+    tx.push_back(T.translation().x());
+    ty.push_back(T.translation().y());
+    tz.push_back(T.translation().z());
+    yaw.push_back(std::atan2(R(0, 2), R(0, 0)));
+  }
+  if (tx.empty()) return std::nullopt;
+  return badet::SE3<double>(badet::SO3<double>::rot_y(median(yaw)), Eigen::Vector3d(median(tx), median(ty), median(tz)));
+}
 
 }  // namespace
 
@@ -163,8 +265,9 @@ int main(int argc, char** argv) {
     if (!json) {
       std::printf("kitti_frames_match: %s, camera fx %.1f, descriptor C=%d (R = %.2f cells, %s)\n", root.string().c_str(),
                   camera.fx, dopt.dimension(), radius_cells, normalization.c_str());
-      std::printf("%5s %9s %10s %7s %8s %7s %8s %6s %11s %11s %9s %8s\n", "car", "pair", "heights", "grid", "matches",
-                  "ransac", "accepted", "model", "median epi", "frac<2px", "target", "F check");
+      std::printf("%5s %9s %10s %7s %8s %7s %8s %6s %11s %11s %9s %8s %10s %9s %10s %15s\n", "car", "pair", "heights",
+                  "grid", "matches", "ransac", "accepted", "model", "median epi", "frac<2px", "target", "F check",
+                  "others epi", "label dev", "ref spread", "covis area a/b");
     }
     for (const auto& [id, seen] : cars) {
       if (seen.size() < 2) continue;
@@ -195,9 +298,17 @@ int main(int argc, char** argv) {
         const auto T_a = P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(la.box3d.yaw), la.box3d.center);
         const auto T_b = P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(lb.box3d.yaw), lb.box3d.center);
         const auto T_b_a = T_b * T_a.inverse();
-        const Eigen::Matrix3d E = skew(T_b_a.translation()) * T_b_a.rotation_matrix();
-        const Eigen::Matrix3d Kinv = camera.K().inverse();
-        const Eigen::Matrix3d F = Kinv.transpose() * E * Kinv;
+        const Eigen::Matrix3d F = fundamental_of(T_b_a, camera.K());
+        const auto T_med = median_motion(label_motions(labels, la.frame, lb.frame, P2), id);
+        const Eigen::Matrix3d F_med = T_med ? fundamental_of(*T_med, camera.K()) : Eigen::Matrix3d::Zero();
+        const double img_w = static_cast<double>(images[0].cols());
+        const double img_h = static_cast<double>(images[0].rows());
+        const CovisibleSurface covis = covisible_surface(la.box3d, T_a, T_b_a, F, camera, img_w, img_h);
+        const double spread = T_med ? covisible_surface(la.box3d, T_a, *T_med, F, camera, img_w, img_h).median_epipolar
+                                    : std::numeric_limits<double>::quiet_NaN();
+        const double cos_dev =
+            T_med ? T_b_a.translation().normalized().dot(T_med->translation().normalized()) : std::nan("");
+        const double dev_deg = 180.0 / std::numbers::pi * std::acos(std::clamp(cos_dev, -1.0, 1.0));
         // Self-check of F: the box corners of both frames must satisfy it exactly.
         double gt_check = 0;
         const auto ca = la.box3d.corners(), cb = lb.box3d.corners();
@@ -206,15 +317,16 @@ int main(int argc, char** argv) {
           const auto pb = camera.project(Eigen::Vector3d(cb.col(c) + P2.t_cam_rect));
           if (pa && pb) gt_check = std::max(gt_check, bf::epipolar_distance(F, *pa, *pb));
         }
-        std::vector<double> err;
+        std::vector<double> err, err_med;
         const auto& ga = frames[static_cast<std::size_t>(ps.frame_a)].grid;
         const auto& gb = frames[static_cast<std::size_t>(ps.frame_b)].grid;
         // The point at cell_a's centre lies `offset` cells off cell_b's centre (FeatureMatch).
         for (const auto& m : ps.accepted) {
           const Eigen::Vector2d xb = gb.cell_point(m.cell_b, m.offset.cast<double>());
           err.push_back(bf::epipolar_distance(F, ga.cell_center(m.cell_a), xb));
+          if (T_med) err_med.push_back(bf::epipolar_distance(F_med, ga.cell_center(m.cell_a), xb));
         }
-        const double med = median(err);
+        const double med = median(err), med_med = median(err_med);
         const double frac = err.empty() ? 0.0
                                         : static_cast<double>(std::count_if(err.begin(), err.end(), [](double e) { return e < 2; })) /
                                               static_cast<double>(err.size());
@@ -236,8 +348,10 @@ int main(int argc, char** argv) {
                         frame_ids[static_cast<std::size_t>(seen[static_cast<std::size_t>(ps.frame_b)].frame_index)]);
           std::snprintf(heights, sizeof heights, "%.0f/%.0f", ha, hb);
           std::snprintf(grid, sizeof grid, "%dx%d", ga.rows, ga.cols);
-          std::printf("%5d %9s %10s %7s %8d %7d %8d %6s %11.2f %11.2f %9s %8.1e\n", id, pair, heights, grid, ps.matches,
-                      ps.ransac_inliers, ps.inliers, model, med, frac, in_target ? (ok ? "ok" : "MISSED") : "-", gt_check);
+          std::printf("%5d %9s %10s %7s %8d %7d %8d %6s %11.2f %11.2f %9s %8.1e %10.2f %5.2f deg %7.2f px %6.0f/%.0f px2\n",
+                      id, pair, heights, grid, ps.matches, ps.ransac_inliers, ps.inliers, model, med, frac,
+                      in_target ? (ok ? "ok" : "MISSED") : "-", gt_check, med_med, dev_deg, spread, covis.area_a,
+                      covis.area_b);
         }
         jpairs.push_back({{"frame_a", frames[static_cast<std::size_t>(ps.frame_a)].frame},
                           {"frame_b", frames[static_cast<std::size_t>(ps.frame_b)].frame},
@@ -248,8 +362,13 @@ int main(int argc, char** argv) {
                           {"ransac_inliers", ps.ransac_inliers},
                           {"gt_corner_check_px", gt_check},
                           {"model", model},
-                          {"median_epipolar_px", std::isnan(med) ? nlohmann::json(nullptr) : nlohmann::json(med)},
+                          {"median_epipolar_px", number_or_null(med)},
                           {"fraction_below_2px", frac},
+                          {"median_epipolar_px_other_cars_motion", number_or_null(med_med)},
+                          {"label_translation_deviation_deg", number_or_null(dev_deg)},
+                          {"reference_spread_px", number_or_null(spread)},
+                          {"covisible_area_px2_a", number_or_null(covis.area_a)},
+                          {"covisible_area_px2_b", number_or_null(covis.area_b)},
                           {"in_target", in_target},
                           {"target_ok", ok}});
       }
@@ -268,7 +387,7 @@ int main(int argc, char** argv) {
                        {"pairs", jpairs},
                        {"tracks", result.stats.num_tracks},
                        {"mean_track_length", result.stats.mean_length},
-                       {"median_epipolar_px", std::isnan(cmed) ? nlohmann::json(nullptr) : nlohmann::json(cmed)}});
+                       {"median_epipolar_px", number_or_null(cmed)}});
     }
     const double mean_len = total_tracks > 0 ? total_track_len / total_tracks : 0.0;
     const bool target = target_pairs > 0 && target_pairs_ok == target_pairs;
