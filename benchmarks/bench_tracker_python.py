@@ -4,7 +4,7 @@ on the KITTI PointRCNN car detections. Prints frames/s of both, their ratio, how
 report the same (detection, id-partition) per frame, and assignment timings. Then the quality of
 both on the same sequences: each writes KITTI tracking results (its filtered boxes, the matched
 detections' 2D boxes and scores) and badet's KITTI evaluation scores them (sAMOTA, MOTA at 3D IoU
-0.25, as AB3DMOT reports them).
+0.25, the figures AB3DMOT publishes; the evaluation is badet's, not AB3DMOT's).
 
 Usage: PYTHONPATH=build/python python benchmarks/bench_tracker_python.py [--data DIR]
 Needs: numpy, scipy, filterpy (pip install scipy filterpy).

@@ -9,9 +9,11 @@
 // A label-noise diagnostic goes with it: the same error under the median label motion of the
 // other cars seen in both frames (the ego motion where most cars are parked, as in 0001); the
 // angle between the car's own label translation and that median; and how far the two references
-// disagree on this car: the median epipolar error, under the car's own labels, of its labelled
-// box surface seen in both frames and moved by the other cars' median motion; and the image area
-// that surface covers in each frame.
+// disagree on this car: the median epipolar error, under the car's own labels, of the points of
+// its labelled box surface that face the camera and fall inside both images after moving by the
+// other cars' median motion. Also the image area, in each frame, of the box surface that faces
+// the camera and falls inside both images under the car's own label motion (occlusion by other
+// objects is not modelled).
 // Exit code 2 when the data folder is missing.
 // ctest: ../shared/data/kitti-frames/0001
 #include <algorithm>
@@ -128,7 +130,7 @@ CovisibleSurface covisible_surface(const badet::Box3D<double>& box, const badet:
     const int u_axis = axis == 1 ? 0 : 1, v_axis = axis == 2 ? 0 : 2;
     for (int i = 0; i < s; ++i) {
       for (int j = 0; j < s; ++j) {
-        Eigen::Vector3d p, n = Eigen::Vector3d::Zero();
+        Eigen::Vector3d p = Eigen::Vector3d::Zero(), n = Eigen::Vector3d::Zero();
         p[axis] = sign * half[axis];
         p[u_axis] = ((i + 0.5) / s - 0.5) * 2 * half[u_axis];
         p[v_axis] = ((j + 0.5) / s - 0.5) * 2 * half[v_axis];
@@ -306,8 +308,9 @@ int main(int argc, char** argv) {
         const CovisibleSurface covis = covisible_surface(la.box3d, T_a, T_b_a, F, camera, img_w, img_h);
         const double spread = T_med ? covisible_surface(la.box3d, T_a, *T_med, F, camera, img_w, img_h).median_epipolar
                                     : std::numeric_limits<double>::quiet_NaN();
-        const double cos_dev =
-            T_med ? T_b_a.translation().normalized().dot(T_med->translation().normalized()) : std::nan("");
+        const double cos_dev = T_med && T_med->translation().norm() > 0 && T_b_a.translation().norm() > 0
+                                   ? T_b_a.translation().normalized().dot(T_med->translation().normalized())
+                                   : std::nan("");
         const double dev_deg = 180.0 / std::numbers::pi * std::acos(std::clamp(cos_dev, -1.0, 1.0));
         // Self-check of F: the box corners of both frames must satisfy it exactly.
         double gt_check = 0;
