@@ -69,12 +69,6 @@ nlohmann::json number_or_null(double v) { return std::isnan(v) ? nlohmann::json(
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-Eigen::Matrix3d skew(const Eigen::Vector3d& t) {
-  Eigen::Matrix3d S;
-  S << 0, -t.z(), t.y(), t.z(), 0, -t.x(), -t.y(), t.x(), 0;
-  return S;
-}
-
 struct CarFrame {
   int frame_index = 0;  // into the frames list
   const badet::KittiLabel* label = nullptr;
@@ -83,23 +77,25 @@ struct CarFrame {
 /// Fundamental matrix of the relative motion T_b_a: F = K^-T [t]x R K^-1.
 Eigen::Matrix3d fundamental_of(const badet::SE3<double>& T_b_a, const Eigen::Matrix3d& K) {
   const Eigen::Matrix3d Kinv = K.inverse();
-  return Kinv.transpose() * skew(T_b_a.translation()) * T_b_a.rotation_matrix() * Kinv;
+  return Kinv.transpose() * badet::SO3<double>::hat(T_b_a.translation()) * T_b_a.rotation_matrix() * Kinv;
+}
+
+/// T_cam_obj of a label in camera 2: the box pose in rectified coordinates, then P2's offset.
+badet::SE3<double> label_pose(const badet::KittiLabel& l, const badet::KittiProjection& P2) {
+  return P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(l.box3d.yaw), l.box3d.center);
 }
 
 /// The label motion T_b_a = T_cam_obj(b) T_cam_obj(a)^-1 of every car labelled in frames a and b.
 std::map<int, badet::SE3<double>> label_motions(const std::vector<badet::KittiLabel>& labels, int frame_a, int frame_b,
                                                  const badet::KittiProjection& P2) {
   std::map<int, badet::SE3<double>> T_a, out;
-  const auto pose = [&](const badet::KittiLabel& l) {
-    return P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(l.box3d.yaw), l.box3d.center);
-  };
   for (const auto& l : labels) {
-    if (l.type == "Car" && l.frame == frame_a) T_a.emplace(l.track_id, pose(l));
+    if (l.type == "Car" && l.frame == frame_a) T_a.emplace(l.track_id, label_pose(l, P2));
   }
   for (const auto& l : labels) {
     if (l.type != "Car" || l.frame != frame_b) continue;
     const auto it = T_a.find(l.track_id);
-    if (it != T_a.end()) out.emplace(l.track_id, pose(l) * it->second.inverse());
+    if (it != T_a.end()) out.emplace(l.track_id, label_pose(l, P2) * it->second.inverse());
   }
   return out;
 }
@@ -297,9 +293,8 @@ int main(int argc, char** argv) {
       for (const auto& ps : result.stats.per_pair) {
         const auto& la = *seen[static_cast<std::size_t>(ps.frame_a)].label;
         const auto& lb = *seen[static_cast<std::size_t>(ps.frame_b)].label;
-        const auto T_a = P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(la.box3d.yaw), la.box3d.center);
-        const auto T_b = P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(lb.box3d.yaw), lb.box3d.center);
-        const auto T_b_a = T_b * T_a.inverse();
+        const auto T_a = label_pose(la, P2);
+        const auto T_b_a = label_pose(lb, P2) * T_a.inverse();
         const Eigen::Matrix3d F = fundamental_of(T_b_a, camera.K());
         const auto T_med = median_motion(label_motions(labels, la.frame, lb.frame, P2), id);
         const Eigen::Matrix3d F_med = T_med ? fundamental_of(*T_med, camera.K()) : Eigen::Matrix3d::Zero();
