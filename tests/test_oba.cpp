@@ -4,6 +4,7 @@
 // keypoint initialisation measurement reported in docs/oba.md.
 #include <cmath>
 #include <stdexcept>
+#include <utility>
 #include <vector>
 
 #include <doctest/doctest.h>
@@ -17,6 +18,7 @@ namespace {
 
 using namespace badet::oba;
 using badet::SE3d;
+using badet::solver::LinearSolverType;
 
 SyntheticTracklet small_tracklet(unsigned seed, int T = 10, int m = 12, double noise = 1.0) {
   SyntheticOptions so;
@@ -415,6 +417,18 @@ TEST_CASE("bad input throws std::invalid_argument") {
     std::string why;
     CHECK_FALSE(o.is_valid(&why));
     CHECK(why.find("pixel_sigma") != std::string::npos);
+    o = ObaOptions{};
+    o.linear_solver = LinearSolverType::dense_qr;
+    CHECK_FALSE(o.is_valid(&why));
+    CHECK(why.find("linear_solver") != std::string::npos);
+    o = ObaOptions{};
+    o.linear_tolerance = 0;
+    CHECK_THROWS_AS(ObaSolver{o}, std::invalid_argument);
+    o.linear_tolerance = 1;
+    CHECK_THROWS_AS(ObaSolver{o}, std::invalid_argument);
+    o = ObaOptions{};
+    o.iterative_min_size = -1;
+    CHECK_THROWS_AS(ObaSolver{o}, std::invalid_argument);
   }
   // A ray-cast keypoint that starts behind the camera in a later frame.
   {
@@ -457,10 +471,15 @@ TEST_CASE("points behind the camera during the solve are rejected steps, never N
 }
 
 TEST_CASE("no allocation inside the OBA iterations") {
-  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+  for (const auto& [model, linear] : {std::pair{PoseModel::yaw_only, LinearSolverType::schur_dense},
+                                     std::pair{PoseModel::se3, LinearSolverType::schur_dense},
+                                     std::pair{PoseModel::yaw_only, LinearSolverType::schur_pcg},
+                                     std::pair{PoseModel::se3, LinearSolverType::schur_pcg}}) {
     const auto tr = small_tracklet(13, 15, 25);
     ObaOptions o;
     o.pose_model = model;
+    o.linear_solver = linear;
+    o.iterative_min_size = 0;
     o.loss = badet::solver::Loss::cauchy(2.0);
     o.keypoints_inside_box = true;
     o.function_tolerance = 1e-15;
@@ -481,6 +500,43 @@ TEST_CASE("no allocation inside the OBA iterations") {
     CHECK(res.refined);
     CHECK(calls >= 3);
     CHECK(last == first);
+  }
+}
+
+TEST_CASE("schur_pcg (implicit Schur complement, CG) reaches the dense solver's minimum") {
+  // Loss, hinge, velocity and yaw-rate priors on: every term of the reduced product is used.
+  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+    for (unsigned seed = 0; seed < 4; ++seed) {
+      const auto tr = small_tracklet(40 + seed, 25, 30);
+      ObaOptions o;
+      o.pose_model = model;
+      o.loss = badet::solver::Loss::cauchy(2.0);
+      o.keypoints_inside_box = true;
+      o.function_tolerance = 1e-13;
+      o.parameter_tolerance = 1e-13;
+      const auto dense = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
+      o.linear_solver = LinearSolverType::schur_pcg;
+      o.iterative_min_size = 0;
+      o.linear_tolerance = 1e-6;
+      const auto tight = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
+      o.linear_tolerance = 0.1;  // the default: inexact steps, the same minimum
+      const auto loose = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
+      CAPTURE(static_cast<int>(model));
+      CAPTURE(seed);
+      REQUIRE(dense.refined);
+      REQUIRE(tight.refined);
+      REQUIRE(loose.refined);
+      CHECK(dense.summary.linear_iterations == 0);
+      CHECK(tight.summary.linear_iterations > tight.summary.iterations);
+      CHECK(loose.summary.linear_iterations < tight.summary.linear_iterations);
+      for (const auto* r : {&tight, &loose}) {
+        CHECK(std::abs(r->summary.final_cost - dense.summary.final_cost) <= 1e-8 * dense.summary.final_cost);
+        for (std::size_t t = 0; t < dense.boxes.size(); ++t) {
+          CHECK((r->boxes[t].center - dense.boxes[t].center).norm() < 1e-5);
+          CHECK(std::abs(badet::heading_difference(r->boxes[t].yaw, dense.boxes[t].yaw)) < 1e-6);
+        }
+      }
+    }
   }
 }
 

@@ -361,6 +361,13 @@ int main(int argc, char** argv) {
   app.add_option("--function-tolerance", options.oba.function_tolerance,
                  "OBA's LM stops when the cost decreases by less than this fraction")
       ->check(CLI::NonNegativeNumber);
+  std::string oba_linear_solver = badet::solver::to_string(options.oba.linear_solver);
+  app.add_option("--oba-linear-solver", oba_linear_solver,
+                 "OBA's reduced system: dense Cholesky, or conjugate gradients on the implicit Schur complement")
+      ->check(CLI::IsMember({"schur_dense", "schur_pcg"}));
+  app.add_option("--oba-linear-tolerance", options.oba.linear_tolerance,
+                 "schur_pcg: Nash-Sofer stopping tolerance of the conjugate gradients")
+      ->check(CLI::Range(1e-12, 0.999));
   app.add_option("--min-frames", options.oba.min_frames, "tracklets shorter than this are not refined")
       ->check(CLI::Range(1, 100000));
   bool no_cell_weights = false, no_frame_times = false;
@@ -406,6 +413,7 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   options.rescore.rule = *badet::parse_rescore_rule(rescore);  // CLI11 checked the name
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
+  options.oba.linear_solver = *badet::solver::parse_linear_solver(oba_linear_solver);
   options.cell_quantisation_weights = !no_cell_weights;
   options.oba_frame_times = !no_frame_times;
   options.mask_occluded = !no_occlusion_mask;

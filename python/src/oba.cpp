@@ -37,7 +37,8 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       "'yaw_sigma_b', 'tilt_sigma', 'constant_velocity', 'velocity_sigma', 'constant_yaw_rate', "
       "'yaw_rate_sigma', 'keypoint_prior', 'keypoint_prior_scale', 'keypoint_prior_centre', "
       "'keypoints_inside_box', 'inside_box_sigma', 'min_depth', 'min_frames', 'min_mean_keypoints_per_frame', "
-      "'compute_covariance', 'function_tolerance', 'gradient_tolerance', 'parameter_tolerance'";
+      "'compute_covariance', 'function_tolerance', 'gradient_tolerance', 'parameter_tolerance', 'linear_solver', "
+      "'iterative_min_size', 'max_linear_iterations', 'linear_tolerance'";
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
     const auto& v = item.second;
@@ -107,6 +108,16 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       dbl(o.gradient_tolerance);
     } else if (name == "parameter_tolerance") {
       dbl(o.parameter_tolerance);
+    } else if (name == "linear_solver") {
+      const auto t = badet::solver::parse_linear_solver(get_as<std::string>(v, name));
+      if (!t) value_error("options['linear_solver']: expected 'schur_dense' or 'schur_pcg'");
+      o.linear_solver = *t;
+    } else if (name == "iterative_min_size") {
+      o.iterative_min_size = get_as<int>(v, name);
+    } else if (name == "max_linear_iterations") {
+      o.max_linear_iterations = get_as<int>(v, name);
+    } else if (name == "linear_tolerance") {
+      dbl(o.linear_tolerance);
     } else {
       value_error("options: unknown name '" + name + "'; known: " + known);
     }
@@ -266,6 +277,7 @@ py::dict solve_oba(const py::object& detections_obj, const py::object& frame_obj
   s["initial_cost"] = res.summary.initial_cost;
   s["final_cost"] = res.summary.final_cost;
   s["total_time_s"] = res.summary.total_time_s;
+  s["linear_iterations"] = res.summary.linear_iterations;
   out["summary"] = s;
   return out;
 }

@@ -106,6 +106,21 @@ def test_world_boxes_and_pass_through():
     np.testing.assert_array_equal(short["boxes"], truth[:5])
 
 
+def test_schur_pcg_reaches_the_dense_minimum():
+    truth, frame, keypoint, px = tracklet(T=40, m=20, noise=0.5, seed=3)
+    rng = np.random.default_rng(4)
+    det = truth + rng.normal(0.0, [0.1, 0.05, 0.5, 0.1, 0.05, 0.05, 0.05], truth.shape)
+    cam = [FX, FY, CX, CY]
+    kw = dict(function_tolerance=1e-13, parameter_tolerance=1e-13, loss="cauchy")
+    dense = solve_oba(det, frame, keypoint, px, cam, **kw)
+    pcg = solve_oba(det, frame, keypoint, px, cam, linear_solver="schur_pcg", iterative_min_size=0,
+                    linear_tolerance=1e-6, **kw)
+    assert dense["refined"] and pcg["refined"]
+    assert dense["summary"]["linear_iterations"] == 0 and pcg["summary"]["linear_iterations"] > 0
+    np.testing.assert_allclose(pcg["summary"]["final_cost"], dense["summary"]["final_cost"], rtol=1e-8)
+    np.testing.assert_allclose(pcg["boxes"], dense["boxes"], atol=1e-5)
+
+
 def test_bad_input_raises_value_error():
     truth, frame, keypoint, px = tracklet(T=12, m=10)
     cam = [FX, FY, CX, CY]
@@ -131,6 +146,12 @@ def test_bad_input_raises_value_error():
         solve_oba(truth, frame, keypoint, px, cam, keypoint_init="surface")
     with pytest.raises(ValueError, match="keypoint_init.*wrong type"):
         solve_oba(truth, frame, keypoint, px, cam, keypoint_init=3)
+    with pytest.raises(ValueError, match=r"linear_solver'\]: expected 'schur_dense' or 'schur_pcg'"):
+        solve_oba(truth, frame, keypoint, px, cam, linear_solver="cholmod")
+    with pytest.raises(ValueError, match="linear_solver must be schur_dense or schur_pcg"):
+        solve_oba(truth, frame, keypoint, px, cam, linear_solver="dense_qr")
+    with pytest.raises(ValueError, match="linear_tolerance"):
+        solve_oba(truth, frame, keypoint, px, cam, linear_tolerance=0.0)
     with pytest.raises(ValueError, match="keypoint_prior_centre"):
         solve_oba(truth, frame, keypoint, px, cam, keypoint_prior_centre="centroid")
     bad = truth.copy()

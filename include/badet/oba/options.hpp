@@ -131,6 +131,19 @@ struct ObaOptions {
   double max_lm_diagonal{1e32};
   int max_consecutive_invalid_steps{5};
   bool jacobi_scaling{true};
+  /// How the reduced (pose and size) system is solved: schur_dense forms it and factorises it
+  /// with a dense Cholesky; schur_pcg never forms it and runs conjugate gradients on its
+  /// products (implicit Schur complement, Ceres's ITERATIVE_SCHUR), preconditioned by its
+  /// frame-diagonal blocks (SCHUR_JACOBI). No other type applies here.
+  solver::LinearSolverType linear_solver{solver::LinearSolverType::schur_dense};
+  /// schur_pcg still factorises reduced systems of fewer unknowns (D T + 3) than this densely:
+  /// below about 30 frames (yaw_only) the dense path took less time per LM step on the
+  /// simulated benchmark, above it PCG took 1.4-3.7x less (docs/oba.md).
+  int iterative_min_size{120};
+  int max_linear_iterations{500};  ///< schur_pcg's CG iterations per step
+  /// schur_pcg stops when i (Q_i - Q_{i-1}) / Q_i < linear_tolerance, Q_i the reduced quadratic
+  /// model after CG iteration i (Nash and Sofer's test, as Ceres's eta).
+  double linear_tolerance{0.1};
   /// Called after every iteration; returning false stops the solve (Status::user_abort).
   std::function<bool(const solver::IterationSummary&)> callback;
 
@@ -166,6 +179,12 @@ struct ObaOptions {
     if (!(min_relative_decrease > 0) || !(min_relative_decrease < 1)) return fail("min_relative_decrease must be in (0, 1)");
     if (!(min_lm_diagonal > 0) || !(max_lm_diagonal >= min_lm_diagonal)) return fail("need 0 < min_lm_diagonal <= max_lm_diagonal");
     if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
+    if (linear_solver != solver::LinearSolverType::schur_dense && linear_solver != solver::LinearSolverType::schur_pcg) {
+      return fail("linear_solver must be schur_dense or schur_pcg");
+    }
+    if (iterative_min_size < 0) return fail("iterative_min_size must be >= 0");
+    if (max_linear_iterations < 1) return fail("max_linear_iterations must be >= 1");
+    if (!(linear_tolerance > 0) || !(linear_tolerance < 1)) return fail("linear_tolerance must be in (0, 1)");
     return true;
   }
 

@@ -19,7 +19,9 @@
 // mu <- mu / max(1/3, 1 - (2 rho - 1)^3) or mu <- mu / nu, nu <- 2 nu. Each iteration builds the
 // normal equations directly from analytic fixed-size Jacobians (2x4 or 2x6 pose blocks, 2x3 point
 // blocks), eliminates the points with the Schur complement (3x3 blocks inverted in closed form)
-// and factorises the dense reduced system of size D T + 3 with Eigen's LLT, in place.
+// and factorises the dense reduced system of size D T + 3 with Eigen's LLT, in place; or, with
+// schur_pcg, runs conjugate gradients on products with the reduced system, never formed,
+// preconditioned by its band of frames at most two apart (factorised as a band matrix).
 //
 // Buffers live in the solver object and are reused across tracklets: once a solver has seen a
 // tracklet at least as large, solve() allocates only for its inputs' validation and its result,
@@ -475,6 +477,13 @@ class ObaSolver {
     Bs_.resize(9 * M);
     B_.resize(D * 3 * N);
     obs_cache_.resize(6 * N);
+    if (options_.linear_solver == solver::LinearSolverType::schur_pcg) {
+      pre_.resize(9);
+      cg_r_.resize(na);
+      cg_z_.resize(na);
+      cg_p_.resize(na);
+      cg_q_.resize(na);
+    }
     xt_.yaw.reserve(T);
     xt_.se3.reserve(T);
     xt_.P.reserve(M);
@@ -527,22 +536,41 @@ class ObaSolver {
     return gmax;
   }
 
-  // Solves the damped system for the scaled step (da_, dc_); damping 1 / mu (0: none). Leaves
-  // the Cholesky factor of the reduced system in S_. False when it is not positive definite.
+  // Solves the damped system for the scaled step (da_, dc_); damping 1 / mu (0: none). With
+  // schur_dense (or `exact`) it leaves the Cholesky factor of the reduced system in S_. False
+  // when the system is not positive definite.
   template <int D>
-  bool solve_linear(double inv_mu) {
+  bool solve_linear(double inv_mu, bool exact = false) {
     using MatD3 = Eigen::Matrix<double, D, 3>;
     const ObaProblem& pb = problem_;
     const int na = D * pb.num_frames + 3;
     const int sz = D * pb.num_frames;
     const int M = pb.num_points();
     const bool hinge = pb.inside_box;
+    const bool pcg = !exact && options_.linear_solver == solver::LinearSolverType::schur_pcg &&
+                     na >= options_.iterative_min_size;
     Eigen::Map<Eigen::MatrixXd> S(S_.data(), na, na);
-    Eigen::Map<const Eigen::MatrixXd> A(A_.data(), na, na);
+    const Eigen::Map<const Eigen::MatrixXd> A(A_.data(), na, na);
     Eigen::Map<Eigen::VectorXd> rhs(rhs_.data(), na), da(da_.data(), na);
     const Eigen::Map<const Eigen::VectorXd> ga(ga_.data(), na), Da(Da_.data(), na);
-    for (int c = 0; c < na; ++c) S.col(c).tail(na - c) = A.col(c).tail(na - c);  // the lower triangle
-    S.diagonal() += inv_mu * Da;
+    if (pcg) {
+      // The preconditioner: the pose blocks of the reduced system within kBand frames of the
+      // diagonal (in S_'s lower triangle, all of A's pose part), and its size block.
+      const int T = pb.num_frames;
+      for (int c = 0; c < sz; ++c) S.col(c).segment(c, std::min(band_width<D>() + 1, sz - c)).setZero();
+      for (int t = 0; t < T; ++t) {
+        for (int r = t; r <= std::min(T - 1, t + kBand); ++r) {
+          S.template block<D, D>(D * r, D * t) = A.template block<D, D>(D * r, D * t);
+        }
+      }
+      S.diagonal().head(sz) += inv_mu * Da.head(sz);
+      Eigen::Map<Eigen::Matrix3d> Ps(pre_.data());
+      Ps = A.template block<3, 3>(sz, sz).template selfadjointView<Eigen::Lower>();
+      Ps.diagonal() += inv_mu * Da.template tail<3>();
+    } else {
+      for (int c = 0; c < na; ++c) S.col(c).tail(na - c) = A.col(c).tail(na - c);  // the lower triangle
+      S.diagonal() += inv_mu * Da;
+    }
     rhs = -ga;
     for (int i = 0; i < M; ++i) {
       const int jb = pb.point_begin[static_cast<std::size_t>(i)];
@@ -554,13 +582,22 @@ class ObaSolver {
       const Eigen::Matrix3d Ci = C.inverse();
       Eigen::Map<Eigen::Matrix3d>(Ci_.data() + 9 * i) = Ci;
       const Eigen::Vector3d v = Ci * Eigen::Map<const Eigen::Vector3d>(gc_.data() + 3 * i);
-      // S -= B C^-1 B^T over the pairs of this point's observations (lower triangle). W_j is a
-      // local (in registers, not reloaded after every store to S).
+      // S -= B C^-1 B^T over the pairs of this point's observations (lower triangle); only the
+      // pairs of one frame (j = k) for the preconditioner. W_j is a local (in registers, not
+      // reloaded after every store to S).
       for (int j = jb; j < je; ++j) {
         const int tj = pb.obs[static_cast<std::size_t>(j)].frame;
         const Eigen::Map<const MatD3> Bj(B_.data() + static_cast<std::size_t>(D * 3 * j));
         const MatD3 Wj = Bj * Ci;
         rhs.template segment<D>(D * tj).noalias() += Bj * v;
+        if (pcg) {
+          for (int k = j; k >= jb && tj - pb.obs[static_cast<std::size_t>(k)].frame <= kBand; --k) {
+            const int tk = pb.obs[static_cast<std::size_t>(k)].frame;
+            const Eigen::Map<const MatD3> Bk(B_.data() + static_cast<std::size_t>(D * 3 * k));
+            S.template block<D, D>(D * tj, D * tk).noalias() -= Wj * Bk.transpose();
+          }
+          continue;
+        }
         for (int k = jb; k <= j; ++k) {
           const int tk = pb.obs[static_cast<std::size_t>(k)].frame;
           const Eigen::Map<const MatD3> Bk(B_.data() + static_cast<std::size_t>(D * 3 * k));
@@ -571,18 +608,28 @@ class ObaSolver {
         const Eigen::Map<const Eigen::Matrix3d> Bs(Bs_.data() + 9 * i);
         const Eigen::Matrix3d Ws = Bs * Ci;
         rhs.template segment<3>(sz).noalias() += Bs * v;
-        for (int j = jb; j < je; ++j) {
-          const int tj = pb.obs[static_cast<std::size_t>(j)].frame;
-          const Eigen::Map<const MatD3> Bj(B_.data() + static_cast<std::size_t>(D * 3 * j));
-          S.template block<3, D>(sz, D * tj).noalias() -= Ws * Bj.transpose();
+        if (pcg) {
+          Eigen::Map<Eigen::Matrix3d>(pre_.data()).noalias() -= Ws * Bs.transpose();
+        } else {
+          for (int j = jb; j < je; ++j) {
+            const int tj = pb.obs[static_cast<std::size_t>(j)].frame;
+            const Eigen::Map<const MatD3> Bj(B_.data() + static_cast<std::size_t>(D * 3 * j));
+            S.template block<3, D>(sz, D * tj).noalias() -= Ws * Bj.transpose();
+          }
+          S.template block<3, 3>(sz, sz).noalias() -= Ws * Bs.transpose();
         }
-        S.template block<3, 3>(sz, sz).noalias() -= Ws * Bs.transpose();
       }
     }
-    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(S);
-    if (llt.info() != Eigen::Success) return false;
-    da = rhs;
-    llt.solveInPlace(da);
+    cg_residual_dot_ = 0;
+    cg_iterations_ = 0;
+    if (pcg) {
+      if (!conjugate_gradients<D>(inv_mu)) return false;
+    } else {
+      Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(S);
+      if (llt.info() != Eigen::Success) return false;
+      da = rhs;
+      llt.solveInPlace(da);
+    }
     if (!da.allFinite()) return false;
     // Back substitution: dc_i = C_i^-1 (-g_i - sum_j B_j^T da_t(j) - Bs_i^T da_size).
     for (int i = 0; i < M; ++i) {
@@ -595,6 +642,126 @@ class ObaSolver {
       if (hinge) b.noalias() -= Eigen::Map<const Eigen::Matrix3d>(Bs_.data() + 9 * i).transpose() * da.template tail<3>();
       Eigen::Map<Eigen::Vector3d>(dc_.data() + 3 * i) = Eigen::Map<const Eigen::Matrix3d>(Ci_.data() + 9 * i) * b;
     }
+    return true;
+  }
+
+  // schur_pcg's preconditioner keeps the reduced system's pose blocks up to kBand frames apart:
+  // all of A's (its priors tie frames at most two apart) and the points' pairs of near frames.
+  static constexpr int kBand = 2;
+  template <int D>
+  static constexpr int band_width() { return D * (kBand + 1) - 1; }
+
+  // q = S p for the damped reduced system S = A + D_a / mu - sum_i B_i C_i^-1 B_i^T, never formed
+  // (C_i^-1 damped, in Ci_). A is block-banded: a residual ties frames at most two apart (the
+  // velocity and yaw-rate priors over t - 1, t, t + 1), and the size only to itself.
+  template <int D>
+  void reduced_product(double inv_mu, const double* p_data, double* q_data) {
+    using MatD3 = Eigen::Matrix<double, D, 3>;
+    const ObaProblem& pb = problem_;
+    const int T = pb.num_frames;
+    const int na = D * T + 3;
+    const int sz = D * T;
+    const int M = pb.num_points();
+    const Eigen::Map<const Eigen::MatrixXd> A(A_.data(), na, na);
+    const Eigen::Map<const Eigen::VectorXd> Da(Da_.data(), na), p(p_data, na);
+    Eigen::Map<Eigen::VectorXd> q(q_data, na);
+    q = inv_mu * Da.cwiseProduct(p);
+    for (int t = 0; t < T; ++t) {
+      q.template segment<D>(D * t).noalias() +=
+          A.template block<D, D>(D * t, D * t).template selfadjointView<Eigen::Lower>() * p.template segment<D>(D * t);
+      for (int r = t + 1; r <= std::min(T - 1, t + 2); ++r) {
+        const auto Art = A.template block<D, D>(D * r, D * t);
+        q.template segment<D>(D * r).noalias() += Art * p.template segment<D>(D * t);
+        q.template segment<D>(D * t).noalias() += Art.transpose() * p.template segment<D>(D * r);
+      }
+    }
+    q.template tail<3>().noalias() += A.template block<3, 3>(sz, sz).template selfadjointView<Eigen::Lower>() * p.template tail<3>();
+    for (int i = 0; i < M; ++i) {
+      const int jb = pb.point_begin[static_cast<std::size_t>(i)];
+      const int je = pb.point_begin[static_cast<std::size_t>(i) + 1];
+      Eigen::Vector3d u = Eigen::Vector3d::Zero();
+      for (int j = jb; j < je; ++j) {
+        const Eigen::Map<const MatD3> Bj(B_.data() + static_cast<std::size_t>(D * 3 * j));
+        u.noalias() += Bj.transpose() * p.template segment<D>(D * pb.obs[static_cast<std::size_t>(j)].frame);
+      }
+      const Eigen::Map<const Eigen::Matrix3d> Bs(Bs_.data() + 9 * i);
+      if (pb.inside_box) u.noalias() += Bs.transpose() * p.template tail<3>();
+      const Eigen::Vector3d w = Eigen::Map<const Eigen::Matrix3d>(Ci_.data() + 9 * i) * u;
+      for (int j = jb; j < je; ++j) {
+        const Eigen::Map<const MatD3> Bj(B_.data() + static_cast<std::size_t>(D * 3 * j));
+        q.template segment<D>(D * pb.obs[static_cast<std::size_t>(j)].frame).noalias() -= Bj * w;
+      }
+      if (pb.inside_box) q.template tail<3>().noalias() -= Bs * w;
+    }
+  }
+
+  // Preconditioned conjugate gradients on S da = rhs from da = 0 (schur_pcg). Stops on Nash and
+  // Sofer's test of the quadratic model Q(x) = 1/2 x^T S x - rhs^T x, which CG lowers at every
+  // iteration: i (Q_i - Q_{i-1}) / Q_i < linear_tolerance (Ceres's ConjugateGradientsSolver).
+  // Leaves da . (rhs - S da) in cg_residual_dot_ for the model decrease of the inexact step.
+  template <int D>
+  bool conjugate_gradients(double inv_mu) {
+    const int T = problem_.num_frames;
+    const int na = D * T + 3;
+    const int n = D * T;
+    const int w = band_width<D>();
+    Eigen::Map<Eigen::MatrixXd> L(S_.data(), na, na);
+    // In-place band Cholesky of the pose part (right-looking, half bandwidth w).
+    for (int j = 0; j < n; ++j) {
+      if (!(L(j, j) > 0)) return false;
+      const double d = std::sqrt(L(j, j));
+      L(j, j) = d;
+      const int e = std::min(n - 1, j + w);
+      L.col(j).segment(j + 1, e - j) /= d;
+      for (int c = j + 1; c <= e; ++c) L.col(c).segment(c, e - c + 1) -= L(c, j) * L.col(j).segment(c, e - c + 1);
+    }
+    Eigen::Map<Eigen::Matrix3d> Ps(pre_.data());
+    Eigen::LLT<Eigen::Matrix3d> llt_s(Ps);
+    if (llt_s.info() != Eigen::Success) return false;
+    Ps = llt_s.solve(Eigen::Matrix3d::Identity());
+    Eigen::Map<Eigen::VectorXd> x(da_.data(), na), r(cg_r_.data(), na), z(cg_z_.data(), na), p(cg_p_.data(), na),
+        q(cg_q_.data(), na);
+    const Eigen::Map<const Eigen::VectorXd> b(rhs_.data(), na);
+    auto precondition = [&] {
+      z = r;
+      for (int j = 0; j < n; ++j) {
+        z[j] /= L(j, j);
+        const int e = std::min(n - 1, j + w);
+        z.segment(j + 1, e - j) -= z[j] * L.col(j).segment(j + 1, e - j);
+      }
+      for (int j = n - 1; j >= 0; --j) {
+        const int e = std::min(n - 1, j + w);
+        z[j] = (z[j] - L.col(j).segment(j + 1, e - j).dot(z.segment(j + 1, e - j))) / L(j, j);
+      }
+      z.template tail<3>() = Ps * r.template tail<3>();
+    };
+    x.setZero();
+    r = b;
+    if (b.squaredNorm() == 0) return true;
+    precondition();
+    p = z;
+    double rz = r.dot(z);
+    double Q0 = 0;
+    for (int i = 1; i <= options_.max_linear_iterations; ++i) {
+      reduced_product<D>(inv_mu, cg_p_.data(), cg_q_.data());
+      const double pq = p.dot(q);
+      if (!(pq > 0) || !std::isfinite(pq)) {
+        if (i == 1) return false;
+        break;  // S is positive definite in exact arithmetic; keep the iterate reached
+      }
+      const double alpha = rz / pq;
+      x.noalias() += alpha * p;
+      r.noalias() -= alpha * q;
+      cg_iterations_ = i;
+      const double Q1 = -0.5 * x.dot(b + r);
+      if (i * (Q1 - Q0) / Q1 < options_.linear_tolerance) break;
+      Q0 = Q1;
+      precondition();
+      const double rz_new = r.dot(z);
+      p = z + (rz_new / rz) * p;
+      rz = rz_new;
+    }
+    cg_residual_dot_ = x.dot(r);
     return true;
   }
 
@@ -635,7 +802,7 @@ class ObaSolver {
     using Clock = std::chrono::steady_clock;
     const auto t_start = Clock::now();
     solver::Summary s;
-    s.linear_solver = solver::LinearSolverType::schur_dense;
+    s.linear_solver = options_.linear_solver;
     const int T = problem_.num_frames;
     const int M = problem_.num_points();
     const int na = D * T + 3;
@@ -686,6 +853,8 @@ class ObaSolver {
       const auto t_lin = Clock::now();
       bool valid = solve_linear<D>(1.0 / mu);
       s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_lin).count();
+      it.linear_iterations = cg_iterations_;
+      s.linear_iterations += cg_iterations_;
       double model_change = 0;
       double new_cost = 0;
       if (valid) {
@@ -697,10 +866,12 @@ class ObaSolver {
           message = "parameter tolerance reached";
           break;
         }
-        // L(0) - L(d) = -g.d - 1/2 d^T H d, with (H + D / mu) d = -g.
+        // L(0) - L(d) = -g.d - 1/2 d^T H d, with (H + D / mu) d = -g: 1/2 (-g.d + d^T D d / mu).
+        // An inexact reduced solve (schur_pcg, residual r = rhs - S da; dc exact given da) adds
+        // 1/2 da.r.
         const double gd = ga.dot(da) + gc.dot(dc);
         const double dDd = (da.cwiseAbs2().dot(Da) + dc.cwiseAbs2().dot(Dc)) / mu;
-        model_change = 0.5 * (-gd + dDd);
+        model_change = 0.5 * (-gd + dDd + cg_residual_dot_);
         valid = model_change > 0 && std::isfinite(model_change);
       }
       bool evaluated = false;
@@ -792,7 +963,7 @@ class ObaSolver {
     std::fill(sa_.begin(), sa_.end(), 1.0);
     std::fill(sc_.begin(), sc_.end(), 1.0);
     scale_system<D>(false);
-    if (!solve_linear<D>(0.0)) {
+    if (!solve_linear<D>(0.0, true)) {
       result.summary.message += "; covariance not available (singular reduced system)";
       return;
     }
@@ -861,7 +1032,9 @@ class ObaSolver {
   std::vector<Eigen::Matrix3d> R_, dR_;
   std::vector<Eigen::Vector3d> t_;
   std::vector<double> A_, S_, ga_, rhs_, sa_, Da_, da_, C_, Ci_, gc_, sc_, Dc_, dc_, Bs_, B_, obs_cache_, step_a_,
-      step_c_;
+      step_c_, pre_, cg_r_, cg_z_, cg_p_, cg_q_;
+  double cg_residual_dot_{0};  ///< da . (rhs - S da) after the last schur_pcg solve, 0 after an exact one
+  int cg_iterations_{0};
 };
 
 }  // namespace badet::oba

@@ -84,6 +84,9 @@ inline oba::ObaOptions default_oba_options() {
   // the boxes stay within 3.5 cm (mean) of the 1e-6 solutions (docs/pipeline.md, "OBA's
   // stopping rule").
   o.function_tolerance = 1e-3;
+  // Long tracklets' reduced systems by conjugate gradients (docs/oba.md, "schur_pcg"): the OBA
+  // stage 1.35x faster on the simulated benchmark, the same AP70 to within 0.02.
+  o.linear_solver = solver::LinearSolverType::schur_pcg;
   return o;
 }
 
