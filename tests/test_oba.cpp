@@ -527,6 +527,8 @@ TEST_CASE("schur_pcg (implicit Schur complement, CG) reaches the dense solver's 
       REQUIRE(tight.refined);
       REQUIRE(loose.refined);
       CHECK(dense.summary.linear_iterations == 0);
+      CHECK(tight.summary.linear_solver == LinearSolverType::schur_pcg);
+      CHECK(dense.summary.linear_solver == LinearSolverType::schur_dense);
       CHECK(tight.summary.linear_iterations > tight.summary.iterations);
       CHECK(loose.summary.linear_iterations < tight.summary.linear_iterations);
       for (const auto* r : {&tight, &loose}) {

@@ -802,10 +802,12 @@ class ObaSolver {
     using Clock = std::chrono::steady_clock;
     const auto t_start = Clock::now();
     solver::Summary s;
-    s.linear_solver = options_.linear_solver;
     const int T = problem_.num_frames;
     const int M = problem_.num_points();
     const int na = D * T + 3;
+    s.linear_solver = options_.linear_solver == solver::LinearSolverType::schur_pcg && na >= options_.iterative_min_size
+                          ? solver::LinearSolverType::schur_pcg
+                          : solver::LinearSolverType::schur_dense;
     s.num_parameter_blocks = T + 1 + M;
     s.num_parameters = na + 3 * M;
     s.num_eliminated_blocks = M;
