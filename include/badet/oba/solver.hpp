@@ -582,23 +582,17 @@ class ObaSolver {
       const Eigen::Matrix3d Ci = C.inverse();
       Eigen::Map<Eigen::Matrix3d>(Ci_.data() + 9 * i) = Ci;
       const Eigen::Vector3d v = Ci * Eigen::Map<const Eigen::Vector3d>(gc_.data() + 3 * i);
-      // S -= B C^-1 B^T over the pairs of this point's observations (lower triangle); only the
-      // pairs of one frame (j = k) for the preconditioner. W_j is a local (in registers, not
-      // reloaded after every store to S).
+      // S -= B C^-1 B^T over the pairs of this point's observations (lower triangle; the
+      // observations are sorted by frame); for the preconditioner only the pairs at most kBand
+      // frames apart. Each pair updates its own block, so the order of k does not change S. W_j
+      // is a local (in registers, not reloaded after every store to S).
+      const int max_gap = pcg ? kBand : pb.num_frames;
       for (int j = jb; j < je; ++j) {
         const int tj = pb.obs[static_cast<std::size_t>(j)].frame;
         const Eigen::Map<const MatD3> Bj(B_.data() + static_cast<std::size_t>(D * 3 * j));
         const MatD3 Wj = Bj * Ci;
         rhs.template segment<D>(D * tj).noalias() += Bj * v;
-        if (pcg) {
-          for (int k = j; k >= jb && tj - pb.obs[static_cast<std::size_t>(k)].frame <= kBand; --k) {
-            const int tk = pb.obs[static_cast<std::size_t>(k)].frame;
-            const Eigen::Map<const MatD3> Bk(B_.data() + static_cast<std::size_t>(D * 3 * k));
-            S.template block<D, D>(D * tj, D * tk).noalias() -= Wj * Bk.transpose();
-          }
-          continue;
-        }
-        for (int k = jb; k <= j; ++k) {
+        for (int k = j; k >= jb && tj - pb.obs[static_cast<std::size_t>(k)].frame <= max_gap; --k) {
           const int tk = pb.obs[static_cast<std::size_t>(k)].frame;
           const Eigen::Map<const MatD3> Bk(B_.data() + static_cast<std::size_t>(D * 3 * k));
           S.template block<D, D>(D * tj, D * tk).noalias() -= Wj * Bk.transpose();
