@@ -542,6 +542,41 @@ TEST_CASE("schur_pcg (implicit Schur complement, CG) reaches the dense solver's 
   }
 }
 
+TEST_CASE("schur_pcg on keypoints seen in every other frame reaches the dense solver's minimum") {
+  // Every keypoint seen in frames t, t + 2, t + 4, ... only: the preconditioner's band (frames at
+  // most two apart) drops every pair four or more frames apart. Should the band come out
+  // indefinite, the diagonal blocks precondition that step instead (preconditioner_fallbacks).
+  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+    for (unsigned seed = 0; seed < 3; ++seed) {
+      const auto tr = small_tracklet(60 + seed, 30, 40);
+      std::vector<badet::oba::Observation> alternate;
+      for (const auto& ob : tr.observations) {
+        if (ob.frame % 2 == ob.keypoint % 2) alternate.push_back(ob);
+      }
+      ObaOptions o;
+      o.pose_model = model;
+      o.function_tolerance = 1e-13;
+      o.parameter_tolerance = 1e-13;
+      o.min_mean_keypoints_per_frame = 1;
+      const auto dense = ObaSolver(o).solve(tr.frames, alternate, tr.camera);
+      o.linear_solver = LinearSolverType::schur_pcg;
+      o.iterative_min_size = 0;
+      o.linear_tolerance = 1e-6;
+      const auto pcg = ObaSolver(o).solve(tr.frames, alternate, tr.camera);
+      CAPTURE(static_cast<int>(model));
+      CAPTURE(seed);
+      REQUIRE(dense.refined);
+      REQUIRE(pcg.refined);
+      CHECK(dense.preconditioner_fallbacks == 0);
+      CHECK(pcg.preconditioner_fallbacks <= pcg.summary.iterations);
+      CHECK(std::abs(pcg.summary.final_cost - dense.summary.final_cost) <= 1e-8 * dense.summary.final_cost);
+      for (std::size_t t = 0; t < dense.boxes.size(); ++t) {
+        CHECK((pcg.boxes[t].center - dense.boxes[t].center).norm() < 1e-5);
+      }
+    }
+  }
+}
+
 TEST_CASE("the pose covariance is the pose block of the dense inverse Hessian") {
   for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
     const auto tr = small_tracklet(14, 10, 12);

@@ -278,6 +278,7 @@ py::dict solve_oba(const py::object& detections_obj, const py::object& frame_obj
   s["final_cost"] = res.summary.final_cost;
   s["total_time_s"] = res.summary.total_time_s;
   s["linear_iterations"] = res.summary.linear_iterations;
+  s["preconditioner_fallbacks"] = res.preconditioner_fallbacks;
   out["summary"] = s;
   return out;
 }

@@ -218,6 +218,9 @@ struct ObaResult {
   std::vector<Eigen::Vector3d> keypoints_obj;  ///< indexed by keypoint id; unobserved or single-view ids keep their start
   Eigen::Vector3d size{Eigen::Vector3d::Zero()};  ///< shared (l, w, h)
   solver::Summary summary;
+  /// schur_pcg: LM steps whose band preconditioner was not positive definite, so preconditioned
+  /// by the reduced system's diagonal blocks instead (block Jacobi).
+  int preconditioner_fallbacks{0};
 };
 
 }  // namespace badet::oba

@@ -106,7 +106,9 @@ class ObaSolver {
       result.summary.message = "fewer than min_mean_keypoints_per_frame observations per frame";
     } else {
       start_state();
+      preconditioner_fallbacks_ = 0;
       result.summary = run();
+      result.preconditioner_fallbacks = preconditioner_fallbacks_;
       const bool ok = result.summary.is_usable();
       result.status = ok ? ObaStatus::refined : ObaStatus::solver_failed;
       result.refined = ok;
@@ -479,6 +481,7 @@ class ObaSolver {
     obs_cache_.resize(6 * N);
     if (options_.linear_solver == solver::LinearSolverType::schur_pcg) {
       pre_.resize(9);
+      diag_blocks_.resize(D * D * T);
       cg_r_.resize(na);
       cg_z_.resize(na);
       cg_p_.resize(na);
@@ -698,16 +701,25 @@ class ObaSolver {
     const int T = problem_.num_frames;
     const int na = D * T + 3;
     const int n = D * T;
-    const int w = band_width<D>();
+    using MatDD = Eigen::Matrix<double, D, D>;
     Eigen::Map<Eigen::MatrixXd> L(S_.data(), na, na);
-    // In-place band Cholesky of the pose part (right-looking, half bandwidth w).
-    for (int j = 0; j < n; ++j) {
-      if (!(L(j, j) > 0)) return false;
-      const double d = std::sqrt(L(j, j));
-      L(j, j) = d;
-      const int e = std::min(n - 1, j + w);
-      L.col(j).segment(j + 1, e - j) /= d;
-      for (int c = j + 1; c <= e; ++c) L.col(c).segment(c, e - c + 1) -= L(c, j) * L.col(j).segment(c, e - c + 1);
+    // The band of a positive definite S need not be positive definite (a point seen in frames t,
+    // t + 2 and t + 4 loses its (t, t + 4) block). Then its diagonal blocks alone (block Jacobi),
+    // principal submatrices of S and so positive definite, precondition this solve instead.
+    for (int t = 0; t < T; ++t) Eigen::Map<MatDD>(diag_blocks_.data() + D * D * t) = L.template block<D, D>(D * t, D * t);
+    int w = band_width<D>();
+    if (!band_cholesky(L, n, w)) {
+      for (int t = 0; t < T; ++t) {
+        L.template block<D, D>(D * t, D * t) = Eigen::Map<const MatDD>(diag_blocks_.data() + D * D * t);
+        for (int c = D * t; c < D * t + D; ++c) {
+          const int b = D * t + D;
+          const int e = std::min(n, c + w + 1);
+          if (e > b) L.col(c).segment(b, e - b).setZero();
+        }
+      }
+      w = D - 1;
+      ++preconditioner_fallbacks_;
+      if (!band_cholesky(L, n, w)) return false;
     }
     Eigen::Map<Eigen::Matrix3d> Ps(pre_.data());
     Eigen::LLT<Eigen::Matrix3d> llt_s(Ps);
@@ -756,6 +768,20 @@ class ObaSolver {
       rz = rz_new;
     }
     cg_residual_dot_ = x.dot(r);
+    return true;
+  }
+
+  // In-place Cholesky of the leading n x n part of L's lower triangle with half bandwidth w
+  // (right-looking). False when a pivot is not positive.
+  static bool band_cholesky(Eigen::Map<Eigen::MatrixXd>& L, int n, int w) {
+    for (int j = 0; j < n; ++j) {
+      if (!(L(j, j) > 0) || !std::isfinite(L(j, j))) return false;
+      const double d = std::sqrt(L(j, j));
+      L(j, j) = d;
+      const int e = std::min(n - 1, j + w);
+      L.col(j).segment(j + 1, e - j) /= d;
+      for (int c = j + 1; c <= e; ++c) L.col(c).segment(c, e - c + 1) -= L(c, j) * L.col(j).segment(c, e - c + 1);
+    }
     return true;
   }
 
@@ -1028,7 +1054,8 @@ class ObaSolver {
   std::vector<Eigen::Matrix3d> R_, dR_;
   std::vector<Eigen::Vector3d> t_;
   std::vector<double> A_, S_, ga_, rhs_, sa_, Da_, da_, C_, Ci_, gc_, sc_, Dc_, dc_, Bs_, B_, obs_cache_, step_a_,
-      step_c_, pre_, cg_r_, cg_z_, cg_p_, cg_q_;
+      step_c_, pre_, diag_blocks_, cg_r_, cg_z_, cg_p_, cg_q_;
+  int preconditioner_fallbacks_{0};  ///< schur_pcg solves of this tracklet preconditioned by block Jacobi
   double cg_residual_dot_{0};  ///< da . (rhs - S da) after the last schur_pcg solve, 0 after an exact one
   int cg_iterations_{0};
 };
