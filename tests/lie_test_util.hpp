@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "badet/autodiff/jet.hpp"
+#include "test_util.hpp"
 
 namespace badet::test {
 
@@ -28,7 +29,7 @@ inline std::vector<Eigen::Vector3d> rotation_vectors(int num_random, unsigned se
   std::normal_distribution<double> normal;
   std::uniform_real_distribution<double> angle(0.05, 3.0);
   auto direction = [&] {
-    Eigen::Vector3d d(normal(rng), normal(rng), normal(rng));
+    const Eigen::Vector3d d = badet::test::draw<3>([&] { return normal(rng); });
     return Eigen::Vector3d(d.normalized());
   };
   std::vector<Eigen::Vector3d> out{Eigen::Vector3d::Zero(), 1e-8 * direction(), 1e-8 * Eigen::Vector3d::UnitY()};
@@ -45,7 +46,7 @@ inline Eigen::Vector3d translation_for(std::size_t i, unsigned seed = 11) {
   std::mt19937_64 rng(seed + i);
   std::uniform_real_distribution<double> u(-10.0, 10.0);
   const double scale = i < 3 ? 1e-8 : 1.0;
-  return scale * Eigen::Vector3d(u(rng), u(rng), u(rng));
+  return scale * badet::test::draw<3>([&] { return u(rng); });
 }
 
 /// Cast a double vector or matrix to Scalar (Jets get zero derivatives).

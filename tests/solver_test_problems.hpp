@@ -66,8 +66,8 @@ struct SyntheticBA {
       for (int j = 0; j < num_points; ++j) {
         const auto& X = points_true[static_cast<std::size_t>(j)];
         const Eigen::Vector3d p = q * Eigen::Vector3d(X[0], X[1], X[2]) + Eigen::Vector3d(x[4], x[5], x[6]);
-        obs.emplace_back(i, j, 500.0 * p.x() / p.z() + 320.0 + noise_px * n(rng),
-                         500.0 * p.y() / p.z() + 240.0 + noise_px * n(rng));
+        const double noise_v = noise_px * n(rng);  // v before u (see test_util.hpp)
+        obs.emplace_back(i, j, 500.0 * p.x() / p.z() + 320.0 + noise_px * n(rng), 500.0 * p.y() / p.z() + 240.0 + noise_v);
       }
     }
     poses = poses_true;

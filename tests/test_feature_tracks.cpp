@@ -132,8 +132,15 @@ TEST_CASE("tracks at scale: 5 10^4 edges (10^6 with BADET_STRESS) over 100 frame
   for (int k = 0; k < ne; ++k) {
     const int f = static_cast<int>(rng() % (F - 3));
     const int c = static_cast<int>(rng() % N);
-    if (k % 4 == 0) b.add_edge(f, c, f + 1 + static_cast<int>(rng() % 3), static_cast<int>(rng() % N), 0.5 * uw(rng));
-    else b.add_edge(f, c, f + 1 + static_cast<int>(rng() % 3), c, 0.5 + 0.5 * uw(rng));
+    // The draws in separate statements, last argument first (see test_util.hpp).
+    if (k % 4 == 0) {
+      const double w = 0.5 * uw(rng);
+      const int cb = static_cast<int>(rng() % N);
+      b.add_edge(f, c, f + 1 + static_cast<int>(rng() % 3), cb, w);
+    } else {
+      const double w = 0.5 + 0.5 * uw(rng);
+      b.add_edge(f, c, f + 1 + static_cast<int>(rng() % 3), c, w);
+    }
   }
   const auto t = b.build(2);
   CHECK(t.stats.num_edges == ne);
@@ -169,8 +176,10 @@ TEST_CASE("track offsets: the minimum-norm least-squares fit of the offsets of t
     for (int e = 0; e < E; ++e) {
       const int fa = static_cast<int>(rng() % static_cast<unsigned>(F));
       const int fb = (fa + 1 + static_cast<int>(rng() % static_cast<unsigned>(F - 1))) % F;
-      const OE oe{fa, static_cast<int>(rng() % static_cast<unsigned>(N)), fb, static_cast<int>(rng() % static_cast<unsigned>(N)),
-                  Eigen::Vector2f(static_cast<float>(uw(rng) - 0.5), static_cast<float>(uw(rng) - 0.5))};
+      const int ca = static_cast<int>(rng() % static_cast<unsigned>(N));
+      const int cb = static_cast<int>(rng() % static_cast<unsigned>(N));
+      const auto dy = static_cast<float>(uw(rng) - 0.5);  // y before x (see test_util.hpp)
+      const OE oe{fa, ca, fb, cb, Eigen::Vector2f(static_cast<float>(uw(rng) - 0.5), dy)};
       edges.push_back(oe);
       b.add_edge(oe.fa, oe.ca, oe.fb, oe.cb, uw(rng), oe.d);
     }

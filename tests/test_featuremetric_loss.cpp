@@ -113,7 +113,8 @@ TEST_CASE("featuremetric residual: value at a cell centre, Jacobians against fin
   CHECK((*r0 - (f_ref - feat.row(cell).transpose().cast<double>())).norm() < 1e-6);
   std::uniform_real_distribution<double> ux(265, 375), uy(190, 290);
   for (int trial = 0; trial < badet::test::num_cases(10); ++trial) {
-    const auto p = bf::lift_to_object(cam, T, Eigen::Vector2d(ux(rng), uy(rng)), 10.0 + trial * 0.1);
+    const double y = uy(rng);  // y before x (see test_util.hpp)
+    const auto p = bf::lift_to_object(cam, T, Eigen::Vector2d(ux(rng), y), 10.0 + trial * 0.1);
     REQUIRE(p);
     Eigen::MatrixXd J_T, J_p;
     const auto r = bf::featuremetric_residual(f_ref, feat, g, cam, T, *p, &J_T, &J_p);

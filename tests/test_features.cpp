@@ -300,13 +300,15 @@ TEST_CASE("filter_matches_essential keeps the true matches of a rigid motion and
   std::vector<bf::FeatureMatch> matches;
   const int n = 120, outliers = 40;
   for (int i = 0; i < n; ++i) {
-    const Eigen::Vector3d p(ux(rng), uy(rng), uz(rng));
+    const double z = uz(rng), y = uy(rng);  // z, y, x (see test_util.hpp)
+    const Eigen::Vector3d p(ux(rng), y, z);
     px_a.push_back(*cam.project(p));
     px_b.push_back(*cam.project(T_b_a * p));
   }
   for (int i = 0; i < n; ++i) matches.push_back({i, i, 0.9f, 0.5f});
   for (int i = 0; i < outliers; ++i) {
-    px_b.push_back(Eigen::Vector2d(upx(rng), upx(rng) * 0.8));
+    const double y = upx(rng) * 0.8;  // y before x (see test_util.hpp)
+    px_b.push_back(Eigen::Vector2d(upx(rng), y));
     matches.push_back({i, n + i, 0.8f, 0.5f});
   }
   const auto r = bf::filter_matches_essential(matches, px_a, px_b, cam);

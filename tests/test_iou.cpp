@@ -31,7 +31,8 @@ double uniform(std::mt19937_64& rng, double lo, double hi) {
 }
 
 Box3D<double> random_box(std::mt19937_64& rng) {
-  return Box3D<double>{Vec3(uniform(rng, -20, 20), uniform(rng, 0, 2.5), uniform(rng, 5, 60)),
+  const double z = uniform(rng, 5, 60), y = uniform(rng, 0, 2.5);  // z, y, x (see test_util.hpp)
+  return Box3D<double>{Vec3(uniform(rng, -20, 20), y, z),
                        uniform(rng, 0.5, 6), uniform(rng, 0.4, 3), uniform(rng, 0.5, 3),
                        uniform(rng, -pi, pi)};
 }
@@ -56,7 +57,8 @@ std::pair<Box3D<double>, Box3D<double>> random_pair(std::mt19937_64& rng, int in
         const double d = ra + rb + uniform(rng, 0.01, 3);
         b.center = a.center + Vec3(d * std::cos(phi), uniform(rng, -1, 1), d * std::sin(phi));
       } else {
-        b.center = a.center + Vec3(uniform(rng, -0.5, 0.5), 0, uniform(rng, -0.5, 0.5));
+        const double dz = uniform(rng, -0.5, 0.5);  // z before x (see test_util.hpp)
+        b.center = a.center + Vec3(uniform(rng, -0.5, 0.5), 0, dz);
         b.center.y() = a.center.y() - (a.h + b.h) / 2 - uniform(rng, 0.01, 1);
       }
       break;
@@ -67,7 +69,8 @@ std::pair<Box3D<double>, Box3D<double>> random_pair(std::mt19937_64& rng, int in
         b.center = a.center + (a.l + b.l) / 2 * ax + uniform(rng, -0.3, 0.3) * a.w * az;
         b.center.y() = a.center.y() + uniform(rng, -0.3, 0.3) * a.h;
       } else {
-        b.center = a.center + Vec3(uniform(rng, -0.5, 0.5), 0, uniform(rng, -0.5, 0.5));
+        const double dz = uniform(rng, -0.5, 0.5);  // z before x (see test_util.hpp)
+        b.center = a.center + Vec3(uniform(rng, -0.5, 0.5), 0, dz);
         b.center.y() = a.center.y() + (a.h + b.h) / 2;
       }
       break;
@@ -75,7 +78,8 @@ std::pair<Box3D<double>, Box3D<double>> random_pair(std::mt19937_64& rng, int in
       if (index % 20 < 10) {
         b = a;
       } else {
-        b.center = a.center + Vec3(uniform(rng, -0.3, 0.3), uniform(rng, -0.3, 0.3), 0);
+        const double dy = uniform(rng, -0.3, 0.3);  // y before x (see test_util.hpp)
+        b.center = a.center + Vec3(uniform(rng, -0.3, 0.3), dy, 0);
       }
       b.yaw = badet::wrap_angle(a.yaw + pi / 2);
       break;
@@ -274,7 +278,7 @@ TEST_CASE("the oracle's point test agrees with Box3D::contains") {
     const auto [from, to] = random_pair(rng, 5 + n % 5);
     const UnitCubeInBox map(from, to);
     for (int i = 0; i < 500; ++i) {
-      const Vec3 u(uniform(rng, 0, 1), uniform(rng, 0, 1), uniform(rng, 0, 1));
+      const Vec3 u = badet::test::draw<3>([&] { return uniform(rng, 0, 1); });
       const Vec3 p = UnitCubeInBox::sample_point(from, u);
       CHECK(from.contains(p));
       const Vec3 q = map.M * u + map.t;
@@ -410,7 +414,8 @@ TEST_CASE("giou_3d properties") {
     Box3D<double> big = random_box(rng);
     Box3D<double> small = random_box(rng);
     small.h = big.h * uniform(rng, 0.1, 0.95);
-    small.center = big.center + Vec3(uniform(rng, -3, 3), 0, uniform(rng, -3, 3));
+    const double dz = uniform(rng, -3, 3);  // z before x (see test_util.hpp)
+    small.center = big.center + Vec3(uniform(rng, -3, 3), 0, dz);
     small.center.y() = big.center.y() + uniform(rng, -0.5, 0.5) * (big.h - small.h);
     const double iou = badet::iou_3d(big, small);
     const double inter = iou * (big.volume() + small.volume()) / (1 + iou);
@@ -431,7 +436,10 @@ TEST_CASE_TEMPLATE("giou_3d_upper_bound is an upper bound of giou_3d, informativ
   for (int n = 0; n < badet::test::num_cases(20000); ++n) {
     const Box3D<double> a = random_box(rng);
     Box3D<double> b = random_box(rng);
-    if (n % 2 == 0) b.center = a.center + Vec3(uniform(rng, -12, 12), uniform(rng, -2, 2), uniform(rng, -12, 12));
+    if (n % 2 == 0) {
+      const double dz = uniform(rng, -12, 12), dy = uniform(rng, -2, 2);  // z, y, x (see test_util.hpp)
+      b.center = a.center + Vec3(uniform(rng, -12, 12), dy, dz);
+    }
     const badet::detail::PreparedBox<T> pa(a.template cast<T>()), pb(b.template cast<T>());
     const T bound = badet::detail::giou_3d_upper_bound(pa, pb);
     CHECK(bound == badet::detail::giou_3d_upper_bound(pb, pa));
@@ -543,12 +551,14 @@ TEST_CASE("pairwise_iou matches the single-pair functions") {
   std::vector<Box3D<double>> a, b;
   for (int i = 0; i < 7; ++i) {
     Box3D<double> box = random_box(rng);
-    box.center = Vec3(uniform(rng, -3, 3), uniform(rng, 0.5, 1.5), uniform(rng, 10, 16));
+    const double z = uniform(rng, 10, 16), y = uniform(rng, 0.5, 1.5);  // z, y, x (see test_util.hpp)
+    box.center = Vec3(uniform(rng, -3, 3), y, z);
     a.push_back(box);
   }
   for (int i = 0; i < 5; ++i) {
     Box3D<double> box = random_box(rng);
-    box.center = Vec3(uniform(rng, -3, 3), uniform(rng, 0.5, 1.5), uniform(rng, 10, 16));
+    const double z = uniform(rng, 10, 16), y = uniform(rng, 0.5, 1.5);  // z, y, x (see test_util.hpp)
+    box.center = Vec3(uniform(rng, -3, 3), y, z);
     b.push_back(box);
   }
   b.push_back(a[2]);

@@ -247,7 +247,9 @@ TEST_CASE("cell masks: random scenes against casting every ray at every box") {
   for (int scene = 0; scene < 200; ++scene) {
     FrameDetections dets(6);
     for (auto& d : dets) {
-      d.box3d = badet::Box3D<double>{Eigen::Vector3d(ux(rng), 1, uz(rng)), usize(rng), 1.6, 0.5 * usize(rng), uyaw(rng)};
+      const double z = uz(rng);  // z before x (see test_util.hpp)
+      const double x = ux(rng);
+      d.box3d = badet::Box3D<double>{Eigen::Vector3d(x, 1, z), usize(rng), 1.6, 0.5 * usize(rng), uyaw(rng)};
       if ((d.box3d.corners().row(2).array() <= 0).any()) ++straddling;
     }
     dets[0].box3d.center.z() = 5 + std::abs(uz(rng));

@@ -35,7 +35,7 @@ double uniform(std::mt19937_64& rng, double lo, double hi) { return std::uniform
 Vec2 noisy(std::mt19937_64& rng, const Vec2& p, double sigma) {
   if (sigma == 0) return p;
   std::normal_distribution<double> n(0, sigma);
-  return p + Vec2(n(rng), n(rng));
+  return p + badet::test::draw<2>([&] { return n(rng); });
 }
 
 /// A random homography of a 640 x 480 image onto itself: corners moved by up to 80 px.
@@ -44,7 +44,7 @@ Mat3 random_homography(std::mt19937_64& rng) {
   Eigen::Matrix<double, 8, 9> A;
   for (int k = 0; k < 4; ++k) {
     const Vec2 p = a[static_cast<std::size_t>(k)];
-    const Vec2 q = p + Vec2(uniform(rng, -80, 80), uniform(rng, -80, 80));
+    const Vec2 q = p + badet::test::draw<2>([&] { return uniform(rng, -80, 80); });
     A.row(2 * k) << -p.x(), -p.y(), -1, 0, 0, 0, q.x() * p.x(), q.x() * p.y(), q.x();
     A.row(2 * k + 1) << 0, 0, 0, -p.x(), -p.y(), -1, q.y() * p.x(), q.y() * p.y(), q.y();
   }
@@ -66,7 +66,12 @@ struct Problem {
   /// random point of the 640 x 480 image.
   void add(std::mt19937_64& rng, const Vec2& a, const Vec2& b, bool inlier, double sigma) {
     x1.push_back(noisy(rng, a, sigma));
-    x2.push_back(inlier ? noisy(rng, b, sigma) : Vec2(uniform(rng, 0, 640), uniform(rng, 0, 480)));
+    if (inlier) {
+      x2.push_back(noisy(rng, b, sigma));
+    } else {
+      const double y = uniform(rng, 0, 480);  // y before x (see test_util.hpp)
+      x2.push_back(Vec2(uniform(rng, 0, 640), y));
+    }
     if (inlier) {
       clean1.push_back(a);
       clean2.push_back(b);
@@ -79,7 +84,8 @@ Problem homography_problem(std::mt19937_64& rng, const Mat3& H, int n, double ou
   Problem p;
   const int outliers = static_cast<int>(std::lround(outlier_ratio * n));
   for (int i = 0; i < n; ++i) {
-    const Vec2 a(uniform(rng, 0, 640), uniform(rng, 0, 480));
+    const double ay = uniform(rng, 0, 480);  // y before x (see test_util.hpp)
+    const Vec2 a(uniform(rng, 0, 640), ay);
     const Vec2 b = apply_h(H, a);
     const bool inlier = i >= outliers;
     p.add(rng, a, b, inlier, sigma);
@@ -100,15 +106,22 @@ struct Scene {
   std::vector<Vec3> points;
 };
 
+// A point in [-4, 4] x [-3, 3] x [4, 12], drawn z, y, x (see test_util.hpp).
+Vec3 point_in_view(std::mt19937_64& rng) {
+  const double z = uniform(rng, 4, 12), y = uniform(rng, -3, 3);
+  return Vec3(uniform(rng, -4, 4), y, z);
+}
+
 Scene random_scene(std::mt19937_64& rng, int n) {
   Scene s;
-  const Vec3 w(uniform(rng, -0.2, 0.2), uniform(rng, -0.2, 0.2), uniform(rng, -0.2, 0.2));
+  const Vec3 w = badet::test::draw<3>([&] { return uniform(rng, -0.2, 0.2); });
   s.R = badet::SO3<double>::exp(w).matrix();
-  s.t = Vec3(uniform(rng, -1, 1), uniform(rng, -0.3, 0.3), uniform(rng, -0.3, 0.3)).normalized();
+  const double tz = uniform(rng, -0.3, 0.3), ty = uniform(rng, -0.3, 0.3);  // z, y, x (see test_util.hpp)
+  s.t = Vec3(uniform(rng, -1, 1), ty, tz).normalized();
   for (int i = 0; i < n; ++i) {
     Vec3 P;
     do {
-      P = Vec3(uniform(rng, -4, 4), uniform(rng, -3, 3), uniform(rng, 4, 12));
+      P = point_in_view(rng);
     } while ((s.R * P + s.t).z() < 1);
     s.points.push_back(P);
   }
@@ -120,7 +133,7 @@ Scene random_upright_scene(std::mt19937_64& rng, int n, double yaw) {
   Scene s = random_scene(rng, n);
   s.R = badet::SO3<double>::rot_y(yaw).matrix();
   for (auto& P : s.points) {
-    while ((s.R * P + s.t).z() < 1) P = Vec3(uniform(rng, -4, 4), uniform(rng, -3, 3), uniform(rng, 4, 12));
+    while ((s.R * P + s.t).z() < 1) P = point_in_view(rng);
   }
   return s;
 }

@@ -23,6 +23,18 @@ inline std::optional<std::filesystem::path> data_dir() {
   return std::nullopt;
 }
 
+/// A vector of N draws of f(), filled from the last coordinate to the first. C++ leaves the order
+/// of function arguments unspecified (GCC evaluates them right to left, Clang left to right), so
+/// Eigen::Vector3d(f(), f(), f()) differs between compilers; this is the order GCC used, so the
+/// random test cases stay the ones the tests were written against. Other draws of several values
+/// in one expression are split into statements in the same order, each marked "see test_util.hpp".
+template <int N, class F>
+Eigen::Matrix<double, N, 1> draw(F&& f) {
+  Eigen::Matrix<double, N, 1> v;
+  for (int k = N - 1; k >= 0; --k) v[k] = f();
+  return v;
+}
+
 /// Number of random cases: `base`, times 10 when BADET_STRESS is set.
 inline int num_cases(int base) { return std::getenv("BADET_STRESS") != nullptr ? 10 * base : base; }
 

@@ -305,7 +305,10 @@ struct Oracle {
           if (!e.anchor && !std::isfinite(e.px)) continue;
           const auto& g = t.frames[static_cast<std::size_t>(o.frame)].grid;
           o.px = e.truth_px;
-          if (!e.anchor) o.px += noise_cells * Eigen::Vector2d(g.cell_width() * normal(rng), g.cell_height() * normal(rng));
+          if (!e.anchor) {
+            const double noise_y = normal(rng);  // y first, in its own statement (argument order is unspecified)
+            o.px += noise_cells * Eigen::Vector2d(g.cell_width() * normal(rng), g.cell_height() * noise_y);
+          }
           kept.push_back(o);
         } else if (e.anchor || e.cells <= max_cells) {
           kept.push_back(o);

@@ -121,7 +121,10 @@ inline SyntheticTracklet make_synthetic_tracklet(const SyntheticOptions& o) {
       Observation ob;
       ob.frame = t;
       ob.keypoint = i;
-      ob.px = *px + o.pixel_noise * Eigen::Vector2d(N(rng), N(rng));
+      // y drawn before x, in its own statement (the order of function arguments is unspecified;
+      // this is the order GCC used, so the tracklets stay those GCC made).
+      const double noise_y = N(rng);
+      ob.px = *px + o.pixel_noise * Eigen::Vector2d(N(rng), noise_y);
       out.observations.push_back(ob);
     }
   }

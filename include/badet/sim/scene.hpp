@@ -292,7 +292,11 @@ inline void sample_vehicle_kind(Rng& rng, bool highway, Vehicle& v) {
   v.h = draw(sz.hm, sz.hs);
   v.texture_seed = rng.bits();
   v.albedo = rng.uniform(0.15, 0.85);
-  v.tint = Eigen::Vector3d(rng.uniform(0.6, 1.2), rng.uniform(0.6, 1.2), rng.uniform(0.6, 1.2));
+  // One draw per statement: C++ leaves the order of function arguments unspecified (GCC
+  // evaluates them right to left, Clang left to right). Blue first keeps the scenes GCC made.
+  const double blue = rng.uniform(0.6, 1.2);
+  const double green = rng.uniform(0.6, 1.2);
+  v.tint = Eigen::Vector3d(rng.uniform(0.6, 1.2), green, blue);
 }
 
 }  // namespace detail
@@ -399,7 +403,8 @@ inline Scene make_scene(std::uint64_t seed, const SequenceOptions& options) {
         v.id = next_id++;
         sc.vehicles.push_back(v);
       }
-      s += v.l + pr.uniform(1, 7) + (pr.bernoulli(0.1) ? pr.uniform(10, 40) : 0.0);
+      const double gap = pr.uniform(1, 7);  // before the bernoulli draw: the operands of + are unsequenced
+      s += v.l + gap + (pr.bernoulli(0.1) ? pr.uniform(10, 40) : 0.0);
     }
   }
   return sc;
