@@ -2,8 +2,9 @@
 // problem in Ceres 2.1 (badet/ceres/oba.hpp, DENSE_SCHUR, one thread), on synthetic tracklets
 // (badet/oba/synthetic.hpp: one car 10-70 m ahead, keypoints seen in contiguous runs of frames,
 // 0.7 px noise, detection noise growing with depth) of T = 10, 20, 40 frames and m = 20, 50, 100
-// keypoints. Each benchmark iteration solves the same 8 tracklets. Counters: ms_per_frame (the
-// issue's target: <= 1 ms), iterations (mean LM iterations), and in OBA_Compare both solvers
+// keypoints, and of T = 60, 100, 150 for native schur_pcg against Ceres's DENSE_SCHUR and
+// ITERATIVE_SCHUR. Each benchmark iteration solves the same 8 tracklets. Counters: ms_per_frame
+// (the target: <= 1 ms), iterations (mean LM iterations), and in OBA_Compare* both solvers
 // timed in the same loop with ceres_over_native (target >= 3).
 #include <chrono>
 #include <vector>
@@ -80,33 +81,50 @@ void OBA_Ceres(benchmark::State& state) {
   set_counters(state, T, iterations);
 }
 
-// Both in one loop, so that the ratio is measured under the same machine load.
-void OBA_Compare(benchmark::State& state) {
+// Both in one loop, so that the ratio is measured under the same machine load. `native` and
+// `ceres` are the two solvers' options (they differ only in the linear solver).
+void compare(benchmark::State& state, const ObaOptions& native, const ObaOptions& ceres) {
   using Clock = std::chrono::steady_clock;
   const int T = static_cast<int>(state.range(0)), m = static_cast<int>(state.range(1));
   const auto data = tracklets(T, m);
-  ObaOptions o;
-  ObaSolver solver(o);
-  double t_native = 0, t_ceres = 0, cost_gap = 0;
+  ObaSolver solver(native);
+  double t_native = 0, t_ceres = 0, cost_gap = 0, iterations = 0, linear_iterations = 0;
   for (auto _ : state) {
     for (const auto& tr : data) {
       const auto t0 = Clock::now();
       const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
       const auto t1 = Clock::now();
-      badet::ceres_backend::CeresOba c(solver.problem(), o);
+      badet::ceres_backend::CeresOba c(solver.problem(), ceres);
       const auto summary = c.solve();
       const auto t2 = Clock::now();
       t_native += std::chrono::duration<double>(t1 - t0).count();
       t_ceres += std::chrono::duration<double>(t2 - t1).count();
+      iterations += res.summary.iterations;
+      linear_iterations += res.summary.linear_iterations;
       cost_gap = std::max(cost_gap, std::abs(summary.final_cost - res.summary.final_cost) / res.summary.final_cost);
     }
   }
-  const double frames = static_cast<double>(state.iterations()) * kTracklets * T;
+  const double solves = static_cast<double>(state.iterations()) * kTracklets;
+  const double frames = solves * T;
   state.counters["native_ms_per_frame"] = 1e3 * t_native / frames;
   state.counters["ceres_ms_per_frame"] = 1e3 * t_ceres / frames;
   state.counters["ceres_over_native"] = t_ceres / t_native;
   state.counters["max_rel_cost_gap"] = cost_gap;
+  state.counters["iterations"] = iterations / solves;
+  state.counters["cg_per_iteration"] = iterations > 0 ? linear_iterations / iterations : 0;
 }
+
+void OBA_Compare(benchmark::State& state) { compare(state, ObaOptions{}, ObaOptions{}); }
+
+// Long tracklets: native schur_pcg (the pipeline's default) against Ceres's best on them,
+// DENSE_SCHUR, and against Ceres's ITERATIVE_SCHUR (SCHUR_JACOBI, the same eta).
+ObaOptions with_pcg() {
+  ObaOptions o;
+  o.linear_solver = badet::solver::LinearSolverType::schur_pcg;
+  return o;
+}
+void OBA_ComparePcgDense(benchmark::State& state) { compare(state, with_pcg(), ObaOptions{}); }
+void OBA_ComparePcgIterative(benchmark::State& state) { compare(state, with_pcg(), with_pcg()); }
 
 void sizes(benchmark::internal::Benchmark* b) {
   for (const int T : {10, 20, 40}) {
@@ -119,6 +137,15 @@ BENCHMARK(OBA_NativeYaw)->Apply(sizes);
 BENCHMARK(OBA_NativeSE3)->Apply(sizes);
 BENCHMARK(OBA_Ceres)->Apply(sizes);
 BENCHMARK(OBA_Compare)->Apply(sizes);
+
+void long_sizes(benchmark::internal::Benchmark* b) {
+  for (const int T : {60, 100, 150}) {
+    for (const int m : {50, 100}) b->Args({T, m});
+  }
+  b->ArgNames({"T", "m"})->Unit(benchmark::kMillisecond);
+}
+BENCHMARK(OBA_ComparePcgDense)->Apply(long_sizes);
+BENCHMARK(OBA_ComparePcgIterative)->Apply(long_sizes);
 
 }  // namespace
 

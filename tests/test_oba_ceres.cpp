@@ -65,3 +65,34 @@ TEST_CASE("native OBA and Ceres reach the same final cost") {
     compare(paper, so);
   }
 }
+
+TEST_CASE("schur_pcg: Ceres's ITERATIVE_SCHUR with the same eta reaches the native cost") {
+  ObaOptions o;
+  o.function_tolerance = 1e-12;
+  o.parameter_tolerance = 1e-12;
+  o.gradient_tolerance = 1e-12;
+  o.linear_solver = badet::solver::LinearSolverType::schur_pcg;
+  o.linear_tolerance = 1e-6;
+  for (int c = 0; c < 2; ++c) {
+    SyntheticOptions so;
+    so.num_frames = 40;  // 163 reduced unknowns: above iterative_min_size, so CG runs
+    so.num_keypoints = 30;
+    so.seed = static_cast<unsigned>(300 + c);
+    const auto tr = make_synthetic_tracklet(so);
+    ObaSolver native(o);
+    const auto res = native.solve(tr.frames, tr.observations, tr.camera);
+    REQUIRE(res.refined);
+    CHECK(res.summary.linear_solver == badet::solver::LinearSolverType::schur_pcg);
+    CHECK(res.summary.linear_iterations > 0);
+    badet::ceres_backend::CeresOba ceres_oba(native.problem(), o);
+    CHECK(ceres_oba.options().linear_solver_type == ceres::ITERATIVE_SCHUR);
+    CHECK(ceres_oba.options().eta == o.linear_tolerance);
+    const auto summary = ceres_oba.solve();
+    REQUIRE(summary.IsSolutionUsable());
+    CAPTURE(so.seed);
+    CHECK(std::abs(summary.final_cost - res.summary.final_cost) <= 1e-6 * res.summary.final_cost);
+    for (std::size_t t = 0; t < res.boxes.size(); ++t) {
+      CHECK((ceres_oba.poses()[t].head<3>() - res.boxes[t].center).norm() < 1e-3);
+    }
+  }
+}

@@ -1,5 +1,6 @@
-// The OBA problem of badet/oba/solver.hpp built in Ceres 2.1 (autodiff cost functions,
-// DENSE_SCHUR with the keypoints eliminated, one thread), for the cost and speed comparisons of
+// The OBA problem of badet/oba/solver.hpp built in Ceres 2.1 (autodiff cost functions, the
+// keypoints eliminated, one thread; DENSE_SCHUR, or ITERATIVE_SCHUR with SCHUR_JACOBI and the same
+// eta when the options ask for schur_pcg), for the cost and speed comparisons of
 // tests/test_oba_ceres.cpp and benchmarks/bench_oba_ceres.cpp. Yaw-only poses; the same
 // residuals, weights, loss, start and tolerances as the native solver.
 #pragma once
@@ -212,8 +213,10 @@ class CeresOba {
     so.min_lm_diagonal = options.min_lm_diagonal;
     so.max_lm_diagonal = options.max_lm_diagonal;
     so.jacobi_scaling = options.jacobi_scaling;
-    so.linear_solver = solver::LinearSolverType::schur_dense;
+    so.linear_solver = options.linear_solver;
+    so.max_linear_iterations = options.max_linear_iterations;
     options_ = to_ceres(so);
+    options_.eta = options.linear_tolerance;  // both are Nash and Sofer's test (ObaOptions::linear_tolerance)
     options_.max_num_consecutive_invalid_steps = options.max_consecutive_invalid_steps;
     auto ordering = std::make_shared<ceres::ParameterBlockOrdering>();
     for (auto& P : points_) ordering->AddElementToGroup(P.data(), 0);
