@@ -7,6 +7,8 @@
 // (the target: <= 1 ms), iterations (mean LM iterations), and in OBA_Compare* both solvers
 // timed in the same loop with ceres_over_native (target >= 3).
 #include <chrono>
+#include <stdexcept>
+#include <utility>
 #include <vector>
 
 #include <benchmark/benchmark.h>
@@ -20,15 +22,24 @@ namespace {
 using namespace badet::oba;
 constexpr int kTracklets = 8;
 
+// Over 60 or more frames the generator's ego rotation can turn a car out of view or put a noisy
+// detection behind min_depth; such seeds are skipped (ObaProblem::assign rejects them).
 std::vector<SyntheticTracklet> tracklets(int T, int m) {
   std::vector<SyntheticTracklet> out;
-  for (int k = 0; k < kTracklets; ++k) {
+  for (int k = 0, seed = 0; k < kTracklets; ++seed) {
     SyntheticOptions so;
     so.num_frames = T;
     so.num_keypoints = m;
-    so.seed = static_cast<unsigned>(7000 + 97 * T + m + k);
+    so.seed = static_cast<unsigned>(7000 + 97 * T + m + seed);
     so.pixel_noise = 0.5 + 0.5 * k / (kTracklets - 1);
-    out.push_back(make_synthetic_tracklet(so));
+    auto tr = make_synthetic_tracklet(so);
+    try {
+      ObaSolver(ObaOptions{}).prepare(tr.frames, tr.observations, tr.camera);
+    } catch (const std::invalid_argument&) {
+      continue;
+    }
+    out.push_back(std::move(tr));
+    ++k;
   }
   return out;
 }
@@ -88,7 +99,8 @@ void compare(benchmark::State& state, const ObaOptions& native, const ObaOptions
   const int T = static_cast<int>(state.range(0)), m = static_cast<int>(state.range(1));
   const auto data = tracklets(T, m);
   ObaSolver solver(native);
-  double t_native = 0, t_ceres = 0, cost_gap = 0, iterations = 0, linear_iterations = 0;
+  double t_native = 0, t_ceres = 0, cost_gap = 0, iterations = 0, linear_iterations = 0, cost_sum_native = 0,
+         cost_sum_ceres = 0;
   for (auto _ : state) {
     for (const auto& tr : data) {
       const auto t0 = Clock::now();
@@ -102,9 +114,12 @@ void compare(benchmark::State& state, const ObaOptions& native, const ObaOptions
       iterations += res.summary.iterations;
       linear_iterations += res.summary.linear_iterations;
       cost_gap = std::max(cost_gap, std::abs(summary.final_cost - res.summary.final_cost) / res.summary.final_cost);
+      cost_sum_native += res.summary.final_cost;
+      cost_sum_ceres += summary.final_cost;
     }
   }
   const double solves = static_cast<double>(state.iterations()) * kTracklets;
+  state.counters["native_over_ceres_cost"] = cost_sum_native / cost_sum_ceres;
   const double frames = solves * T;
   state.counters["native_ms_per_frame"] = 1e3 * t_native / frames;
   state.counters["ceres_ms_per_frame"] = 1e3 * t_ceres / frames;
