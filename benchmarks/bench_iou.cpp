@@ -26,8 +26,9 @@ std::vector<Box3D<double>> scene(std::size_t n, std::uint64_t seed) {
   std::vector<Box3D<double>> boxes;
   boxes.reserve(n);
   for (std::size_t i = 0; i < n; ++i) {
+    const double z = uniform(rng, 10, 30), y = uniform(rng, 0.5, 2);  // z, y, x: GCC's (unspecified) argument order
     boxes.push_back(Box3D<double>{
-        Eigen::Vector3d(uniform(rng, -10, 10), uniform(rng, 0.5, 2), uniform(rng, 10, 30)),
+        Eigen::Vector3d(uniform(rng, -10, 10), y, z),
         uniform(rng, 3, 5), uniform(rng, 1.5, 2), uniform(rng, 1.4, 1.8),
         uniform(rng, -std::numbers::pi, std::numbers::pi)});
   }
@@ -54,7 +55,8 @@ void BM_Iou3dOverlapping(benchmark::State& state) {
   std::vector<std::pair<Box3D<double>, Box3D<double>>> pairs;
   for (const auto& a : scene(1024, 4)) {
     Box3D<double> b = a;
-    b.center += Eigen::Vector3d(uniform(rng, -1, 1), uniform(rng, -0.3, 0.3), uniform(rng, -1, 1));
+    const double dz = uniform(rng, -1, 1), dy = uniform(rng, -0.3, 0.3);  // z, y, x (as above)
+    b.center += Eigen::Vector3d(uniform(rng, -1, 1), dy, dz);
     b.yaw += uniform(rng, -0.5, 0.5);
     b.l *= uniform(rng, 0.8, 1.2);
     pairs.emplace_back(a, b);

@@ -39,17 +39,26 @@ Problem make_problem() {
   const Eigen::Vector3d t = Eigen::Vector3d(1, 0.1, 0.05).normalized();
   const Eigen::Matrix3d Ru = badet::SO3<double>::rot_y(-0.1).matrix();
   for (int i = 0; i < 300; ++i) {
-    const Vec2 a(640 * u(rng), 480 * u(rng));
-    const Vec2 outlier(640 * u(rng), 480 * u(rng));
-    p.h1.push_back(a + Vec2(n(rng), n(rng)));
-    p.h2.push_back(i % 2 == 0 ? Vec2((H * a.homogeneous()).hnormalized() + Vec2(n(rng), n(rng))) : outlier);
-    const Eigen::Vector3d P(8 * u(rng) - 4, 6 * u(rng) - 3, 4 + 8 * u(rng));
+    // One draw per statement, the last coordinate first: function arguments are evaluated in an
+    // unspecified order, and this is the order GCC used, so the problems stay the same under Clang.
+    auto noise2 = [&] {
+      const double y = n(rng);
+      return Vec2(n(rng), y);
+    };
+    const double ay = 480 * u(rng);
+    const Vec2 a(640 * u(rng), ay);
+    const double oy = 480 * u(rng);
+    const Vec2 outlier(640 * u(rng), oy);
+    p.h1.push_back(a + noise2());
+    p.h2.push_back(i % 2 == 0 ? Vec2((H * a.homogeneous()).hnormalized() + noise2()) : outlier);
+    const double Pz = 4 + 8 * u(rng), Py = 6 * u(rng) - 3;
+    const Eigen::Vector3d P(8 * u(rng) - 4, Py, Pz);
     const Eigen::Vector3d Q = R * P + t;
-    p.p1.push_back(Vec2(700 * P.x() / P.z() + 320, 700 * P.y() / P.z() + 240) + Vec2(n(rng), n(rng)));
-    p.p2.push_back(i % 2 == 0 ? Vec2(700 * Q.x() / Q.z() + 320 + n(rng), 700 * Q.y() / Q.z() + 240 + n(rng)) : outlier);
+    p.p1.push_back(Vec2(700 * P.x() / P.z() + 320, 700 * P.y() / P.z() + 240) + noise2());
+    p.p2.push_back(i % 2 == 0 ? Vec2(Vec2(700 * Q.x() / Q.z() + 320, 700 * Q.y() / Q.z() + 240) + noise2()) : outlier);
     const Eigen::Vector3d Qu = Ru * P + t;
     p.u1.push_back(p.p1.back());
-    p.u2.push_back(i % 2 == 0 ? Vec2(700 * Qu.x() / Qu.z() + 320 + n(rng), 700 * Qu.y() / Qu.z() + 240 + n(rng))
+    p.u2.push_back(i % 2 == 0 ? Vec2(Vec2(700 * Qu.x() / Qu.z() + 320, 700 * Qu.y() / Qu.z() + 240) + noise2())
                               : outlier);
   }
   return p;

@@ -32,7 +32,8 @@ struct Data {
       xi.push_back(x);
       T.push_back(SE3d::exp(x));
       iso.emplace_back(T.back().matrix());
-      p.emplace_back(n(rng), n(rng), n(rng));
+      const double z = n(rng), y = n(rng);  // z, y, x: GCC's order of the arguments (unspecified in C++)
+      p.emplace_back(n(rng), y, z);
     }
   }
 };

@@ -62,9 +62,10 @@ void BM_TrackerSynthetic(benchmark::State& state) {
   std::vector<std::vector<Box>> boxes(frames);
   for (int t = 0; t < frames; ++t) {
     for (int k = 0; k < n; ++k) {
+      const double dz = noise(rng);  // z before x, as GCC evaluated the arguments (their order is unspecified)
       boxes[static_cast<std::size_t>(t)].push_back(
-          Box{Eigen::Vector3d(3.5 * (k % 8) - 12 + noise(rng), 0.8, 10 + 8.0 * (k / 8) + 0.4 * t + noise(rng)), 4.0,
-              1.8, 1.5, -std::numbers::pi / 2 + 0.5 * noise(rng)});
+          Box{Eigen::Vector3d(3.5 * (k % 8) - 12 + noise(rng), 0.8, 10 + 8.0 * (k / 8) + 0.4 * t + dz), 4.0, 1.8, 1.5,
+              -std::numbers::pi / 2 + 0.5 * noise(rng)});
     }
   }
   const std::vector<double> scores(static_cast<std::size_t>(n), 1.0);
