@@ -117,6 +117,9 @@ def test_schur_pcg_reaches_the_dense_minimum():
                     linear_tolerance=1e-6, **kw)
     assert dense["refined"] and pcg["refined"]
     assert dense["summary"]["linear_iterations"] == 0 and pcg["summary"]["linear_iterations"] > 0
+    # Steps whose band preconditioner was indefinite (block Jacobi instead): none for the dense solver.
+    assert dense["summary"]["preconditioner_fallbacks"] == 0
+    assert 0 <= pcg["summary"]["preconditioner_fallbacks"] <= pcg["summary"]["iterations"]
     np.testing.assert_allclose(pcg["summary"]["final_cost"], dense["summary"]["final_cost"], rtol=1e-8)
     np.testing.assert_allclose(pcg["boxes"], dense["boxes"], atol=1e-5)
 
