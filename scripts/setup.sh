@@ -15,6 +15,9 @@ if ! command -v python3 >/dev/null 2>&1 ||
    ! python3 -c 'import os, sysconfig, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' 2>/dev/null; then
   apt_packages+=(python3 python3-dev python3-venv python3-pip)
 fi
+# Extra Debian packages a caller needs (CI: clang), space-separated.
+read -r -a extra_packages <<< "${BADET_EXTRA_APT_PACKAGES:-}"
+apt_packages+=("${extra_packages[@]}")
 missing=()
 for p in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -86,7 +86,8 @@ TEST_CASE("Ceres recovers a rigid transform from point pairs on SE3Manifold") {
   ceres::Problem problem;
   Vector7d x = storage_of(SE3<double>());
   for (int i = 0; i < 50; ++i) {
-    const Eigen::Vector3d p = badet::test::draw<3>([&] { return n(rng); }).cwiseProduct(Eigen::Vector3d(2, 1, 2));
+    const double pz = 2 * n(rng), py = n(rng);  // z, y, x (see test_util.hpp)
+    const Eigen::Vector3d p(2 * n(rng), py, pz);
     const Eigen::Vector3d q = truth * p + 1e-3 * badet::test::draw<3>([&] { return n(rng); });
     problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PointAlignment, 3, 7>(new PointAlignment{p, q}), nullptr,
                              x.data());

@@ -27,7 +27,8 @@ void make_pair(std::vector<Vec2>& x1, std::vector<Vec2>& x2, std::vector<int>& o
   const Eigen::Matrix3d R = badet::SO3<double>::exp(Eigen::Vector3d(0.05, -0.1, 0.02)).matrix();
   const Eigen::Vector3d t = Eigen::Vector3d(1, 0.1, 0.05).normalized();
   for (int i = 0; i < 300; ++i) {
-    const Eigen::Vector3d P = badet::test::draw<3>([&] { return u(rng); }).cwiseProduct(Eigen::Vector3d(4, 3, 4)) + Eigen::Vector3d(0, 0, 8);
+    const double Pz = 8 + 4 * u(rng), Py = 3 * u(rng);  // z, y, x (see test_util.hpp)
+    const Eigen::Vector3d P(4 * u(rng), Py, Pz);
     x1.push_back(P.hnormalized() + badet::test::draw<2>([&] { return n(rng); }));
     x2.push_back(i % 2 == 0 ? Vec2((R * P + t).hnormalized() + badet::test::draw<2>([&] { return n(rng); }))
                             : Vec2(badet::test::draw<2>([&] { return u(rng); })));

@@ -711,8 +711,8 @@ class ObaSolver {
     if (!band_cholesky(L, n, w)) {
       for (int t = 0; t < T; ++t) {
         L.template block<D, D>(D * t, D * t) = Eigen::Map<const MatDD>(diag_blocks_.data() + D * D * t);
-        for (int c = D * t; c < D * t + D; ++c) {
-          const int b = D * t + D;
+        const int b = D * t + D;  // the first row below block t
+        for (int c = D * t; c < b; ++c) {
           const int e = std::min(n, c + w + 1);
           if (e > b) L.col(c).segment(b, e - b).setZero();
         }
