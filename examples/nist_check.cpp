@@ -104,6 +104,7 @@ int main(int argc, char** argv) {
   app.add_option("--geodesic-step", options.geodesic_step)->capture_default_str();
   app.add_option("--max-acceleration-ratio", options.max_acceleration_ratio)->capture_default_str();
   app.add_option("--restart-on-vanished-column", options.restart_on_vanished_column)->capture_default_str();
+  app.add_option("--jacobians-at-trial-points", options.jacobians_at_trial_points)->capture_default_str();
   bool trace = false;
   app.add_flag("--trace", trace, "print every iteration (cost, rho, step norm, radius) to stderr");
   CLI11_PARSE(app, argc, argv);

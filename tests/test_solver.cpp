@@ -340,3 +340,133 @@ TEST_CASE("a parameter that runs off to infinity triggers the restart with geode
     }
   }
 }
+
+namespace {
+
+// r = (p - 3, 10 (q - p^2 / 3)) with a Jacobian that is NaN for p > 2.5 (the residuals stay
+// finite): an accepted step into that region cannot be continued from.
+struct NanJacobianBeyond {
+  bool operator()(const double* const* x, double* r, double** J) const {
+    const double p = x[0][0], q = x[0][1];
+    r[0] = p - 3.0;
+    r[1] = 10.0 * (q - p * p / 3.0);
+    if (J != nullptr && J[0] != nullptr) {
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      J[0][0] = p > 2.5 ? nan : 1.0;
+      J[0][1] = 0.0;
+      J[0][2] = -20.0 * p / 3.0;
+      J[0][3] = 10.0;
+    }
+    return true;
+  }
+};
+
+// The per-iteration trace (cost, step norm, accepted) and summary of one solve.
+struct Traced {
+  std::vector<double> costs, steps;
+  std::vector<bool> accepted;
+  bs::Summary summary;
+};
+
+template <class Build>
+Traced solve_traced(bs::Options options, bool at_trial, Build&& build) {
+  Traced t;
+  options.jacobians_at_trial_points = at_trial;
+  options.callback = [&t](const bs::IterationSummary& it) {
+    t.costs.push_back(it.cost);
+    t.steps.push_back(it.step_norm);
+    t.accepted.push_back(it.step_accepted);
+    return true;
+  };
+  bs::Problem problem;
+  build(problem);
+  t.summary = bs::solve(options, problem);
+  return t;
+}
+
+void check_same_steps(const Traced& a, const Traced& b) {
+  CHECK(a.summary.status == b.summary.status);
+  CHECK(a.summary.message == b.summary.message);
+  CHECK(a.summary.iterations == b.summary.iterations);
+  CHECK(a.summary.successful_steps == b.summary.successful_steps);
+  REQUIRE(a.costs.size() == b.costs.size());
+  for (std::size_t i = 0; i < a.costs.size(); ++i) {
+    CHECK(a.accepted[i] == b.accepted[i]);
+    CHECK(a.costs[i] == doctest::Approx(b.costs[i]).epsilon(1e-12));
+    CHECK(a.steps[i] == doctest::Approx(b.steps[i]).epsilon(1e-9));
+  }
+  CHECK(a.summary.final_cost == doctest::Approx(b.summary.final_cost).epsilon(1e-12));
+}
+
+}  // namespace
+
+TEST_CASE("Jacobians at trial points: the same steps in fewer evaluations, through rejected steps too") {
+  SUBCASE("bundle adjustment, every step accepted: one evaluation per iteration") {
+    for (const auto solver : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::schur_dense,
+                              bs::LinearSolverType::schur_pcg}) {
+      CAPTURE(bs::to_string(solver));
+      std::vector<double> final_points[2];
+      Traced runs[2];
+      for (const bool at_trial : {false, true}) {
+        badet::test::SyntheticBA ba(5, 30, 3);
+        runs[at_trial] = solve_traced(tight_options(solver), at_trial, [&](bs::Problem& p) { ba.add_to(p); });
+        for (const auto& X : ba.points) final_points[at_trial].insert(final_points[at_trial].end(), X.begin(), X.end());
+      }
+      check_same_steps(runs[1], runs[0]);
+      for (std::size_t i = 0; i < final_points[0].size(); ++i) CHECK(final_points[1][i] == doctest::Approx(final_points[0][i]).epsilon(1e-10));
+      const auto& off = runs[0].summary;
+      const auto& on = runs[1].summary;
+      REQUIRE(off.unsuccessful_steps == 0);
+      // Without speculation: one Jacobian at the start and at every accepted point but the last,
+      // and the residuals at every trial point; with it, the Jacobians alone.
+      CHECK(off.residual_evaluations >= off.iterations - 1);
+      CHECK(on.residual_evaluations == 0);
+      CHECK(on.jacobian_evaluations <= on.iterations + 1);
+      CHECK(on.jacobian_evaluations + on.residual_evaluations < off.jacobian_evaluations + off.residual_evaluations);
+    }
+  }
+  SUBCASE("a fit with rejected steps (NIST BoxBOD from start 1, restarted with geodesic acceleration)") {
+    const std::array<double, 6> xs{1, 2, 3, 5, 7, 10}, ys{109, 149, 149, 191, 213, 224};
+    bs::Options options;
+    options.linear_solver = bs::LinearSolverType::dense_qr;
+    options.function_tolerance = options.gradient_tolerance = options.parameter_tolerance = 1e-13;
+    options.max_iterations = 1000;
+    std::array<double, 2> b[2];
+    Traced runs[2];
+    for (const bool at_trial : {false, true}) {
+      b[at_trial] = {1.0, 1.0};
+      runs[at_trial] = solve_traced(options, at_trial, [&](bs::Problem& p) {
+        for (std::size_t i = 0; i < xs.size(); ++i) p.add_autodiff_residual<1, 2>(BoxResidual{xs[i], ys[i]}, bs::Loss::trivial(), b[at_trial].data());
+      });
+    }
+    check_same_steps(runs[1], runs[0]);
+    REQUIRE(runs[0].summary.unsuccessful_steps > 0);
+    CHECK(runs[1].summary.restarted);
+    CHECK(b[1][0] == doctest::Approx(b[0][0]).epsilon(1e-10));
+    CHECK(b[1][1] == doctest::Approx(b[0][1]).epsilon(1e-10));
+    // Speculation stops after a rejected step: the trial points after it are evaluated without
+    // Jacobians, as without speculation, and fewer evaluations are made in all.
+    CHECK(runs[1].summary.residual_evaluations > 0);
+    CHECK(runs[1].summary.residual_evaluations + runs[1].summary.jacobian_evaluations <
+          runs[0].summary.residual_evaluations + runs[0].summary.jacobian_evaluations);
+  }
+  SUBCASE("an accepted trial point whose Jacobian is NaN ends the solve as without speculation") {
+    Traced runs[2];
+    std::array<double, 2> x[2];
+    for (const bool at_trial : {false, true}) {
+      x[at_trial] = {0.5, 0.0};
+      bs::Options options;
+      options.linear_solver = bs::LinearSolverType::dense_qr;
+      options.initial_trust_region_radius = 1e8;  // nearly Gauss-Newton steps towards p = 3
+      runs[at_trial] = solve_traced(options, at_trial, [&](bs::Problem& p) {
+        p.add_analytic_residual<2, 2>(NanJacobianBeyond{}, bs::Loss::trivial(), x[at_trial].data());
+      });
+    }
+    check_same_steps(runs[1], runs[0]);
+    CHECK(runs[1].summary.status == bs::Status::numerical_failure);
+    CHECK(runs[1].summary.message == "Jacobian evaluation failed at an accepted point");
+    CHECK(x[1][0] == x[0][0]);
+    CHECK(x[1][1] == x[0][1]);
+    CHECK(x[1][0] <= 2.5);  // the accepted point beyond 2.5 is not kept
+  }
+}

@@ -128,12 +128,20 @@ class Evaluator {
     }
     plus_values_.setZero(pj);
     jacobians_.setZero(layout_.num_values);
+    spare_jacobians_.resize(0);
     return {};
   }
 
-  /// Residuals into `r` (and, when asked, Jacobians into jacobians()) at state x; adds nothing
-  /// to `cost` beyond 1/2 sum rho.
-  EvalResult evaluate(const Eigen::VectorXd& x, bool with_jacobians, double& cost, Eigen::VectorXd& r) {
+  /// Allocates the second Jacobian buffer of evaluate(..., into_spare = true); every value is
+  /// written by the evaluation before it is read.
+  void reserve_spare_jacobians() { spare_jacobians_.resize(layout_.num_values); }
+  /// Makes the second buffer's Jacobians the current ones (and the current ones the spare).
+  void swap_jacobians() { jacobians_.swap(spare_jacobians_); }
+
+  /// Residuals into `r` (and, when asked, Jacobians into jacobians(), or into the spare buffer
+  /// when `into_spare`) at state x; adds nothing to `cost` beyond 1/2 sum rho.
+  EvalResult evaluate(const Eigen::VectorXd& x, bool with_jacobians, double& cost, Eigen::VectorXd& r,
+                      bool into_spare = false) {
     const auto& blocks = problem_->parameter_blocks();
     if (with_jacobians) {
       for (std::size_t i = 0; i < blocks.size(); ++i) {
@@ -149,7 +157,9 @@ class Evaluator {
     for (std::size_t gi = 0; gi < groups.size() && result == EvalResult::ok; ++gi) {
       const auto& g = *groups[gi];
       const EvaluationContext ctx{x.data(), &blocks, plus_values_.data(), plus_offset_.data(),
-                                  r.data() + group_rows_[gi], with_jacobians ? jacobians_.data() : nullptr};
+                                  r.data() + group_rows_[gi], !with_jacobians ? nullptr
+                                                              : into_spare ? spare_jacobians_.data()
+                                                                           : jacobians_.data()};
       result = num_threads_ > 1 ? evaluate_parallel(g, ctx, cost) : g.evaluate(0, g.size(), ctx, cost);
     }
     if (result == EvalResult::ok && !std::isfinite(cost)) result = EvalResult::not_finite;
@@ -176,19 +186,10 @@ class Evaluator {
     }
   }
 
-  /// g += J^T r for one block J of for_each_block (first residual row `row`, first column `col`).
-  template <class Block>
-  static void add_block_gradient(const Block& J, const Eigen::VectorXd& r, int row, int col, Eigen::VectorXd& g) {
-    constexpr int R = Block::RowsAtCompileTime;
-    constexpr int C = Block::ColsAtCompileTime;
-    g.template segment<C>(col, J.cols()).noalias() +=
-        J.transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, R, 1>>(r.data() + row, J.rows()));
-  }
-
   /// g = J^T r over the current Jacobian values.
   void gradient(const Eigen::VectorXd& r, Eigen::VectorXd& g) {
     g.setZero();
-    for_each_block([&](const auto& J, int row, const JacobianLayout::Entry& e) { add_block_gradient(J, r, row, e.col, g); });
+    for_each_block([&](const auto& J, int row, const JacobianLayout::Entry& e) { detail::add_block_gradient(J, r.data(), row, e.col, g); });
   }
 
   /// The state vector from the caller's parameter memory, and back (free blocks only).
@@ -266,7 +267,7 @@ class Evaluator {
   std::vector<int> group_rows_;
   std::vector<int> plus_offset_;
   bool has_bounds_{false};
-  Eigen::VectorXd plus_values_, jacobians_;
+  Eigen::VectorXd plus_values_, jacobians_, spare_jacobians_;
 };
 
 }  // namespace badet::solver

@@ -10,6 +10,8 @@
 // geodesic acceleration (Transtrum & Sethna 2012); a solve that ends with a vanished Jacobian
 // column is repeated from the start with geodesic acceleration (docs/solver.md).
 //
+// After an accepted step the next trial point is evaluated with its Jacobians, so that an
+// accepted trial point needs no second evaluation (Options::jacobians_at_trial_points).
 // All buffers are allocated by the constructor; with num_threads = 1 an iteration allocates
 // nothing (tests/test_solver_no_alloc.cpp proves it).
 #pragma once
@@ -123,6 +125,8 @@ class LevenbergMarquardt {
     double mu = options_.initial_trust_region_radius;
     double nu = 2.0;
     int invalid_steps = 0;
+    // Options::jacobians_at_trial_points: true while the last step was accepted.
+    bool speculate = options_.jacobians_at_trial_points;
     Status status = Status::max_iterations;
     const char* message = "maximum number of iterations reached";
     if (gradient_norm <= options_.gradient_tolerance) {
@@ -195,8 +199,14 @@ class LevenbergMarquardt {
         // the damping bought. (With geodesic acceleration this uses v + a / 2, an estimate.)
         damping_change = step_scaled_.cwiseProduct(step_scaled_).dot(D) / mu;
       }
-      bool evaluated = valid && !too_curved;
-      if (evaluated) evaluated = evaluate(x_trial_, false, new_cost, user_ok, s);
+      bool evaluated = false;
+      bool trial_jacobians = false;
+      if (valid && !too_curved) {
+        // A trial point whose Jacobians cannot be evaluated may still have finite residuals; that
+        // is decided by a residual-only evaluation, as without speculation.
+        if (speculate) trial_jacobians = evaluate(x_trial_, true, new_cost, user_ok, s, true);
+        evaluated = trial_jacobians || evaluate(x_trial_, false, new_cost, user_ok, s);
+      }
       if (too_curved) {
         ++s.unsuccessful_steps;
         mu /= nu;
@@ -225,6 +235,7 @@ class LevenbergMarquardt {
         it.damping_share = damping_change / model_change;
         if (it.relative_decrease > options_.min_relative_decrease) {
           it.step_accepted = true;
+          speculate = options_.jacobians_at_trial_points;
           ++s.successful_steps;
           const double old_cost = cost;
           x_.swap(x_trial_);
@@ -241,7 +252,11 @@ class LevenbergMarquardt {
             message = "function tolerance reached";
           } else {
             bool ok = true;
-            if (!evaluate(x_, true, cost, ok, s)) {
+            if (trial_jacobians) {
+              residuals_.swap(trial_residuals_);
+              eval_.swap_jacobians();
+              cost = new_cost;
+            } else if (!evaluate(x_, true, cost, ok, s)) {
               status = ok ? Status::numerical_failure : Status::user_failure;
               message = "Jacobian evaluation failed at an accepted point";
               x_.swap(x_trial_);
@@ -264,6 +279,7 @@ class LevenbergMarquardt {
           nu *= 2.0;
         }
       }
+      if (!it.step_accepted) speculate = false;
       if (status == Status::max_iterations && mu < options_.min_trust_region_radius) {
         status = Status::trust_region_too_small;
         message = "trust region radius below min_trust_region_radius";
@@ -313,16 +329,20 @@ class LevenbergMarquardt {
       accel_gradient_.setZero(L.num_cols);
       accel_.setZero(L.num_cols);
     }
+    if (options_.jacobians_at_trial_points) eval_.reserve_spare_jacobians();
     linear_.setup(options_.linear_solver, L, eval_.e_index(), options_);
     return {};
   }
 
   // Residuals (and Jacobians) at x; false when a functor fails (user_ok = false) or a value is
-  // not finite.
-  bool evaluate(const Eigen::VectorXd& x, bool with_jacobians, double& cost, bool& user_ok, Summary& s) {
+  // not finite. With `trial` the residuals go to trial_residuals_ and the Jacobians to the spare
+  // buffer (Options::jacobians_at_trial_points).
+  bool evaluate(const Eigen::VectorXd& x, bool with_jacobians, double& cost, bool& user_ok, Summary& s,
+                bool trial = false) {
     const auto t0 = std::chrono::steady_clock::now();
     ++(with_jacobians ? s.jacobian_evaluations : s.residual_evaluations);
-    const EvalResult result = eval_.evaluate(x, with_jacobians, cost, with_jacobians ? residuals_ : trial_residuals_);
+    Eigen::VectorXd& r = with_jacobians && !trial ? residuals_ : trial_residuals_;
+    const EvalResult result = eval_.evaluate(x, with_jacobians, cost, r, trial);
     user_ok = result != EvalResult::functor_failed;
     s.evaluation_time_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return result == EvalResult::ok;
@@ -338,13 +358,14 @@ class LevenbergMarquardt {
     g_.setZero();
     auto pass = [&]<bool kNorms, bool kScale, bool kGradient>() {
       eval_.for_each_block([&](auto& J, int row, const JacobianLayout::Entry& e) {
-        constexpr int C = std::decay_t<decltype(J)>::ColsAtCompileTime;
-        if constexpr (kNorms) D_.template segment<C>(e.col, e.cols) += J.colwise().squaredNorm().transpose();
-        if constexpr (kScale) J.array().rowwise() *= scale_.template segment<C>(e.col, e.cols).transpose().array();
-        if constexpr (kGradient) Evaluator::add_block_gradient(J, residuals_, row, e.col, g_);
+        detail::column_pass<kNorms, kScale, kGradient>(J, residuals_.data(), row, e.col, scale_, D_, g_);
       });
     };
-    if (scale_known) {
+    // The Schur solvers take this pass and their own build in one (LinearSolver::build_scaled).
+    const bool fused = scale_known && linear_.builds_scaled();
+    if (fused) {
+      linear_.build_scaled(eval_.jacobians().data(), residuals_.data(), scale_, D_, g_);
+    } else if (scale_known) {
       pass.template operator()<true, true, true>();
     } else if (scale) {
       pass.template operator()<true, false, false>();  // the scaling needs every column norm first
@@ -369,7 +390,7 @@ class LevenbergMarquardt {
       D_ = D_.cwiseProduct(scale_).cwiseProduct(scale_);
     }
     D_ = D_.cwiseMax(options_.min_lm_diagonal).cwiseMin(options_.max_lm_diagonal);
-    linear_.build(eval_.jacobians().data(), residuals_.data(), g_);
+    if (!fused) linear_.build(eval_.jacobians().data(), residuals_.data(), g_);
     if (eval_.has_bounds()) {
       // Coordinates on a bound that the gradient pushes outward are held (an active set): their
       // damping is made so large that the step leaves them where they are.

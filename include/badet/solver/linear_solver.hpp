@@ -82,6 +82,26 @@ void with_block_shape(int rows, int cols, F&& f) {
   return f(std::integral_constant<int, Eigen::Dynamic>{}, std::integral_constant<int, Eigen::Dynamic>{});
 }
 
+/// g += J^T r for one Jacobian block J (first residual row `row`, first column `col`).
+template <class Block>
+void add_block_gradient(const Block& J, const double* r, int row, int col, Eigen::VectorXd& g) {
+  constexpr int R = Block::RowsAtCompileTime;
+  constexpr int C = Block::ColsAtCompileTime;
+  g.template segment<C>(col, J.cols()).noalias() += J.transpose().lazyProduct(Eigen::Map<const Eigen::Matrix<double, R, 1>>(r + row, J.rows()));
+}
+
+/// One Jacobian block J (first residual row `row`, first column `col`) in LM's pass over the
+/// Jacobian: adds its column norms to D (before scaling), scales its columns by `scale`, and adds
+/// its (scaled) part of the gradient J^T r to g, each when asked.
+template <bool kNorms, bool kScale, bool kGradient, class Block>
+void column_pass(Block& J, const double* r, int row, int col, const Eigen::VectorXd& scale, Eigen::VectorXd& D,
+                 Eigen::VectorXd& g) {
+  constexpr int C = Block::ColsAtCompileTime;
+  if constexpr (kNorms) D.template segment<C>(col, J.cols()) += J.colwise().squaredNorm().transpose();
+  if constexpr (kScale) J.array().rowwise() *= scale.template segment<C>(col, J.cols()).transpose().array();
+  if constexpr (kGradient) add_block_gradient(J, r, row, col, g);
+}
+
 /// dst (ca x cb, row-major) += A^T B, A (rows x ca) and B (rows x cb) row-major; 2-row blocks
 /// (reprojection residuals) of the common sizes at compile time. lazyProduct: Eigen sends fixed
 /// products with rows + cols + depth > 20 (9 x 9 blocks) to its GEMM kernel, whose packing costs
@@ -189,6 +209,50 @@ class LinearSolver {
     build_schur(J, r);
   }
 
+  /// True for the Schur solvers, which build_scaled() serves.
+  bool builds_scaled() const {
+    return type_ == LinearSolverType::schur_dense || type_ == LinearSolverType::schur_sparse ||
+           type_ == LinearSolverType::schur_pcg;
+  }
+
+  /// build() for the Schur solvers with the Jacobi scaling known, in one pass over the blocks:
+  /// each block's column norms are added to D (before scaling), its columns scaled by `scale`,
+  /// its part of the gradient added to g, and its Schur products taken. The same arithmetic as
+  /// LM's own pass followed by build().
+  void build_scaled(double* J, const double* r, const Eigen::VectorXd& scale, Eigen::VectorXd& D, Eigen::VectorXd& g) {
+    const JacobianLayout& L = *L_;
+    clear_schur();
+    for (int b = 0; b < L.num_residual_blocks(); ++b) {
+      const auto ub = static_cast<std::size_t>(b);
+      if (const Reprojection& q = reprojection_[ub]; q.cols > 0) {
+        detail::with_block_size(q.cols, [&](auto C) {
+          constexpr int kC = decltype(C)::value;
+          Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
+          Eigen::Map<Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
+          const Eigen::Map<const Eigen::Vector2d> r2(r + q.row);
+          D.template segment<3>(q.ecol) += Je.colwise().squaredNorm().transpose();
+          D.template segment<kC>(q.ccol, q.cols) += Jc.colwise().squaredNorm().transpose();
+          Je.array().rowwise() *= scale.template segment<3>(q.ecol).transpose().array();
+          Jc.array().rowwise() *= scale.template segment<kC>(q.ccol, q.cols).transpose().array();
+          g.template segment<3>(q.ecol).noalias() += Je.transpose().lazyProduct(r2);
+          g.template segment<kC>(q.ccol, q.cols).noalias() += Jc.transpose().lazyProduct(r2);
+          add_reprojection<kC>(q, J, r, Hee_[static_cast<std::size_t>(q.e)], ge_[static_cast<std::size_t>(q.e)]);
+        });
+        continue;
+      }
+      const int rows = L.rows[ub];
+      for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
+        const auto& e = L.entries[static_cast<std::size_t>(i)];
+        detail::with_block_shape(rows, e.cols, [&](auto R, auto C) {
+          Eigen::Map<Eigen::Matrix<double, decltype(R)::value, decltype(C)::value, Eigen::RowMajor>> Jb(J + e.value, rows, e.cols);
+          detail::column_pass<true, true, true>(Jb, r, L.row[ub], e.col, scale, D, g);
+        });
+      }
+      add_general_block(b, J, r);
+    }
+    g_ = &g;
+  }
+
   /// Solves for the step d with damping diag(D) / mu. Returns false when the factorisation
   /// fails or the step is not finite.
   bool solve(const Eigen::VectorXd& D, double mu, Eigen::VectorXd& d, int& iterations) {
@@ -271,6 +335,7 @@ class LinearSolver {
     int cols{0};       ///< width of the c-block
     int f{0};          ///< offset of its F^T block (cols x 3) in f_values_
     int hcc{0};        ///< offset of the c-block's diagonal slot in hcc_values_
+    int ecol{0}, ccol{0};  ///< first columns of the e-block and the c-block
   };
 
   void setup_schur(const JacobianLayout& L, const std::vector<int>& e_index) {
@@ -495,7 +560,9 @@ class LinearSolver {
                            (e.col - nc_) / 3,
                            ec.cols,
                            f_value_[static_cast<std::size_t>(entry_f_[static_cast<std::size_t>(ic)])],
-                           slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(entry_pair_begin_[ub])])].value};
+                           slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(entry_pair_begin_[ub])])].value,
+                           e.col,
+                           ec.col};
     }
     hcc_values_.setZero(sv);
     s_values_.setZero(sv);
@@ -582,12 +649,16 @@ class LinearSolver {
     }
   }
 
-  void build_schur(const double* J, const double* r) {
-    const JacobianLayout& L = *L_;
+  void clear_schur() {
     hcc_values_.setZero();
     f_values_.setZero();
     for (auto& H : Hee_) H.setZero();
     for (auto& g : ge_) g.setZero();
+  }
+
+  void build_schur(const double* J, const double* r) {
+    const JacobianLayout& L = *L_;
+    clear_schur();
     for (int b = 0; b < L.num_residual_blocks(); ++b) {
       const auto ub = static_cast<std::size_t>(b);
       if (const Reprojection& q = reprojection_[ub]; q.cols > 0) {
@@ -598,39 +669,46 @@ class LinearSolver {
         });
         continue;
       }
-      const int rows = L.rows[ub];
-      const Eigen::Map<const Eigen::VectorXd> rb(r + L.row[ub], rows);
-      const int ee = entry_e_[ub];
-      if (ee >= 0) {
-        const auto& e = L.entries[static_cast<std::size_t>(ee)];
-        const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> Je(J + e.value, rows, 3);
-        const int k = (e.col - nc_) / 3;
-        detail::add_at_b(Hee_[static_cast<std::size_t>(k)].data(), J + e.value, J + e.value, rows, 3, 3);  // symmetric
-        ge_[static_cast<std::size_t>(k)].noalias() += Je.transpose().lazyProduct(rb);
-        for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
-          const int f = entry_f_[static_cast<std::size_t>(i)];
-          if (f < 0) continue;
-          const auto& ec = L.entries[static_cast<std::size_t>(i)];
-          // F (3 x cols, column-major) is F^T (cols x 3) row-major: F^T += J_c^T J_e.
-          detail::add_at_b(f_values_.data() + f_value_[static_cast<std::size_t>(f)], J + ec.value, J + e.value, rows,
-                           ec.cols, 3);
-        }
-      }
-      int p = entry_pair_begin_[ub];
+      add_general_block(b, J, r);
+    }
+  }
+
+  // The Schur products of residual block b off the reprojection path.
+  void add_general_block(int b, const double* J, const double* r) {
+    const JacobianLayout& L = *L_;
+    const auto ub = static_cast<std::size_t>(b);
+    const int rows = L.rows[ub];
+    const Eigen::Map<const Eigen::VectorXd> rb(r + L.row[ub], rows);
+    const int ee = entry_e_[ub];
+    if (ee >= 0) {
+      const auto& e = L.entries[static_cast<std::size_t>(ee)];
+      const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> Je(J + e.value, rows, 3);
+      const int k = (e.col - nc_) / 3;
+      detail::add_at_b(Hee_[static_cast<std::size_t>(k)].data(), J + e.value, J + e.value, rows, 3, 3);  // symmetric
+      ge_[static_cast<std::size_t>(k)].noalias() += Je.transpose().lazyProduct(rb);
       for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
-        if (entry_cblock_[static_cast<std::size_t>(i)] < 0) continue;
-        const auto& ei = L.entries[static_cast<std::size_t>(i)];
-        for (int j = L.entry_begin[ub]; j <= i; ++j) {
-          if (entry_cblock_[static_cast<std::size_t>(j)] < 0) continue;
-          const auto& ej = L.entries[static_cast<std::size_t>(j)];
-          const Slot& sl = slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(p++)])];
-          // The slot is (max block, min block); entries i >= j within the block may be either way.
-          double* dst = hcc_values_.data() + sl.value;
-          if (entry_cblock_[static_cast<std::size_t>(i)] >= entry_cblock_[static_cast<std::size_t>(j)]) {
-            detail::add_at_b(dst, J + ei.value, J + ej.value, rows, ei.cols, ej.cols);
-          } else {
-            detail::add_at_b(dst, J + ej.value, J + ei.value, rows, ej.cols, ei.cols);
-          }
+        const int f = entry_f_[static_cast<std::size_t>(i)];
+        if (f < 0) continue;
+        const auto& ec = L.entries[static_cast<std::size_t>(i)];
+        // F (3 x cols, column-major) is F^T (cols x 3) row-major: F^T += J_c^T J_e.
+        detail::add_at_b(f_values_.data() + f_value_[static_cast<std::size_t>(f)], J + ec.value, J + e.value, rows,
+                         ec.cols, 3);
+      }
+    }
+    int p = entry_pair_begin_[ub];
+    for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
+      if (entry_cblock_[static_cast<std::size_t>(i)] < 0) continue;
+      const auto& ei = L.entries[static_cast<std::size_t>(i)];
+      for (int j = L.entry_begin[ub]; j <= i; ++j) {
+        if (entry_cblock_[static_cast<std::size_t>(j)] < 0) continue;
+        const auto& ej = L.entries[static_cast<std::size_t>(j)];
+        const Slot& sl = slots_[static_cast<std::size_t>(entry_pair_slot_[static_cast<std::size_t>(p++)])];
+        // The slot is (max block, min block); entries i >= j within the block may be either way.
+        double* dst = hcc_values_.data() + sl.value;
+        if (entry_cblock_[static_cast<std::size_t>(i)] >= entry_cblock_[static_cast<std::size_t>(j)]) {
+          detail::add_at_b(dst, J + ei.value, J + ej.value, rows, ei.cols, ej.cols);
+        } else {
+          detail::add_at_b(dst, J + ej.value, J + ei.value, rows, ej.cols, ei.cols);
         }
       }
     }
@@ -675,7 +753,6 @@ class LinearSolver {
       if (llt.info() != Eigen::Success) return false;
       const Eigen::Matrix3d Hinv = llt.solve(Eigen::Matrix3d::Identity());
       Hee_inv_[uk] = Hinv;
-      const Eigen::Vector3d Hg = Hinv * ge_[uk];
       // The F blocks of one e-block are stored column-major one after the other, so together they
       // are F = [F_1 ... F_k] (3 x sum of widths): S -= F^T (H_ee^-1 F) is one product, scattered
       // into the slots of the block pairs afterwards.
@@ -685,19 +762,30 @@ class LinearSolver {
       const int width = e_width_[uk];
       const ConstFMap F(f_values_.data() + off0, 3, width);
       FMap HF(hinv_f_.data() + off0, 3, width);
-      Eigen::Map<Eigen::VectorXd> local_rhs(local_rhs_.data(), width);
-      local_rhs.noalias() = F.transpose().lazyProduct(Hg);
       if (e_strip_value_[uk] >= 0) {
-        // Keep G^T = F^T L^-T (H_ee = L L^T), so that F^T H_ee^-1 F = G^T G, for the strip update
-        // in solve_reduced.
-        // (U^-1 at 3 x 3 and one coefficient-wise product: Eigen's triangular solve with a
-        // run-time width costs more than the product.)
+        // Keep G^T = F^T U^-1 (H_ee = U^T U), so that F^T H_ee^-1 F = G^T G, for the strip update
+        // in solve_reduced; the right-hand side's F^T H_ee^-1 g_e is G^T w with w = U^-T g_e. U^-1
+        // is upper triangular: column by column of F, 6 products for G^T's row and 3 for the
+        // right-hand side. (Eigen's triangular solve with a run-time width costs more.)
         const Eigen::Matrix3d U_inv = llt.matrixU().solve(Eigen::Matrix3d::Identity());
-        Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 3>>(strip_values_.data() + e_strip_value_[uk], width, 3).noalias() =
-            F.transpose().lazyProduct(U_inv);
-        rhs_.segment(c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(begin)])], width) += local_rhs;
+        const Eigen::Vector3d w = U_inv.transpose() * ge_[uk];
+        double* Gt = strip_values_.data() + e_strip_value_[uk];  // width x 3, column-major
+        double* rhs = rhs_.data() + c_col_[static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(begin)])];
+        const double* f = F.data();
+        for (int j = 0; j < width; ++j, f += 3) {
+          const double g0 = f[0] * U_inv(0, 0);
+          const double g1 = f[0] * U_inv(0, 1) + f[1] * U_inv(1, 1);
+          const double g2 = f[0] * U_inv(0, 2) + f[1] * U_inv(1, 2) + f[2] * U_inv(2, 2);
+          Gt[j] = g0;
+          Gt[width + j] = g1;
+          Gt[2 * width + j] = g2;
+          rhs[j] += g0 * w[0] + g1 * w[1] + g2 * w[2];
+        }
         continue;
       }
+      const Eigen::Vector3d Hg = Hinv * ge_[uk];
+      Eigen::Map<Eigen::VectorXd> local_rhs(local_rhs_.data(), width);
+      local_rhs.noalias() = F.transpose().lazyProduct(Hg);
       HF.noalias() = Hinv.lazyProduct(F);  // coefficient-wise: a GEMM call costs more than 3 rows
       // Block pair by block pair, the lower triangle only: the c-blocks of an e-block are sorted,
       // so t <= s is the slot (c_s, c_t) with c_s >= c_t.

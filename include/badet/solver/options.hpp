@@ -111,6 +111,12 @@ struct Options {
   /// iterations left, and keep the result of lower cost (Summary::restarted).
   bool restart_on_vanished_column{true};
   int max_consecutive_invalid_steps{5};         ///< failed linear solves / evaluations in a row
+  /// After an accepted step, evaluate the next trial point with its Jacobians into a second
+  /// buffer: when it is accepted too (the common case) the residual-only evaluation at the trial
+  /// point and the Jacobian evaluation at the accepted one become one evaluation. After a rejected
+  /// step trial points are evaluated without Jacobians until a step is accepted again. The steps
+  /// are the same either way; the cost is a second Jacobian buffer.
+  bool jacobians_at_trial_points{true};
   bool jacobi_scaling{true};                    ///< scale columns by 1 / (1 + |J_col|)
   LinearSolverType linear_solver{LinearSolverType::dense_normal};
   int max_linear_iterations{500};               ///< conjugate gradients (schur_pcg)
