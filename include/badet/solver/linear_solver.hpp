@@ -220,36 +220,7 @@ class LinearSolver {
   /// its part of the gradient added to g, and its Schur products taken. The same arithmetic as
   /// LM's own pass followed by build().
   void build_scaled(double* J, const double* r, const Eigen::VectorXd& scale, Eigen::VectorXd& D, Eigen::VectorXd& g) {
-    const JacobianLayout& L = *L_;
-    clear_schur();
-    for (int b = 0; b < L.num_residual_blocks(); ++b) {
-      const auto ub = static_cast<std::size_t>(b);
-      if (const Reprojection& q = reprojection_[ub]; q.cols > 0) {
-        detail::with_block_size(q.cols, [&](auto C) {
-          constexpr int kC = decltype(C)::value;
-          Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
-          Eigen::Map<Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
-          const Eigen::Map<const Eigen::Vector2d> r2(r + q.row);
-          D.template segment<3>(q.ecol) += Je.colwise().squaredNorm().transpose();
-          D.template segment<kC>(q.ccol, q.cols) += Jc.colwise().squaredNorm().transpose();
-          Je.array().rowwise() *= scale.template segment<3>(q.ecol).transpose().array();
-          Jc.array().rowwise() *= scale.template segment<kC>(q.ccol, q.cols).transpose().array();
-          g.template segment<3>(q.ecol).noalias() += Je.transpose().lazyProduct(r2);
-          g.template segment<kC>(q.ccol, q.cols).noalias() += Jc.transpose().lazyProduct(r2);
-          add_reprojection<kC>(q, J, r, Hee_[static_cast<std::size_t>(q.e)], ge_[static_cast<std::size_t>(q.e)]);
-        });
-        continue;
-      }
-      const int rows = L.rows[ub];
-      for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
-        const auto& e = L.entries[static_cast<std::size_t>(i)];
-        detail::with_block_shape(rows, e.cols, [&](auto R, auto C) {
-          Eigen::Map<Eigen::Matrix<double, decltype(R)::value, decltype(C)::value, Eigen::RowMajor>> Jb(J + e.value, rows, e.cols);
-          detail::column_pass<true, true, true>(Jb, r, L.row[ub], e.col, scale, D, g);
-        });
-      }
-      add_general_block(b, J, r);
-    }
+    build_blocks<true>(J, r, &scale, &D, &g);
     g_ = &g;
   }
 
@@ -656,7 +627,13 @@ class LinearSolver {
     for (auto& g : ge_) g.setZero();
   }
 
-  void build_schur(const double* J, const double* r) {
+  void build_schur(const double* J, const double* r) { build_blocks<false>(J, r, nullptr, nullptr, nullptr); }
+
+  // The Schur products of every block; with kScale each block is first scaled, and its column
+  // norms and gradient taken, as LM's pass does (build_scaled).
+  template <bool kScale>
+  void build_blocks(std::conditional_t<kScale, double*, const double*> J, const double* r, const Eigen::VectorXd* scale,
+                    Eigen::VectorXd* D, Eigen::VectorXd* g) {
     const JacobianLayout& L = *L_;
     clear_schur();
     for (int b = 0; b < L.num_residual_blocks(); ++b) {
@@ -665,9 +642,31 @@ class LinearSolver {
         // The common reprojection block, one c-block and the point: all four products at
         // compile-time sizes under one dispatch.
         detail::with_block_size(q.cols, [&](auto C) {
-          add_reprojection<decltype(C)::value>(q, J, r, Hee_[static_cast<std::size_t>(q.e)], ge_[static_cast<std::size_t>(q.e)]);
+          constexpr int kC = decltype(C)::value;
+          if constexpr (kScale) {
+            Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
+            Eigen::Map<Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
+            const Eigen::Map<const Eigen::Vector2d> r2(r + q.row);
+            D->template segment<3>(q.ecol) += Je.colwise().squaredNorm().transpose();
+            D->template segment<kC>(q.ccol, q.cols) += Jc.colwise().squaredNorm().transpose();
+            Je.array().rowwise() *= scale->template segment<3>(q.ecol).transpose().array();
+            Jc.array().rowwise() *= scale->template segment<kC>(q.ccol, q.cols).transpose().array();
+            g->template segment<3>(q.ecol).noalias() += Je.transpose().lazyProduct(r2);
+            g->template segment<kC>(q.ccol, q.cols).noalias() += Jc.transpose().lazyProduct(r2);
+          }
+          add_reprojection<kC>(q, J, r, Hee_[static_cast<std::size_t>(q.e)], ge_[static_cast<std::size_t>(q.e)]);
         });
         continue;
+      }
+      if constexpr (kScale) {
+        const int rows = L.rows[ub];
+        for (int i = L.entry_begin[ub]; i < L.entry_begin[ub + 1]; ++i) {
+          const auto& e = L.entries[static_cast<std::size_t>(i)];
+          detail::with_block_shape(rows, e.cols, [&](auto R, auto C) {
+            Eigen::Map<Eigen::Matrix<double, decltype(R)::value, decltype(C)::value, Eigen::RowMajor>> Jb(J + e.value, rows, e.cols);
+            detail::column_pass<true, true, true>(Jb, r, L.row[ub], e.col, *scale, *D, *g);
+          });
+        }
       }
       add_general_block(b, J, r);
     }
