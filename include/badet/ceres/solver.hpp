@@ -112,9 +112,7 @@ inline std::unique_ptr<ceres::Problem> to_ceres(solver::Problem& problem, const 
   }
   if (ceres_options != nullptr) {
     *ceres_options = to_ceres(options);
-    const bool schur = options.linear_solver == solver::LinearSolverType::schur_dense ||
-                       options.linear_solver == solver::LinearSolverType::schur_sparse ||
-                       options.linear_solver == solver::LinearSolverType::schur_pcg;
+    const bool schur = solver::is_schur(options.linear_solver);
     bool marked = false;
     for (const auto& b : blocks) marked = marked || (b.eliminate && !b.constant);
     if (schur && marked) {

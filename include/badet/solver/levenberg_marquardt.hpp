@@ -299,10 +299,9 @@ class LevenbergMarquardt {
   }
 
   std::string setup() {
-    const bool schur = options_.linear_solver == LinearSolverType::schur_dense ||
-                       options_.linear_solver == LinearSolverType::schur_sparse ||
-                       options_.linear_solver == LinearSolverType::schur_pcg;
-    if (std::string err = eval_.setup(problem_, schur, options_.num_threads); !err.empty()) return err;
+    if (std::string err = eval_.setup(problem_, is_schur(options_.linear_solver), options_.num_threads); !err.empty()) {
+      return err;
+    }
     const auto& L = eval_.layout();
     const bool dense = options_.linear_solver == LinearSolverType::dense_normal ||
                        options_.linear_solver == LinearSolverType::dense_qr;
@@ -362,7 +361,7 @@ class LevenbergMarquardt {
       });
     };
     // The Schur solvers take this pass and their own build in one (LinearSolver::build_scaled).
-    const bool fused = scale_known && linear_.builds_scaled();
+    const bool fused = scale_known && is_schur(options_.linear_solver);
     if (fused) {
       linear_.build_scaled(eval_.jacobians().data(), residuals_.data(), scale_, D_, g_);
     } else if (scale_known) {

@@ -209,12 +209,6 @@ class LinearSolver {
     build_schur(J, r);
   }
 
-  /// True for the Schur solvers, which build_scaled() serves.
-  bool builds_scaled() const {
-    return type_ == LinearSolverType::schur_dense || type_ == LinearSolverType::schur_sparse ||
-           type_ == LinearSolverType::schur_pcg;
-  }
-
   /// build() for the Schur solvers with the Jacobi scaling known, in one pass over the blocks:
   /// each block's column norms are added to D (before scaling), its columns scaled by `scale`,
   /// its part of the gradient added to g, and its Schur products taken. The same arithmetic as
@@ -646,13 +640,8 @@ class LinearSolver {
           if constexpr (kScale) {
             Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
             Eigen::Map<Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
-            const Eigen::Map<const Eigen::Vector2d> r2(r + q.row);
-            D->template segment<3>(q.ecol) += Je.colwise().squaredNorm().transpose();
-            D->template segment<kC>(q.ccol, q.cols) += Jc.colwise().squaredNorm().transpose();
-            Je.array().rowwise() *= scale->template segment<3>(q.ecol).transpose().array();
-            Jc.array().rowwise() *= scale->template segment<kC>(q.ccol, q.cols).transpose().array();
-            g->template segment<3>(q.ecol).noalias() += Je.transpose().lazyProduct(r2);
-            g->template segment<kC>(q.ccol, q.cols).noalias() += Jc.transpose().lazyProduct(r2);
+            detail::column_pass<true, true, true>(Je, r, q.row, q.ecol, *scale, *D, *g);
+            detail::column_pass<true, true, true>(Jc, r, q.row, q.ccol, *scale, *D, *g);
           }
           add_reprojection<kC>(q, J, r, Hee_[static_cast<std::size_t>(q.e)], ge_[static_cast<std::size_t>(q.e)]);
         });

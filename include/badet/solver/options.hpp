@@ -19,6 +19,12 @@ enum class LinearSolverType {
   schur_pcg,     ///< eliminate point blocks, conjugate gradients with a block-Jacobi preconditioner
 };
 
+/// True for the solvers that eliminate point blocks (the Schur complement).
+constexpr bool is_schur(LinearSolverType type) {
+  return type == LinearSolverType::schur_dense || type == LinearSolverType::schur_sparse ||
+         type == LinearSolverType::schur_pcg;
+}
+
 inline std::optional<LinearSolverType> parse_linear_solver(std::string_view name) {
   if (name == "dense_normal") return LinearSolverType::dense_normal;
   if (name == "dense_qr") return LinearSolverType::dense_qr;
