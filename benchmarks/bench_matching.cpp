@@ -1,8 +1,9 @@
 // Dense matching throughput for RoI grids 24 x 32 and 60 x 80 with 64 channels (the paper's
-// 60 x 80 x 64 RoI features): Matcher::match (the product C = A B^T, row and column argmax,
-// mutual check, top-k and the softmax of the kept rows) against the plain Eigen product of the
-// same size in the same run, both reported in GFLOP/s of the product (2 N^2 C flops). Also the
-// feature-track graph build time against the number of edges, and the dense descriptor per RoI.
+// 60 x 80 x 64 RoI features) and the reference detector's 12 x 16 x 136: Matcher::match (the
+// product C = A B^T, row and column argmax, mutual check, top-k and the softmax of the kept
+// rows) against the plain Eigen product of the same size in the same run, both reported in
+// GFLOP/s of the product (2 N^2 C flops). Also the feature-track graph build time against the
+// number of edges, and the dense descriptor per RoI.
 #include <benchmark/benchmark.h>
 
 #include <random>
@@ -31,31 +32,42 @@ void set_flops(benchmark::State& state, double n, double c) {
   state.counters["GFLOP/s"] = benchmark::Counter(2 * n * n * c * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-// state.range(0) x state.range(1) cells, 64 channels.
+// state.range(0) x state.range(1) cells, state.range(2) channels; state.range(3): softmax
+// probabilities on (1) or off (0, as the pipeline runs it). 12 x 16 x 136 is the reference
+// detector's grid and descriptor.
 void BM_Matcher(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0) * state.range(1));
-  const auto a = random_unit_rows(n, 64, 1), b = random_unit_rows(n, 64, 2);
-  bf::Matcher m;
+  const int c = static_cast<int>(state.range(2));
+  const auto a = random_unit_rows(n, c, 1), b = random_unit_rows(n, c, 2);
+  bf::MatchOptions o;
+  o.probabilities = state.range(3) != 0;
+  bf::Matcher m(o);
   std::vector<bf::FeatureMatch> out;
   for (auto _ : state) {
     m.match(a, b, out);
     benchmark::DoNotOptimize(out.data());
   }
-  set_flops(state, n, 64);
+  set_flops(state, n, c);
 }
-BENCHMARK(BM_Matcher)->Args({24, 32})->Args({60, 80})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Matcher)
+    ->Args({12, 16, 136, 1})
+    ->Args({12, 16, 136, 0})
+    ->Args({24, 32, 64, 1})
+    ->Args({60, 80, 64, 1})
+    ->Unit(benchmark::kMillisecond);
 
 void BM_EigenProduct(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0) * state.range(1));
-  const auto a = random_unit_rows(n, 64, 1), b = random_unit_rows(n, 64, 2);
+  const int c = static_cast<int>(state.range(2));
+  const auto a = random_unit_rows(n, c, 1), b = random_unit_rows(n, c, 2);
   bf::FeatureMatrix S(n, n);
   for (auto _ : state) {
     S.noalias() = a * b.transpose();
     benchmark::DoNotOptimize(S.data());
   }
-  set_flops(state, n, 64);
+  set_flops(state, n, c);
 }
-BENCHMARK(BM_EigenProduct)->Args({24, 32})->Args({60, 80})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_EigenProduct)->Args({12, 16, 136})->Args({24, 32, 64})->Args({60, 80, 64})->Unit(benchmark::kMillisecond);
 
 // Random edges between consecutive frames of 100 frames; items are edges.
 void BM_TrackBuild(benchmark::State& state) {

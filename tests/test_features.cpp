@@ -3,6 +3,7 @@
 // the RANSAC filter on synthetic two-view matches, and bad input.
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <random>
 #include <utility>
@@ -170,6 +171,33 @@ TEST_CASE("matcher: mutual nearest neighbours, top-k, and the softmax of paper E
   CHECK(matcher.similarity().rows() == 200);
   CHECK_THROWS_AS(matcher.match(fa, random_unit_rows(5, 31, 2), out), std::invalid_argument);
   CHECK_THROWS_AS(bf::Matcher(bf::MatchOptions{.k = -1}), std::invalid_argument);
+  // Non-finite features anywhere, and finite ones whose inner products overflow, are errors.
+  for (const float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity(),
+                          -std::numeric_limits<float>::infinity()}) {
+    for (const int cell : {0, 117, 199}) {
+      auto ba = fa, bb = fb;
+      ba(cell, 31) = bad;
+      bb(cell, 5) = bad;
+      CHECK_THROWS_WITH_AS(matcher.match(ba, fb, out), doctest::Contains("a must be finite"), std::invalid_argument);
+      CHECK_THROWS_WITH_AS(matcher.match(fa, bb, out), doctest::Contains("b must be finite"), std::invalid_argument);
+    }
+  }
+  auto huge = fa;
+  huge.row(7) *= 1e30f;
+  CHECK_THROWS_WITH_AS(matcher.match(huge, huge, out), doctest::Contains("overflow"), std::invalid_argument);
+  // Without the softmax the matches are the same, their probabilities left 0.
+  bf::Matcher plain(bf::MatchOptions{.k = 50, .probabilities = false});
+  std::vector<bf::FeatureMatch> out_plain;
+  matcher.match(fa, fb, out);
+  plain.match(fa, fb, out_plain);
+  REQUIRE(out_plain.size() == out.size());
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    CHECK(out_plain[i].cell_a == out[i].cell_a);
+    CHECK(out_plain[i].cell_b == out[i].cell_b);
+    CHECK(out_plain[i].similarity == out[i].similarity);
+    CHECK(out[i].probability > 0);
+    CHECK(out_plain[i].probability == 0);
+  }
 }
 
 TEST_CASE("matcher: mutual nearest neighbours and the ratio test against a brute-force oracle, ties included") {

@@ -384,6 +384,9 @@ int main(int argc, char** argv) {
                  "LO-RANSAC inner samples per new best model in the match filter")
       ->check(CLI::NonNegativeNumber)
       ->default_val(options.tracks.filter.ransac.lo_inner_samples);
+  bool no_final_refinement = false;
+  app.add_flag("--no-final-refinement", no_final_refinement,
+               "match filter: the inliers of the LO-RANSAC model, without its final Sampson polish");
   bool no_fundamental = false;
   app.add_flag("--no-fundamental-fallback", no_fundamental,
                "no fundamental-matrix RANSAC when the essential matrix finds no model");
@@ -422,6 +425,7 @@ int main(int argc, char** argv) {
   options.mask_occluded = !no_occlusion_mask;
   options.tracks.subcell = !no_subcell;
   options.tracks.filter.upright = !no_upright;
+  options.tracks.filter.ransac.final_refinement = !no_final_refinement;
   options.tracks.filter.fundamental_fallback = !no_fundamental;
   options.oba.constant_yaw_rate = !no_yaw_rate;
   options.oba.keypoint_prior = !no_keypoint_prior;

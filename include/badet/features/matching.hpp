@@ -46,6 +46,9 @@ struct MatchOptions {
   /// |a - b|^2 = 2 - 2 C[a, b].
   float max_ratio = 1;
   float temperature = 0.1f;   ///< T of the softmax (paper Eq. 6 with logits C / T)
+  /// Set each match's softmax `probability` (paper Eq. 6): a pass over its row of C with an exp
+  /// per cell. False leaves it 0, for callers that use the similarity only (the pipeline).
+  bool probabilities = true;
 
   bool is_valid(std::string* why = nullptr) const {
     auto fail = [&](const char* msg) {
@@ -82,23 +85,27 @@ class Matcher {
     badet::detail::require(a.cols() == b.cols(), where,
                            "a and b must have the same number of channels, got " + std::to_string(a.cols()) +
                                " and " + std::to_string(b.cols()));
-    badet::detail::require(a.allFinite(), where, "a must be finite");
-    badet::detail::require(b.allFinite(), where, "b must be finite");
+    badet::detail::require(all_finite(a), where, "a must be finite");
+    badet::detail::require(all_finite(b), where, "b must be finite");
     const auto na = static_cast<int>(a.rows()), nb = static_cast<int>(b.rows());
     S_.resize(na, nb);
     S_.noalias() = a * b.transpose();  // paper Eq. 5
+    badet::detail::require(all_finite(S_), where, "the inner products of a and b overflow float");
     // Row and column maxima by Eigen's vectorised reductions; a row's nearest neighbour is the
     // first column holding its maximum, a column's the first row holding its maximum.
     row_max_ = S_.rowwise().maxCoeff();
     if (opt_.mutual) {
       col_max_ = S_.colwise().maxCoeff();
-      // One streaming pass for the first row at each column maximum (a strided search down
-      // each column would miss the cache on large grids).
-      col_arg_.assign(static_cast<std::size_t>(nb), -1);
-      for (int i = 0; i < na; ++i) {
+      // The first row at each column's maximum, by one streaming pass from the last row up (a
+      // strided search down each column would miss the cache on large grids). Row numbers are
+      // held as floats (exact below 2^24) so that the select is one vectorised blend.
+      col_arg_.setConstant(nb, 0.0f);
+      float* first = col_arg_.data();
+      const float* cm = col_max_.data();
+      for (int i = na - 1; i >= 0; --i) {
         const float* s = S_.row(i).data();
-        for (int j = 0; j < nb; ++j)
-          if (s[j] == col_max_(j) && col_arg_[static_cast<std::size_t>(j)] < 0) col_arg_[static_cast<std::size_t>(j)] = i;
+        const auto fi = static_cast<float>(i);
+        for (int j = 0; j < nb; ++j) first[j] = s[j] == cm[j] ? fi : first[j];
       }
     }
     out.clear();
@@ -108,7 +115,7 @@ class Matcher {
       const float b1 = row_max_(i);
       int j = 0;
       while (s[j] != b1) ++j;
-      if (opt_.mutual && col_arg_[static_cast<std::size_t>(j)] != i) continue;
+      if (opt_.mutual && col_arg_(j) != static_cast<float>(i)) continue;
       if (b1 < opt_.min_similarity) continue;
       if (opt_.max_ratio < 1 && nb > 1) {
         float b2 = -std::numeric_limits<float>::infinity();  // the best of the other columns
@@ -124,6 +131,7 @@ class Matcher {
     if (opt_.k > 0 && static_cast<int>(out.size()) > opt_.k) out.resize(static_cast<std::size_t>(opt_.k));
     // Paper Eq. 6 for the kept rows: the softmax of C[a, :] / T at the match, max-shifted so that
     // every term is in (0, 1] and the sum in [1, nb]: float (Eigen's vectorised exp) is enough.
+    if (!opt_.probabilities) return;
     const float inv_t = 1.0f / opt_.temperature;
     for (auto& m : out) {
       const float mx = S_(m.cell_a, m.cell_b);  // the row's maximum: cell_b is its nearest neighbour
@@ -141,11 +149,17 @@ class Matcher {
   const FeatureMatrix& similarity() const { return S_; }
 
  private:
+  /// Whether every entry is finite, by one vectorised reduction: the largest magnitude with NaN
+  /// propagated (Eigen's allFinite runs element by element, as long as the product here).
+  static bool all_finite(const FeatureMatrix& x) {
+    return x.array().abs().template maxCoeff<Eigen::PropagateNaN>() <= std::numeric_limits<float>::max();
+  }
+
   MatchOptions opt_;
   FeatureMatrix S_;
   Eigen::VectorXf row_max_;
   Eigen::RowVectorXf col_max_;
-  std::vector<int> col_arg_;
+  Eigen::RowVectorXf col_arg_;  ///< the first row at each column's maximum, as a float
 };
 
 namespace detail {

@@ -63,11 +63,13 @@ inline TrackerOptions immortal_tracker_options() {
 /// independent constraint on the poses. The match filter's LO-RANSAC keeps its iterated refit on
 /// the inliers but draws no inner samples: on a pair's few dozen matches the refit converges
 /// alone, and the inner samples took about a quarter of matching + RANSAC for the same AP
-/// (docs/pipeline.md, "Matching and RANSAC time").
+/// (docs/pipeline.md, "Matching and RANSAC time"). The matcher skips the softmax (paper Eq. 6),
+/// which only training uses.
 inline features::TrackletTrackOptions default_track_options() {
   features::TrackletTrackOptions o;
   o.min_track_length = 3;
   o.filter.ransac.lo_inner_samples = 0;
+  o.match.probabilities = false;  // the tracks weigh matches by their similarity only
   return o;
 }
 
