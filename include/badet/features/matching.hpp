@@ -87,6 +87,7 @@ class Matcher {
                                " and " + std::to_string(b.cols()));
     badet::detail::require(all_finite(a), where, "a must be finite");
     badet::detail::require(all_finite(b), where, "b must be finite");
+    badet::detail::require(a.rows() < (Eigen::Index{1} << 24), where, "a must have fewer than 2^24 rows");
     const auto na = static_cast<int>(a.rows()), nb = static_cast<int>(b.rows());
     S_.resize(na, nb);
     S_.noalias() = a * b.transpose();  // paper Eq. 5
@@ -98,7 +99,8 @@ class Matcher {
       col_max_ = S_.colwise().maxCoeff();
       // The first row at each column's maximum, by one streaming pass from the last row up (a
       // strided search down each column would miss the cache on large grids). Row numbers are
-      // held as floats (exact below 2^24) so that the select is one vectorised blend.
+      // held as floats (exact below 2^24, checked above) so that the select is one vectorised
+      // blend.
       col_arg_.setConstant(nb, 0.0f);
       float* first = col_arg_.data();
       const float* cm = col_max_.data();
