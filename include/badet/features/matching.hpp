@@ -85,13 +85,18 @@ class Matcher {
     badet::detail::require(a.cols() == b.cols(), where,
                            "a and b must have the same number of channels, got " + std::to_string(a.cols()) +
                                " and " + std::to_string(b.cols()));
-    badet::detail::require(all_finite(a), where, "a must be finite");
-    badet::detail::require(all_finite(b), where, "b must be finite");
     badet::detail::require(a.rows() < (Eigen::Index{1} << 24), where, "a must have fewer than 2^24 rows");
     const auto na = static_cast<int>(a.rows()), nb = static_cast<int>(b.rows());
     S_.resize(na, nb);
     S_.noalias() = a * b.transpose();  // paper Eq. 5
-    badet::detail::require(all_finite(S_), where, "the inner products of a and b overflow float");
+    // A NaN or infinite feature makes its whole row (column) of C non-finite (inf * 0 is NaN,
+    // and no sum with a NaN or an inf is finite), so one check on C covers a and b; they are
+    // searched only to name the culprit.
+    if (!all_finite(S_)) {
+      badet::detail::require(all_finite(a), where, "a must be finite");
+      badet::detail::require(all_finite(b), where, "b must be finite");
+      badet::detail::require(false, where, "the inner products of a and b overflow float");
+    }
     // Row and column maxima by Eigen's vectorised reductions; a row's nearest neighbour is the
     // first column holding its maximum, a column's the first row holding its maximum.
     row_max_ = S_.rowwise().maxCoeff();
