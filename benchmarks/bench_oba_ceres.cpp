@@ -138,8 +138,14 @@ ObaOptions with_pcg() {
   o.linear_solver = badet::solver::LinearSolverType::schur_pcg;
   return o;
 }
+// CG on every step (no exact steps where eliminating the poses first would cost less).
+ObaOptions with_pcg_only() {
+  ObaOptions o = with_pcg();
+  o.elimination = Elimination::keypoints;
+  return o;
+}
 void OBA_ComparePcgDense(benchmark::State& state) { compare(state, with_pcg(), ObaOptions{}); }
-void OBA_ComparePcgIterative(benchmark::State& state) { compare(state, with_pcg(), with_pcg()); }
+void OBA_ComparePcgIterative(benchmark::State& state) { compare(state, with_pcg_only(), with_pcg_only()); }
 
 void sizes(benchmark::internal::Benchmark* b) {
   for (const int T : {10, 20, 40}) {
@@ -159,7 +165,8 @@ void long_sizes(benchmark::internal::Benchmark* b) {
   }
   b->ArgNames({"T", "m"})->Unit(benchmark::kMillisecond);
 }
-BENCHMARK(OBA_ComparePcgDense)->Apply(long_sizes);
+// The pipeline's options (schur_pcg, dense below iterative_min_size unknowns) at every size.
+BENCHMARK(OBA_ComparePcgDense)->Apply(sizes)->Apply(long_sizes);
 BENCHMARK(OBA_ComparePcgIterative)->Apply(long_sizes);
 
 }  // namespace

@@ -471,35 +471,43 @@ TEST_CASE("points behind the camera during the solve are rejected steps, never N
 }
 
 TEST_CASE("no allocation inside the OBA iterations") {
-  for (const auto& [model, linear] : {std::pair{PoseModel::yaw_only, LinearSolverType::schur_dense},
-                                     std::pair{PoseModel::se3, LinearSolverType::schur_dense},
-                                     std::pair{PoseModel::yaw_only, LinearSolverType::schur_pcg},
-                                     std::pair{PoseModel::se3, LinearSolverType::schur_pcg}}) {
-    const auto tr = small_tracklet(13, 15, 25);
-    ObaOptions o;
-    o.pose_model = model;
-    o.linear_solver = linear;
-    o.iterative_min_size = 0;
-    o.loss = badet::solver::Loss::cauchy(2.0);
-    o.keypoints_inside_box = true;
-    o.function_tolerance = 1e-15;
-    o.parameter_tolerance = 1e-15;
-    o.gradient_tolerance = 0;
-    o.max_iterations = 12;
-    long first = -1, last = -1;
-    int calls = 0;
-    o.callback = [&](const badet::solver::IterationSummary&) {
-      const long now = badet::test::allocations();
-      if (first < 0) first = now;
-      last = now;
-      ++calls;
-      return true;
-    };
-    ObaSolver solver(o);
-    const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
-    CHECK(res.refined);
-    CHECK(calls >= 3);
-    CHECK(last == first);
+  // {linear solver, order of elimination}: CG on every step, and exact steps in both orders.
+  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+    for (const auto& [linear, elimination] : {std::pair{LinearSolverType::schur_dense, Elimination::keypoints},
+                                              std::pair{LinearSolverType::schur_dense, Elimination::poses},
+                                              std::pair{LinearSolverType::schur_pcg, Elimination::keypoints}}) {
+      const auto tr = small_tracklet(13, 15, 25);
+      ObaOptions o;
+      o.pose_model = model;
+      o.linear_solver = linear;
+      o.iterative_min_size = 0;
+      o.elimination = elimination;
+      o.loss = badet::solver::Loss::cauchy(2.0);
+      o.keypoints_inside_box = true;
+      o.function_tolerance = 1e-15;
+      o.parameter_tolerance = 1e-15;
+      o.gradient_tolerance = 0;
+      o.max_iterations = 12;
+      long first = -1, last = -1;
+      int calls = 0;
+      o.callback = [&](const badet::solver::IterationSummary&) {
+        const long now = badet::test::allocations();
+        if (first < 0) first = now;
+        last = now;
+        ++calls;
+        return true;
+      };
+      ObaSolver solver(o);
+      const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
+      CAPTURE(static_cast<int>(model));
+      CAPTURE(static_cast<int>(linear));
+      CAPTURE(static_cast<int>(elimination));
+      CHECK(res.refined);
+      CHECK(res.elimination == elimination);
+      CHECK(res.summary.linear_solver == linear);
+      CHECK(calls >= 3);
+      CHECK(last == first);
+    }
   }
 }
 
@@ -517,6 +525,7 @@ TEST_CASE("schur_pcg (implicit Schur complement, CG) reaches the dense solver's 
       const auto dense = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
       o.linear_solver = LinearSolverType::schur_pcg;
       o.iterative_min_size = 0;
+      o.elimination = Elimination::keypoints;  // CG on every step
       o.linear_tolerance = 1e-6;
       const auto tight = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
       o.linear_tolerance = 0.1;  // the default: inexact steps, the same minimum
@@ -542,6 +551,77 @@ TEST_CASE("schur_pcg (implicit Schur complement, CG) reaches the dense solver's 
   }
 }
 
+TEST_CASE("eliminating the poses first takes the keypoints-first steps") {
+  // 30 frames, 8 keypoints: the order automatic picks the poses' band first here, and the
+  // keypoints first on a short tracklet with more keypoints. Loss and hinge on in half of the
+  // cases (the hinge ties the size to the keypoints); both pose models.
+  for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
+    for (unsigned seed = 0; seed < 4; ++seed) {
+      const auto tr = small_tracklet(70 + seed, 30, 8);
+      ObaOptions o;
+      o.pose_model = model;
+      o.min_mean_keypoints_per_frame = 1;
+      if (seed % 2 == 1) {
+        o.loss = badet::solver::Loss::cauchy(2.0);
+        o.keypoints_inside_box = true;
+      }
+      o.function_tolerance = 1e-13;
+      o.parameter_tolerance = 1e-13;
+      std::vector<double> costs[2];
+      ObaResult res[2];
+      for (int k = 0; k < 2; ++k) {
+        o.elimination = k == 0 ? Elimination::keypoints : Elimination::poses;
+        o.callback = [&costs, k](const badet::solver::IterationSummary& it) {
+          costs[k].push_back(it.cost);
+          return true;
+        };
+        res[k] = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
+      }
+      o.callback = nullptr;
+      o.elimination = Elimination::automatic;
+      const auto automatic = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
+      CAPTURE(static_cast<int>(model));
+      CAPTURE(seed);
+      REQUIRE(res[0].refined);
+      REQUIRE(res[1].refined);
+      CHECK(res[0].elimination == Elimination::keypoints);
+      CHECK(res[1].elimination == Elimination::poses);
+      CHECK(automatic.elimination == Elimination::poses);
+      CHECK(res[1].summary.iterations == res[0].summary.iterations);
+      REQUIRE(costs[1].size() == costs[0].size());
+      for (std::size_t i = 0; i < costs[0].size(); ++i) CHECK(std::abs(costs[1][i] - costs[0][i]) <= 1e-9 * costs[0][i]);
+      for (std::size_t t = 0; t < res[0].boxes.size(); ++t) {
+        CHECK((res[1].boxes[t].center - res[0].boxes[t].center).norm() < 1e-8);
+        CHECK(std::abs(badet::heading_difference(res[1].boxes[t].yaw, res[0].boxes[t].yaw)) < 1e-9);
+      }
+      CHECK((res[1].size - res[0].size).norm() < 1e-8);
+    }
+  }
+  const auto tr = small_tracklet(80, 10, 12);
+  const auto res = ObaSolver(ObaOptions{}).solve(tr.frames, tr.observations, tr.camera);
+  REQUIRE(res.refined);
+  CHECK(res.elimination == Elimination::keypoints);
+}
+
+TEST_CASE("schur_pcg takes exact steps where eliminating the poses first costs less") {
+  const auto tr = small_tracklet(90, 40, 8);
+  ObaOptions o;
+  o.linear_solver = LinearSolverType::schur_pcg;
+  o.min_mean_keypoints_per_frame = 1;
+  const auto automatic = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
+  o.elimination = Elimination::keypoints;
+  const auto pcg = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
+  REQUIRE(automatic.refined);
+  REQUIRE(pcg.refined);
+  CHECK(automatic.summary.linear_solver == LinearSolverType::schur_dense);
+  CHECK(automatic.summary.linear_iterations == 0);
+  CHECK(automatic.elimination == Elimination::poses);
+  CHECK(pcg.summary.linear_solver == LinearSolverType::schur_pcg);
+  CHECK(pcg.summary.linear_iterations > 0);
+  CHECK(pcg.elimination == Elimination::keypoints);
+  CHECK(std::abs(pcg.summary.final_cost - automatic.summary.final_cost) <= 1e-4 * automatic.summary.final_cost);
+}
+
 TEST_CASE("schur_pcg on keypoints seen in every other frame reaches the dense solver's minimum") {
   // Every keypoint seen in frames t, t + 2, t + 4, ... only: the preconditioner's band (frames at
   // most two apart) drops every pair four or more frames apart. Should the band come out
@@ -561,6 +641,7 @@ TEST_CASE("schur_pcg on keypoints seen in every other frame reaches the dense so
       const auto dense = ObaSolver(o).solve(tr.frames, alternate, tr.camera);
       o.linear_solver = LinearSolverType::schur_pcg;
       o.iterative_min_size = 0;
+      o.elimination = Elimination::keypoints;  // CG on every step
       o.linear_tolerance = 1e-6;
       const auto pcg = ObaSolver(o).solve(tr.frames, alternate, tr.camera);
       CAPTURE(static_cast<int>(model));

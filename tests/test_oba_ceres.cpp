@@ -73,6 +73,7 @@ TEST_CASE("schur_pcg: Ceres's ITERATIVE_SCHUR with the same eta reaches the nati
   o.gradient_tolerance = 1e-12;
   o.linear_solver = badet::solver::LinearSolverType::schur_pcg;
   o.linear_tolerance = 1e-6;
+  o.elimination = badet::oba::Elimination::keypoints;  // CG on every step
   for (int c = 0; c < 2; ++c) {
     SyntheticOptions so;
     so.num_frames = 40;  // 163 reduced unknowns: above iterative_min_size, so CG runs

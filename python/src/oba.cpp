@@ -38,7 +38,7 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       "'yaw_rate_sigma', 'keypoint_prior', 'keypoint_prior_scale', 'keypoint_prior_centre', "
       "'keypoints_inside_box', 'inside_box_sigma', 'min_depth', 'min_frames', 'min_mean_keypoints_per_frame', "
       "'compute_covariance', 'function_tolerance', 'gradient_tolerance', 'parameter_tolerance', 'linear_solver', "
-      "'iterative_min_size', 'max_linear_iterations', 'linear_tolerance'";
+      "'iterative_min_size', 'elimination', 'max_linear_iterations', 'linear_tolerance'";
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
     const auto& v = item.second;
@@ -114,6 +114,11 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       o.linear_solver = *t;
     } else if (name == "iterative_min_size") {
       o.iterative_min_size = get_as<int>(v, name);
+    } else if (name == "elimination") {
+      o.elimination = get_choice<badet::oba::Elimination>(v, name,
+                                                          {{"automatic", badet::oba::Elimination::automatic},
+                                                           {"keypoints", badet::oba::Elimination::keypoints},
+                                                           {"poses", badet::oba::Elimination::poses}});
     } else if (name == "max_linear_iterations") {
       o.max_linear_iterations = get_as<int>(v, name);
     } else if (name == "linear_tolerance") {
@@ -279,6 +284,7 @@ py::dict solve_oba(const py::object& detections_obj, const py::object& frame_obj
   s["total_time_s"] = res.summary.total_time_s;
   s["linear_iterations"] = res.summary.linear_iterations;
   s["preconditioner_fallbacks"] = res.preconditioner_fallbacks;
+  s["elimination"] = res.elimination == badet::oba::Elimination::poses ? "poses" : "keypoints";
   out["summary"] = s;
   return out;
 }

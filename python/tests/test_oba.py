@@ -114,7 +114,7 @@ def test_schur_pcg_reaches_the_dense_minimum():
     kw = dict(function_tolerance=1e-13, parameter_tolerance=1e-13, loss="cauchy")
     dense = solve_oba(det, frame, keypoint, px, cam, **kw)
     pcg = solve_oba(det, frame, keypoint, px, cam, linear_solver="schur_pcg", iterative_min_size=0,
-                    linear_tolerance=1e-6, **kw)
+                    elimination="keypoints", linear_tolerance=1e-6, **kw)
     assert dense["refined"] and pcg["refined"]
     assert dense["summary"]["linear_iterations"] == 0 and pcg["summary"]["linear_iterations"] > 0
     # Steps whose band preconditioner was indefinite (block Jacobi instead): none for the dense solver.
@@ -122,6 +122,26 @@ def test_schur_pcg_reaches_the_dense_minimum():
     assert 0 <= pcg["summary"]["preconditioner_fallbacks"] <= pcg["summary"]["iterations"]
     np.testing.assert_allclose(pcg["summary"]["final_cost"], dense["summary"]["final_cost"], rtol=1e-8)
     np.testing.assert_allclose(pcg["boxes"], dense["boxes"], atol=1e-5)
+
+
+def test_eliminating_the_poses_first_takes_the_same_steps():
+    # Few keypoints over many frames: "automatic" eliminates the poses' band first.
+    truth, frame, keypoint, px = tracklet(T=40, m=6, noise=0.5, seed=5)
+    rng = np.random.default_rng(6)
+    det = truth + rng.normal(0.0, [0.1, 0.05, 0.5, 0.1, 0.05, 0.05, 0.05], truth.shape)
+    cam = [FX, FY, CX, CY]
+    kw = dict(function_tolerance=1e-12, parameter_tolerance=1e-12)
+    out = {e: solve_oba(det, frame, keypoint, px, cam, elimination=e, **kw) for e in ("keypoints", "poses", "automatic")}
+    assert all(o["refined"] for o in out.values())
+    assert out["keypoints"]["summary"]["elimination"] == "keypoints"
+    assert out["poses"]["summary"]["elimination"] == "poses"
+    assert out["automatic"]["summary"]["elimination"] == "poses"
+    assert out["poses"]["summary"]["iterations"] == out["keypoints"]["summary"]["iterations"]
+    np.testing.assert_allclose(out["poses"]["summary"]["final_cost"], out["keypoints"]["summary"]["final_cost"],
+                               rtol=1e-10)
+    np.testing.assert_allclose(out["poses"]["boxes"], out["keypoints"]["boxes"], atol=1e-8)
+    with pytest.raises(ValueError, match=r"elimination'\]: expected"):
+        solve_oba(det, frame, keypoint, px, cam, elimination="points")
 
 
 def test_bad_input_raises_value_error():

@@ -58,6 +58,14 @@ enum class KeypointPriorCentre {
   box_centre,  ///< the object origin: pulls the centre towards the visible keypoints
 };
 
+/// Which unknowns an exact (direct) LM step eliminates first (docs/oba.md, "Eliminating the
+/// poses first"). Both give the same step up to rounding.
+enum class Elimination {
+  automatic,  ///< the order with fewer multiply-adds per step, estimated from the problem's sizes
+  keypoints,  ///< the keypoints (3 x 3 blocks): a dense Cholesky of the D T + 3 pose and size unknowns
+  poses,      ///< the poses and size (a band Cholesky): a dense Cholesky of the 3 m keypoint unknowns
+};
+
 /// Why a tracklet was or was not refined.
 enum class ObaStatus {
   refined,              ///< the solver ran and gave a usable result
@@ -140,6 +148,10 @@ struct ObaOptions {
   /// below about 30 frames (yaw_only) the dense path took less time per LM step on the
   /// simulated benchmark, above it PCG took 1.4-3.7x less (docs/oba.md).
   int iterative_min_size{120};
+  /// The order of elimination of the exact steps. With few keypoints seen over many frames the
+  /// poses' band goes first; automatic then also takes that exact step instead of schur_pcg's
+  /// where it is estimated to cost less (keypoints or poses: CG on every step of schur_pcg).
+  Elimination elimination{Elimination::automatic};
   int max_linear_iterations{500};  ///< schur_pcg's CG iterations per step
   /// schur_pcg stops when i (Q_i - Q_{i-1}) / Q_i < linear_tolerance, Q_i the reduced quadratic
   /// model after CG iteration i (Nash and Sofer's test, as Ceres's eta).
@@ -221,6 +233,9 @@ struct ObaResult {
   /// schur_pcg: LM steps whose band preconditioner was not positive definite, so preconditioned
   /// by the reduced system's diagonal blocks instead (block Jacobi).
   int preconditioner_fallbacks{0};
+  /// The order of elimination of the exact steps (ObaOptions::elimination once resolved;
+  /// keypoints when every step was schur_pcg's).
+  Elimination elimination{Elimination::keypoints};
 };
 
 }  // namespace badet::oba

@@ -109,6 +109,7 @@ class ObaSolver {
       preconditioner_fallbacks_ = 0;
       result.summary = run();
       result.preconditioner_fallbacks = preconditioner_fallbacks_;
+      result.elimination = poses_first_ && !iterative_ ? Elimination::poses : Elimination::keypoints;
       const bool ok = result.summary.is_usable();
       result.status = ok ? ObaStatus::refined : ObaStatus::solver_failed;
       result.refined = ok;
@@ -550,8 +551,8 @@ class ObaSolver {
     const int sz = D * pb.num_frames;
     const int M = pb.num_points();
     const bool hinge = pb.inside_box;
-    const bool pcg = !exact && options_.linear_solver == solver::LinearSolverType::schur_pcg &&
-                     na >= options_.iterative_min_size;
+    const bool pcg = !exact && iterative_;
+    if (!exact && !pcg && poses_first_) return solve_poses_first<D>(inv_mu);
     Eigen::Map<Eigen::MatrixXd> S(S_.data(), na, na);
     const Eigen::Map<const Eigen::MatrixXd> A(A_.data(), na, na);
     Eigen::Map<Eigen::VectorXd> rhs(rhs_.data(), na), da(da_.data(), na);
@@ -640,6 +641,115 @@ class ObaSolver {
       Eigen::Map<Eigen::Vector3d>(dc_.data() + 3 * i) = Eigen::Map<const Eigen::Matrix3d>(Ci_.data() + 9 * i) * b;
     }
     return true;
+  }
+
+  // Multiply-adds of one LM step, estimated from the problem's sizes (docs/oba.md, "Eliminating
+  // the poses first"). keypoints: the exact step with the keypoints eliminated (a D x 3 by 3 x D
+  // product per pair of a keypoint's observations, the dense Cholesky of the D T + 3 reduced
+  // unknowns); poses: the exact step with the poses eliminated (band Cholesky, the forward
+  // substitution of the 3 m keypoint columns, their 3 m x 3 m product and its Cholesky); pcg:
+  // schur_pcg's step, 8 reduced products (6 D per observation, and the band) plus the band
+  // preconditioner's pairs and Cholesky, times 4: on the synthetic tracklets of 40-150 frames
+  // its inexact steps took 1-4x (about 2x) the LM iterations of the exact ones, at 2-8 CG steps
+  // each, and its scattered products ran at about half the speed per multiply-add.
+  struct StepCosts {
+    double keypoints{0}, poses{0}, pcg{0};
+  };
+  template <int D>
+  StepCosts step_costs() const {
+    const ObaProblem& pb = problem_;
+    const double na = D * pb.num_frames + 3;
+    const double nc = 3.0 * pb.num_points();
+    const double w = band_width<D>();
+    StepCosts c;
+    double pairs = 0, near_pairs = 0;
+    for (int i = 0; i < pb.num_points(); ++i) {
+      const int jb = pb.point_begin[static_cast<std::size_t>(i)], je = pb.point_begin[static_cast<std::size_t>(i) + 1];
+      pairs += 0.5 * (je - jb) * (je - jb + 1);
+      for (int j = jb; j < je; ++j) {
+        const int tj = pb.obs[static_cast<std::size_t>(j)].frame;
+        for (int k = j; k >= jb && tj - pb.obs[static_cast<std::size_t>(k)].frame <= kBand; --k) near_pairs += 1;
+      }
+    }
+    c.keypoints = pairs * 3 * D * D + na * na * na / 6;
+    c.poses = na * w * (0.5 * w + nc) + 0.5 * nc * nc * na + nc * nc * nc / 6;
+    const double product = 6.0 * D * pb.num_observations() + na * (2 * w + 1);
+    c.pcg = 4 * (8 * product + near_pairs * 3 * D * D + 0.5 * na * w * w);
+    return c;
+  }
+
+  // An exact step with the poses eliminated first. K = A + D_a / mu is block-banded (a prior
+  // ties frames at most two apart, the size only itself), so with K = L L^T (band Cholesky),
+  // X = L^-1 B (B: the pose-keypoint blocks, and the size-keypoint ones of the hinge) and
+  // y = -L^-1 g_a, the keypoints solve (C + D_c / mu - X^T X) dc = -g_c - X^T y, and then
+  // da = L^-T (y - X dc). The same step as solve_linear's keypoints-first one; cheaper when few
+  // keypoints are seen in many frames (step_costs).
+  template <int D>
+  bool solve_poses_first(double inv_mu) {
+    using MatD3 = Eigen::Matrix<double, D, 3>;
+    using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    const ObaProblem& pb = problem_;
+    const int na = D * pb.num_frames + 3;
+    const int sz = D * pb.num_frames;
+    const int M = pb.num_points();
+    const int nc = 3 * M;
+    const int w = band_width<D>();
+    Eigen::Map<Eigen::MatrixXd> L(S_.data(), na, na);
+    const Eigen::Map<const Eigen::MatrixXd> A(A_.data(), na, na);
+    const Eigen::Map<const Eigen::VectorXd> ga(ga_.data(), na), Da(Da_.data(), na), gc(gc_.data(), nc),
+        Dc(Dc_.data(), nc);
+    Eigen::Map<Eigen::VectorXd> y(rhs_.data(), na), da(da_.data(), na), dc(dc_.data(), nc);
+    for (int c = 0; c < na; ++c) {
+      const int e = std::min(na, c + w + 1);
+      L.col(c).segment(c, e - c) = A.col(c).segment(c, e - c);
+    }
+    L.diagonal() += inv_mu * Da;
+    if (!band_cholesky(L, na, w)) return false;
+    Eigen::Map<RowMat> X(X_.data(), na, nc);
+    X.setZero();
+    for (int i = 0; i < M; ++i) {
+      for (int j = pb.point_begin[static_cast<std::size_t>(i)]; j < pb.point_begin[static_cast<std::size_t>(i) + 1]; ++j) {
+        const int t = pb.obs[static_cast<std::size_t>(j)].frame;
+        X.template block<D, 3>(D * t, 3 * i) = Eigen::Map<const MatD3>(B_.data() + static_cast<std::size_t>(D * 3 * j));
+      }
+      if (pb.inside_box) X.template block<3, 3>(sz, 3 * i) = Eigen::Map<const Eigen::Matrix3d>(Bs_.data() + 9 * i);
+    }
+    // L X = B and L y = -g_a by forward substitution, row by row (X is row-major, so each row
+    // update is one contiguous pass).
+    y = -ga;
+    for (int j = 0; j < na; ++j) {
+      const double d = L(j, j);
+      X.row(j) /= d;
+      y[j] /= d;
+      for (int r = j + 1; r <= std::min(na - 1, j + w); ++r) {
+        const double l = L(r, j);
+        if (l == 0) continue;
+        X.row(r) -= l * X.row(j);
+        y[r] -= l * y[j];
+      }
+    }
+    Eigen::Map<Eigen::MatrixXd> SP(SP_.data(), nc, nc);
+    for (int i = 0; i < M; ++i) {
+      SP.block(3 * i, 3 * i, nc - 3 * i, 3).setZero();
+      auto Ci = SP.template block<3, 3>(3 * i, 3 * i);
+      Ci = Eigen::Map<const Eigen::Matrix3d>(C_.data() + 9 * i);
+      Ci.diagonal() += inv_mu * Dc.template segment<3>(3 * i);
+    }
+    SP.template selfadjointView<Eigen::Lower>().rankUpdate(X.transpose(), -1.0);
+    dc = -gc;
+    dc.noalias() -= X.transpose() * y;
+    Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>, Eigen::Lower> llt(SP);
+    if (llt.info() != Eigen::Success) return false;
+    llt.solveInPlace(dc);
+    da = y;
+    da.noalias() -= X * dc;
+    for (int j = na - 1; j >= 0; --j) {
+      const int e = std::min(na - 1, j + w);
+      da[j] = (da[j] - L.col(j).segment(j + 1, e - j).dot(da.segment(j + 1, e - j))) / L(j, j);
+    }
+    cg_residual_dot_ = 0;
+    cg_iterations_ = 0;
+    return da.allFinite() && dc.allFinite();
   }
 
   // schur_pcg's preconditioner keeps the reduced system's pose blocks up to kBand frames apart:
@@ -825,13 +935,24 @@ class ObaSolver {
     const int T = problem_.num_frames;
     const int M = problem_.num_points();
     const int na = D * T + 3;
-    s.linear_solver = options_.linear_solver == solver::LinearSolverType::schur_pcg && na >= options_.iterative_min_size
-                          ? solver::LinearSolverType::schur_pcg
-                          : solver::LinearSolverType::schur_dense;
+    // Exact steps eliminate the poses first when that is cheaper (or asked for); with automatic
+    // elimination that exact step also replaces schur_pcg's when it costs less.
+    iterative_ = options_.linear_solver == solver::LinearSolverType::schur_pcg && na >= options_.iterative_min_size;
+    poses_first_ = options_.elimination == Elimination::poses;
+    if (options_.elimination == Elimination::automatic) {
+      const StepCosts c = step_costs<D>();
+      poses_first_ = c.poses < c.keypoints;
+      if (poses_first_ && c.poses < c.pcg) iterative_ = false;
+    }
+    s.linear_solver = iterative_ ? solver::LinearSolverType::schur_pcg : solver::LinearSolverType::schur_dense;
     s.num_parameter_blocks = T + 1 + M;
     s.num_parameters = na + 3 * M;
     s.num_eliminated_blocks = M;
     size_buffers<D>();
+    if (poses_first_ && !iterative_) {
+      X_.resize(static_cast<std::size_t>(na) * static_cast<std::size_t>(3 * M));
+      SP_.resize(static_cast<std::size_t>(9) * static_cast<std::size_t>(M) * static_cast<std::size_t>(M));
+    }
     step_a_.resize(static_cast<std::size_t>(na));
     step_c_.resize(static_cast<std::size_t>(3 * M));
     auto finish = [&](solver::Status status, const char* message) {
@@ -1054,7 +1175,9 @@ class ObaSolver {
   std::vector<Eigen::Matrix3d> R_, dR_;
   std::vector<Eigen::Vector3d> t_;
   std::vector<double> A_, S_, ga_, rhs_, sa_, Da_, da_, C_, Ci_, gc_, sc_, Dc_, dc_, Bs_, B_, obs_cache_, step_a_,
-      step_c_, pre_, diag_blocks_, cg_r_, cg_z_, cg_p_, cg_q_;
+      step_c_, pre_, diag_blocks_, cg_r_, cg_z_, cg_p_, cg_q_, X_, SP_;
+  bool poses_first_{false};  ///< this solve's exact steps eliminate the poses first
+  bool iterative_{false};    ///< this solve's steps are schur_pcg's
   int preconditioner_fallbacks_{0};  ///< schur_pcg solves of this tracklet preconditioned by block Jacobi
   double cg_residual_dot_{0};  ///< da . (rhs - S da) after the last schur_pcg solve, 0 after an exact one
   int cg_iterations_{0};
