@@ -473,9 +473,11 @@ TEST_CASE("points behind the camera during the solve are rejected steps, never N
 TEST_CASE("no allocation inside the OBA iterations") {
   // {linear solver, order of elimination}: CG on every step, and exact steps in both orders.
   for (const auto model : {PoseModel::yaw_only, PoseModel::se3}) {
-    for (const auto& [linear, elimination] : {std::pair{LinearSolverType::schur_dense, Elimination::keypoints},
-                                              std::pair{LinearSolverType::schur_dense, Elimination::poses},
-                                              std::pair{LinearSolverType::schur_pcg, Elimination::keypoints}}) {
+    for (const auto& c : {std::pair{LinearSolverType::schur_dense, Elimination::keypoints},
+                          std::pair{LinearSolverType::schur_dense, Elimination::poses},
+                          std::pair{LinearSolverType::schur_pcg, Elimination::keypoints}}) {
+      const LinearSolverType linear = c.first;  // not a structured binding: CAPTURE's lambda takes it
+      const Elimination elimination = c.second;
       const auto tr = small_tracklet(13, 15, 25);
       ObaOptions o;
       o.pose_model = model;
