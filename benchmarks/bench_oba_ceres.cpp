@@ -3,7 +3,8 @@
 // (badet/oba/synthetic.hpp: one car 10-70 m ahead, keypoints seen in contiguous runs of frames,
 // 0.7 px noise, detection noise growing with depth) of T = 10, 20, 40 frames and m = 20, 50, 100
 // keypoints, and of T = 60, 100, 150 for native schur_pcg against Ceres's DENSE_SCHUR and
-// ITERATIVE_SCHUR. Each benchmark iteration solves the same 8 tracklets. Counters: ms_per_frame
+// ITERATIVE_SCHUR (against DENSE_SCHUR also at the short sizes: the pipeline's options at every
+// size). Each benchmark iteration solves the same 8 tracklets. Counters: ms_per_frame
 // (the target: <= 1 ms), iterations (mean LM iterations), and in OBA_Compare* both solvers
 // timed in the same loop with ceres_over_native (target >= 3).
 #include <chrono>
