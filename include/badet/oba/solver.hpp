@@ -109,7 +109,7 @@ class ObaSolver {
       preconditioner_fallbacks_ = 0;
       result.summary = run();
       result.preconditioner_fallbacks = preconditioner_fallbacks_;
-      result.elimination = poses_first_ && !iterative_ ? Elimination::poses : Elimination::keypoints;
+      result.elimination = poses_first_ ? Elimination::poses : Elimination::keypoints;
       const bool ok = result.summary.is_usable();
       result.status = ok ? ObaStatus::refined : ObaStatus::solver_failed;
       result.refined = ok;
@@ -552,7 +552,7 @@ class ObaSolver {
     const int M = pb.num_points();
     const bool hinge = pb.inside_box;
     const bool pcg = !exact && iterative_;
-    if (!exact && !pcg && poses_first_) return solve_poses_first<D>(inv_mu);
+    if (!exact && poses_first_) return solve_poses_first<D>(inv_mu);
     Eigen::Map<Eigen::MatrixXd> S(S_.data(), na, na);
     const Eigen::Map<const Eigen::MatrixXd> A(A_.data(), na, na);
     Eigen::Map<Eigen::VectorXd> rhs(rhs_.data(), na), da(da_.data(), na);
@@ -714,20 +714,17 @@ class ObaSolver {
       }
       if (pb.inside_box) X.template block<3, 3>(sz, 3 * i) = Eigen::Map<const Eigen::Matrix3d>(Bs_.data() + 9 * i);
     }
-    // L X = B and L y = -g_a by forward substitution, row by row (X is row-major, so each row
-    // update is one contiguous pass).
-    y = -ga;
+    // L X = B by forward substitution, row by row (X is row-major, so each row update is one
+    // contiguous pass), and L y = -g_a.
     for (int j = 0; j < na; ++j) {
-      const double d = L(j, j);
-      X.row(j) /= d;
-      y[j] /= d;
+      X.row(j) /= L(j, j);
       for (int r = j + 1; r <= std::min(na - 1, j + w); ++r) {
         const double l = L(r, j);
-        if (l == 0) continue;
-        X.row(r) -= l * X.row(j);
-        y[r] -= l * y[j];
+        if (l != 0) X.row(r) -= l * X.row(j);
       }
     }
+    y = -ga;
+    band_forward_substitute(L, na, w, y);
     Eigen::Map<Eigen::MatrixXd> SP(SP_.data(), nc, nc);
     for (int i = 0; i < M; ++i) {
       SP.block(3 * i, 3 * i, nc - 3 * i, 3).setZero();
@@ -743,10 +740,7 @@ class ObaSolver {
     llt.solveInPlace(dc);
     da = y;
     da.noalias() -= X * dc;
-    for (int j = na - 1; j >= 0; --j) {
-      const int e = std::min(na - 1, j + w);
-      da[j] = (da[j] - L.col(j).segment(j + 1, e - j).dot(da.segment(j + 1, e - j))) / L(j, j);
-    }
+    band_back_substitute(L, na, w, da);
     cg_residual_dot_ = 0;
     cg_iterations_ = 0;
     return da.allFinite() && dc.allFinite();
@@ -840,15 +834,8 @@ class ObaSolver {
     const Eigen::Map<const Eigen::VectorXd> b(rhs_.data(), na);
     auto precondition = [&] {
       z = r;
-      for (int j = 0; j < n; ++j) {
-        z[j] /= L(j, j);
-        const int e = std::min(n - 1, j + w);
-        z.segment(j + 1, e - j) -= z[j] * L.col(j).segment(j + 1, e - j);
-      }
-      for (int j = n - 1; j >= 0; --j) {
-        const int e = std::min(n - 1, j + w);
-        z[j] = (z[j] - L.col(j).segment(j + 1, e - j).dot(z.segment(j + 1, e - j))) / L(j, j);
-      }
+      band_forward_substitute(L, n, w, z);
+      band_back_substitute(L, n, w, z);
       z.template tail<3>() = Ps * r.template tail<3>();
     };
     x.setZero();
@@ -893,6 +880,25 @@ class ObaSolver {
       for (int c = j + 1; c <= e; ++c) L.col(c).segment(c, e - c + 1) -= L(c, j) * L.col(j).segment(c, e - c + 1);
     }
     return true;
+  }
+
+  // v <- L^-1 v on the leading n entries, L the band Cholesky factor of band_cholesky.
+  template <class Vector>
+  static void band_forward_substitute(const Eigen::Map<Eigen::MatrixXd>& L, int n, int w, Vector& v) {
+    for (int j = 0; j < n; ++j) {
+      v[j] /= L(j, j);
+      const int e = std::min(n - 1, j + w);
+      v.segment(j + 1, e - j) -= v[j] * L.col(j).segment(j + 1, e - j);
+    }
+  }
+
+  // v <- L^-T v on the leading n entries.
+  template <class Vector>
+  static void band_back_substitute(const Eigen::Map<Eigen::MatrixXd>& L, int n, int w, Vector& v) {
+    for (int j = n - 1; j >= 0; --j) {
+      const int e = std::min(n - 1, j + w);
+      v[j] = (v[j] - L.col(j).segment(j + 1, e - j).dot(v.segment(j + 1, e - j))) / L(j, j);
+    }
   }
 
   // x_out = x (+) d for the unscaled step d = (da, dc).
@@ -944,12 +950,13 @@ class ObaSolver {
       poses_first_ = c.poses < c.keypoints;
       if (poses_first_ && c.poses < c.pcg) iterative_ = false;
     }
+    poses_first_ = poses_first_ && !iterative_;  // CG steps never take the exact order
     s.linear_solver = iterative_ ? solver::LinearSolverType::schur_pcg : solver::LinearSolverType::schur_dense;
     s.num_parameter_blocks = T + 1 + M;
     s.num_parameters = na + 3 * M;
     s.num_eliminated_blocks = M;
     size_buffers<D>();
-    if (poses_first_ && !iterative_) {
+    if (poses_first_) {
       X_.resize(static_cast<std::size_t>(na) * static_cast<std::size_t>(3 * M));
       SP_.resize(static_cast<std::size_t>(9) * static_cast<std::size_t>(M) * static_cast<std::size_t>(M));
     }
@@ -1176,7 +1183,7 @@ class ObaSolver {
   std::vector<Eigen::Vector3d> t_;
   std::vector<double> A_, S_, ga_, rhs_, sa_, Da_, da_, C_, Ci_, gc_, sc_, Dc_, dc_, Bs_, B_, obs_cache_, step_a_,
       step_c_, pre_, diag_blocks_, cg_r_, cg_z_, cg_p_, cg_q_, X_, SP_;
-  bool poses_first_{false};  ///< this solve's exact steps eliminate the poses first
+  bool poses_first_{false};  ///< this solve's steps are exact ones with the poses eliminated first
   bool iterative_{false};    ///< this solve's steps are schur_pcg's
   int preconditioner_fallbacks_{0};  ///< schur_pcg solves of this tracklet preconditioned by block Jacobi
   double cg_residual_dot_{0};  ///< da . (rhs - S da) after the last schur_pcg solve, 0 after an exact one
