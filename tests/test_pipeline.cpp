@@ -361,6 +361,40 @@ TEST_CASE("the observation filter sees every tracklet before OBA and its changes
   }
 }
 
+TEST_CASE("the OBA input observer sees each tracklet's problem as OBA solves it") {
+  constexpr int kFrames = 24;
+  long calls = 0, same = 0;
+  badet::PipelineOptions watch;
+  watch.keep_observations = true;
+  std::vector<std::vector<badet::Box3D<double>>> solved;  // the observer's own solves, in call order
+  watch.oba_input_observer = [&](std::span<const badet::oba::FrameInput> frames,
+                                 std::span<const badet::oba::Observation> obs, const badet::PinholeCamera<double>& cam) {
+    ++calls;
+    try {
+      const auto r = badet::oba::ObaSolver(watch.oba).solve(frames, obs, cam);
+      solved.push_back(r.refined ? r.boxes : std::vector<badet::Box3D<double>>{});
+    } catch (const std::invalid_argument&) {
+      solved.emplace_back();
+    }
+  };
+  const SimRun run = run_sim(3, kFrames, false, watch);
+  CHECK(calls == run.result.stats.tracklets);
+  REQUIRE(run.result.stats.refined_tracklets > 0);
+  // Solving the observed inputs with the pipeline's options gives the pipeline's boxes (accepted
+  // tracklets; the order of the calls is the order of the tracklets).
+  REQUIRE(solved.size() == run.result.tracklets.size());
+  for (std::size_t k = 0; k < solved.size(); ++k) {
+    const auto& t = run.result.tracklets[k];
+    if (!t.accepted || t.status != badet::oba::ObaStatus::refined) continue;
+    REQUIRE(solved[k].size() == t.frames.size());
+    bool equal = true;
+    for (std::size_t e = 0; e < t.frames.size(); ++e) equal = equal && (solved[k][e].center - t.frames[e].refined.center).norm() < 1e-12;
+    same += equal ? 1 : 0;
+    CHECK(equal);
+  }
+  CHECK(same > 0);
+}
+
 TEST_CASE("a tracklet the tracker's heading vote turns has one heading side in every stage") {
   // One car driving away; the detector turns its first two detections by pi. The tracker's vote
   // turns the track at frame 4, and the pipeline turns the boxes it recorded before.

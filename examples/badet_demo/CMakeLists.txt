@@ -11,4 +11,9 @@ if(BADET_BUILD_TESTS)
   set_tests_properties(example_badet_demo PROPERTIES PASS_REGULAR_EXPRESSION
                        "\\[0, 30\\) +[1-9][0-9]* +0\\.0[0-9]+ +[0-9.]+ +[0-9.]+ +0\\.[0-9]+ "
                        FAIL_REGULAR_EXPRESSION "error: ")
+  # The convergence check solves some tracklets and reports their distance from the optimum.
+  add_test(NAME example_badet_demo_convergence COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --check-convergence)
+  set_tests_properties(example_badet_demo_convergence PROPERTIES PASS_REGULAR_EXPRESSION
+                       "converged solutions \\(--check-convergence\\): [1-9][0-9]* tracklets"
+                       FAIL_REGULAR_EXPRESSION "error: ")
 endif()

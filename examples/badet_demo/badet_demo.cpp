@@ -283,6 +283,68 @@ struct ObservationCheck {
   }
 };
 
+/// --check-convergence: every OBA problem solved with the pipeline's options and again to
+/// convergence (function tolerance 1e-9), and how far the first stops from the second: per
+/// refined tracklet, the mean over its frames of |z - z converged|, in metres and in units of
+/// the frame's detection sigma_z.
+struct ConvergenceCheck {
+  badet::oba::ObaOptions stopped, converged;
+  long tracklets = 0, steps_stopped = 0, steps_converged = 0;
+  double cost_stopped = 0, cost_converged = 0;
+  std::vector<double> depth_m, depth_sigma;
+
+  explicit ConvergenceCheck(const badet::oba::ObaOptions& o) : stopped(o), converged(o) {
+    converged.function_tolerance = 1e-9;
+  }
+
+  void add(std::span<const badet::oba::FrameInput> frames, std::span<const badet::oba::Observation> obs,
+           const badet::PinholeCamera<double>& camera) {
+    badet::oba::ObaResult a, b;
+    try {
+      a = badet::oba::ObaSolver(stopped).solve(frames, obs, camera);
+      b = badet::oba::ObaSolver(converged).solve(frames, obs, camera);
+    } catch (const std::invalid_argument&) {
+      return;  // the pipeline keeps such a tracklet's tracked boxes
+    }
+    if (!a.refined || !b.refined) return;
+    ++tracklets;
+    steps_stopped += a.summary.iterations;
+    steps_converged += b.summary.iterations;
+    cost_stopped += a.summary.final_cost;
+    cost_converged += b.summary.final_cost;
+    double m = 0, q = 0;
+    for (std::size_t t = 0; t < frames.size(); ++t) {
+      const double dz = std::abs(a.boxes[t].center.z() - b.boxes[t].center.z());
+      const double sigma_z =
+          frames[t].sigma ? (*frames[t].sigma)[2] : stopped.default_sigma(frames[t].detection.center.z())[2];
+      m += dz;
+      q += dz / sigma_z;
+    }
+    depth_m.push_back(m / static_cast<double>(frames.size()));
+    depth_sigma.push_back(q / static_cast<double>(frames.size()));
+  }
+
+  static double quantile(std::vector<double> v, double p) {
+    if (v.empty()) return 0;
+    std::sort(v.begin(), v.end());
+    return v[static_cast<std::size_t>(p * static_cast<double>(v.size() - 1))];
+  }
+
+  nlohmann::json summary() const {
+    const double n = tracklets > 0 ? static_cast<double>(tracklets) : 1.0;
+    double mean = 0;
+    for (const double x : depth_m) mean += x / n;
+    return {{"tracklets", tracklets},
+            {"function_tolerance", stopped.function_tolerance},
+            {"steps_per_solve", static_cast<double>(steps_stopped) / n},
+            {"steps_per_solve_converged", static_cast<double>(steps_converged) / n},
+            {"final_cost", cost_stopped},
+            {"final_cost_converged", cost_converged},
+            {"depth_off_m", {{"mean", mean}, {"median", quantile(depth_m, 0.5)}, {"p90", quantile(depth_m, 0.9)}}},
+            {"depth_off_sigma_z", {{"median", quantile(depth_sigma, 0.5)}, {"p90", quantile(depth_sigma, 0.9)}}}};
+  }
+};
+
 /// Measurement only, not a method (it reads the ground truth): `--oracle-observations C` keeps of
 /// each keypoint track its anchor and the observations within C cells of the truth
 /// (observation_errors); `--oracle-noise S` replaces every measurable observation by its true
@@ -396,6 +458,10 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber);
   app.add_flag("--quiet", quiet, "no progress display");
   bool check_observations = false;
+  bool check_convergence = false;
+  app.add_flag("--check-convergence", check_convergence,
+               "solve every OBA problem again to convergence (function tolerance 1e-9) and report how far the "
+               "pipeline's solves stop from it");
   app.add_flag("--check-observations", check_observations,
                "measure the OBA observations against the ground-truth boxes (off-box share, errors)");
   Oracle oracle;
@@ -455,6 +521,7 @@ int main(int argc, char** argv) {
     std::array<std::array<ComponentErrors, kBands>, 3> comp;  // first stage, tracking, OBA
     std::array<ObservationCheck, kBands> obs_check;
     nlohmann::json tracklet_depths = nlohmann::json::array();
+    ConvergenceCheck convergence(options.oba);
     const auto wall0 = Clock::now();
 
     for (std::uint64_t seed = first_seed; seed <= last_seed; ++seed) {
@@ -480,6 +547,11 @@ int main(int argc, char** argv) {
         seq_options.observation_filter = [&](const badet::TrackletRecord& t, std::vector<badet::oba::Observation>& o) {
           oracle.apply(t, o, truth_view);
         };
+      }
+      if (check_convergence) {
+        seq_options.oba_input_observer = [&](std::span<const badet::oba::FrameInput> f,
+                                             std::span<const badet::oba::Observation> o,
+                                             const badet::PinholeCamera<double>& c) { convergence.add(f, o, c); };
       }
       badet::reference::ReferenceDetector detector(source, ref_options);
       badet::Pipeline pipeline(detector, scene.camera, seq_options);
@@ -735,6 +807,18 @@ int main(int argc, char** argv) {
                     c.bias_cells.y());
       }
     }
+    if (check_convergence) {
+      const auto c = convergence.summary();
+      std::printf("\nOBA against its converged solutions (--check-convergence): %ld tracklets, LM steps per solve %.2f "
+                  "(function tolerance %g) and %.2f (1e-9), summed final cost %.6g and %.6g\n",
+                  convergence.tracklets, c["steps_per_solve"].get<double>(), options.oba.function_tolerance,
+                  c["steps_per_solve_converged"].get<double>(), convergence.cost_stopped, convergence.cost_converged);
+      std::printf("depth off the converged solve, per tracklet: mean %.4f, median %.4f, p90 %.4f m; in sigma_z: "
+                  "median %.4f, p90 %.4f\n",
+                  c["depth_off_m"]["mean"].get<double>(), c["depth_off_m"]["median"].get<double>(),
+                  c["depth_off_m"]["p90"].get<double>(), c["depth_off_sigma_z"]["median"].get<double>(),
+                  c["depth_off_sigma_z"]["p90"].get<double>());
+    }
     std::printf("\ntime per frame (ms, one thread; %.1f detections per frame)\n",
                 static_cast<double>(total.detections) / nfr);
     std::printf("  render (simulator)        %8.3f\n", 1e3 * render_s / nfr);
@@ -794,6 +878,7 @@ int main(int argc, char** argv) {
         }
       }
       j["tracklet_depth_ratios"] = tracklet_depths;
+      if (check_convergence) j["convergence_check"] = convergence.summary();
       j["detections_per_frame"] = static_cast<double>(total.detections) / nfr;
       j["ms_per_frame"] = {{"render", 1e3 * render_s / nfr},
                            {"network_boxes", 1e3 * total.detect_s / nfr},

@@ -386,7 +386,7 @@ void bind_pipeline(py::module_& m) {
            py::arg("detector"), py::arg("camera"), py::arg("options") = py::none(),
            "Pipeline(detector, camera=(fx, fy, cx, cy), options=None, **options). Options: tau, k, "
            "min_track_length, refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
-           "oba_max_iterations, oba_function_tolerance (default 1e-3), pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
+           "oba_max_iterations, oba_function_tolerance (default 1e-2), pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
            "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
            "with the 3-point upright essential matrix; false: 5-point), rescore ('max' the paper's, 'mean', 'none'), "
            "rescore_half_window (frames either side sharing the mean score; negative: the whole tracklet).")

@@ -71,7 +71,11 @@ inline void rot_y(double yaw, Eigen::Matrix3d& R, Eigen::Matrix3d* dR = nullptr)
 /// camera (z <= min_depth) or not finite.
 inline bool reprojection(const PinholeCamera<double>& cam, const Eigen::Vector3d& p_cam, const Eigen::Vector2d& px,
                          double w, double min_depth, Eigen::Vector2d& r, Eigen::Matrix<double, 2, 3>* J_r_pc) {
-  if (!(p_cam.z() > min_depth) || !p_cam.allFinite()) return false;
+  // Three scalar tests: Eigen's allFinite (x - x == x - x) is not inlined here, and this runs
+  // once per observation and evaluation.
+  if (!(p_cam.z() > min_depth) || !std::isfinite(p_cam.x()) || !std::isfinite(p_cam.y()) || !std::isfinite(p_cam.z())) {
+    return false;
+  }
   const double inv_z = 1.0 / p_cam.z();
   const double xn = p_cam.x() * inv_z, yn = p_cam.y() * inv_z;
   r << w * (px.x() - cam.fx * xn - cam.cx), w * (px.y() - cam.fy * yn - cam.cy);
@@ -261,7 +265,13 @@ class ObaSolver {
     Eigen::Map<Eigen::MatrixXd> A(A_.data(), na, na);
     Eigen::Map<Eigen::VectorXd> ga(ga_.data(), na);
     if constexpr (Jac) {
-      A.setZero();
+      // A is block-banded: every residual ties frames at most kBand apart, and the size only
+      // to itself. size_buffers zeroed all of it, so only the band is cleared here.
+      constexpr int w = band_width<D>();
+      for (int c = 0; c < na; ++c) {
+        const int b = std::max(0, c - w);
+        A.col(c).segment(b, std::min(na, c + w + 1) - b).setZero();
+      }
       ga.setZero();
       std::fill(C_.begin(), C_.end(), 0.0);
       std::fill(gc_.begin(), gc_.end(), 0.0);
@@ -464,7 +474,7 @@ class ObaSolver {
     const auto M = static_cast<std::size_t>(problem_.num_points());
     const auto N = static_cast<std::size_t>(problem_.num_observations());
     const std::size_t na = D * T + 3;
-    A_.resize(na * na);
+    A_.assign(na * na, 0.0);  // off its band A stays zero (eval)
     S_.resize(na * na);
     ga_.resize(na);
     rhs_.resize(na);
@@ -517,9 +527,12 @@ class ObaSolver {
         sc.setOnes();
       }
     }
-    // A <- diag(sa) A diag(sa), lower triangle only (all that solve_linear reads), in one pass.
+    // A <- diag(sa) A diag(sa) on the band of its lower triangle (all that is read; the rest is
+    // zero), in one pass.
+    constexpr int w = band_width<D>();
     for (int c = 0; c < na; ++c) {
-      A.col(c).tail(na - c) = (A.col(c).tail(na - c).array() * sa.tail(na - c).array() * sa[c]).matrix();
+      const int n = std::min(na, c + w + 1) - c;
+      A.col(c).segment(c, n) = (A.col(c).segment(c, n).array() * sa.segment(c, n).array() * sa[c]).matrix();
     }
     ga = ga.cwiseProduct(sa);
     gc = gc.cwiseProduct(sc);

@@ -80,12 +80,13 @@ inline features::TrackletTrackOptions default_track_options() {
 inline oba::ObaOptions default_oba_options() {
   oba::ObaOptions o;
   o.loss = solver::Loss::cauchy(1.0);
-  // Stop once an accepted step lowers the cost by less than 1e-3 of it (ObaOptions: 1e-6, as
-  // Ceres). A Cauchy-weighted solve converges linearly near its end: the pipeline's solves take
-  // 0.6x the LM steps of 1e-4 and 0.3x those of 1e-6, for the same AP70 to within 0.06, and
-  // the boxes stay within 3.5 cm (mean) of the 1e-6 solutions (docs/pipeline.md, "OBA's
-  // stopping rule").
-  o.function_tolerance = 1e-3;
+  // Stop once an accepted step lowers the cost by less than 1e-2 of it (ObaOptions: 1e-6, as
+  // Ceres). A Cauchy-weighted solve converges linearly near its end, with the boxes creeping
+  // along directions that only the priors fix. On the simulated benchmark the solves take 6.7
+  // LM steps, against 12.4 at 1e-3 and 68 to converge (1e-9), and stop with the depths within
+  // 0.03 (median) and 0.14 (p90) of the detections' own sigma_z of the converged solutions
+  // (docs/pipeline.md, "OBA's stopping rule").
+  o.function_tolerance = 1e-2;
   // Long tracklets' reduced systems by conjugate gradients (docs/oba.md, "schur_pcg"): the OBA
   // stage 1.35x faster on the simulated benchmark, the same AP70 to within 0.02.
   o.linear_solver = solver::LinearSolverType::schur_pcg;
@@ -106,6 +107,12 @@ struct PipelineOptions {
   /// is solved; it may remove observations or change their weights (for instance a filter of the
   /// caller's own, or an oracle against ground truth when measuring). Empty: observations as built.
   std::function<void(const TrackletRecord&, std::vector<oba::Observation>&)> observation_filter;
+  /// Optional: called with the OBA inputs (frames, observations, camera) of each tracklet (and,
+  /// online, of each window) just before OBA solves them, for measurements such as solving the
+  /// same problem with other options. Its time is not counted in the OBA stage. Empty: nothing is
+  /// called.
+  std::function<void(std::span<const oba::FrameInput>, std::span<const oba::Observation>, const PinholeCamera<double>&)>
+      oba_input_observer;
   /// Match only cells whose ray meets the detected 3D box: a 2D box also holds background (road,
   /// other objects), which moves differently and would pull OBA off the object.
   bool mask_to_box = true;
@@ -585,6 +592,12 @@ class Pipeline {
           {det, f.first_stage.sigma, frames_[static_cast<std::size_t>(f.frame)].T_world_cam,
            options_.oba_frame_times ? std::optional<double>(f.frame) : std::nullopt});
     }
+    double observer_s = 0;
+    if (options_.oba_input_observer) {
+      const auto t_observer = Clock::now();
+      options_.oba_input_observer(oba_frames_, observations_, camera_);
+      observer_s = seconds_since(t_observer);
+    }
     oba::ObaResult r;
     try {
       r = oba_.solve(oba_frames_, observations_, camera_);
@@ -608,7 +621,7 @@ class Pipeline {
         ++stats_.rejected_tracklets;
       }
     }
-    if (count) stats_.oba_s += seconds_since(t0);
+    if (count) stats_.oba_s += seconds_since(t0) - observer_s;
     return rec;
   }
 
