@@ -7,7 +7,6 @@
 #include <cmath>
 #include <limits>
 #include <span>
-#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -124,10 +123,32 @@ struct ObaProblem {
     for (std::size_t t = 0; t < frames.size(); ++t) {
       const auto& f = frames[t];
       const Eigen::Matrix<double, 7, 1> sigma = f.sigma ? *f.sigma : options.default_sigma(f.detection.center.z());
-      if (!frame_is_valid(frames, t, options, first_has_pose, first_has_time, sigma)) {
-        throw_frame_error(frames, t, options, first_has_pose, first_has_time, sigma, where);
+      // Each check once; its message (with the frame's name) is built only when it fails.
+      const auto name = [t] { return "frames[" + std::to_string(t) + "]"; };
+      const auto fail = [&](const std::string& what) { detail::require(false, where, what); };
+      if (!f.detection.is_valid()) f.detection.validate(where, name() + ".detection.");
+      if (!(f.detection.center.z() > options.min_depth)) {
+        fail(name() + ".detection.center.z must be > min_depth (in front of the camera)");
       }
-      if (f.T_world_cam) T_world_cam.push_back(*f.T_world_cam);
+      for (int k = 0; k < 7; ++k) {
+        if (!(std::isfinite(sigma[k]) && sigma[k] > 0)) {
+          detail::require_positive(sigma[k], where, name() + ".sigma[" + std::to_string(k) + "]");
+        }
+      }
+      if (f.T_world_cam.has_value() != first_has_pose) {
+        fail("T_world_cam must be given for every frame or for none (" + name() + ")");
+      }
+      if (f.T_world_cam) {
+        if (!(f.T_world_cam->translation().allFinite() && f.T_world_cam->rotation_matrix().allFinite())) {
+          fail(name() + ".T_world_cam must be finite");
+        }
+        T_world_cam.push_back(*f.T_world_cam);
+      }
+      if (f.time.has_value() != first_has_time) fail("time must be given for every frame or for none (" + name() + ")");
+      if (f.time) {
+        if (!std::isfinite(*f.time)) detail::require_finite(*f.time, where, name() + ".time");
+        if (t > 0 && !(*f.time > *frames[t - 1].time)) fail("frame times must increase strictly (" + name() + ")");
+      }
       FramePrior p;
       p.center = f.detection.center;
       p.w_center = sigma.head<3>().cwiseInverse();
@@ -227,41 +248,6 @@ struct ObaProblem {
   static constexpr int kMaxKeypointId = 1 << 24;
 
  private:
-  // The checks of assign() on frame t, without building messages (this runs once per frame).
-  static bool frame_is_valid(std::span<const FrameInput> frames, std::size_t t, const ObaOptions& options,
-                             bool has_pose, bool has_time, const Eigen::Matrix<double, 7, 1>& sigma) {
-    const auto& f = frames[t];
-    bool ok = f.detection.is_valid() && f.detection.center.z() > options.min_depth && sigma.allFinite() &&
-              (sigma.array() > 0).all() && f.T_world_cam.has_value() == has_pose && f.time.has_value() == has_time;
-    if (ok && f.T_world_cam) ok = f.T_world_cam->translation().allFinite() && f.T_world_cam->rotation_matrix().allFinite();
-    if (ok && f.time) ok = std::isfinite(*f.time) && (t == 0 || *f.time > *frames[t - 1].time);
-    return ok;
-  }
-
-  // Throws std::invalid_argument naming the first failing check of frame t.
-  [[noreturn]] static void throw_frame_error(std::span<const FrameInput> frames, std::size_t t, const ObaOptions& options,
-                                             bool has_pose, bool has_time, const Eigen::Matrix<double, 7, 1>& sigma,
-                                             std::string_view where) {
-    const std::string name = "frames[" + std::to_string(t) + "]";
-    const auto& f = frames[t];
-    f.detection.validate(where, name + ".detection.");
-    detail::require(f.detection.center.z() > options.min_depth, where,
-                    name + ".detection.center.z must be > min_depth (in front of the camera)");
-    for (int k = 0; k < 7; ++k) detail::require_positive(sigma[k], where, name + ".sigma[" + std::to_string(k) + "]");
-    detail::require(f.T_world_cam.has_value() == has_pose, where,
-                    "T_world_cam must be given for every frame or for none (" + name + ")");
-    if (f.T_world_cam) {
-      detail::require(f.T_world_cam->translation().allFinite() && f.T_world_cam->rotation_matrix().allFinite(), where,
-                      name + ".T_world_cam must be finite");
-    }
-    detail::require(f.time.has_value() == has_time, where, "time must be given for every frame or for none (" + name + ")");
-    if (f.time) {
-      detail::require_finite(*f.time, where, name + ".time");
-      detail::require(t == 0 || *f.time > *frames[t - 1].time, where, "frame times must increase strictly (" + name + ")");
-    }
-    throw std::invalid_argument(std::string(where) + ": " + name + " is invalid");  // not reached: a check above throws
-  }
-
   // The starting position of a keypoint from its first observation (paper: the origin).
   Eigen::Vector3d initial_point(const Observation& o, KeypointInit init, std::string_view where, std::size_t index) const {
     if (init == KeypointInit::origin) return Eigen::Vector3d::Zero();
