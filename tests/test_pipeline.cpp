@@ -170,6 +170,35 @@ TEST_CASE("pipeline stages are consistent and OBA improves the boxes it refines"
   CHECK(r.stats.mean_keypoint_track_length >= 3);
 }
 
+TEST_CASE("the pipeline's tracker gate keeps the next car of a queue out of a lost car's track") {
+  // Car A drives along +z and is seen in frames 0-9; from frame 10 only car B is seen, 1.6 car
+  // lengths behind it in the same lane at the same speed. ImmortalTracker's gate (GIoU > -0.5:
+  // up to 3 lengths off the prediction) hands A's lost track to B; the pipeline's (GIoU > 0: the
+  // boxes overlap) starts a new track for B.
+  const auto box = [](double z) {
+    return badet::Box3D<double>{Eigen::Vector3d(1.0, 0.8, z), 4.0, 1.8, 1.5, -std::numbers::pi / 2};
+  };
+  const auto track_ids = [&](const badet::TrackerOptions& o) {
+    badet::Tracker<double> tracker(o);
+    std::set<int> a, b;
+    const std::vector<double> scores{0.9};
+    for (int t = 0; t < 20; ++t) {
+      const double z_a = 30.0 + 0.5 * t;
+      const std::vector<badet::Box3D<double>> boxes{t < 10 ? box(z_a) : box(z_a - 1.6 * 4.0)};
+      for (const auto& obj : tracker.update(boxes, scores)) (t < 10 ? a : b).insert(obj.id);
+    }
+    return std::pair{a, b};
+  };
+  const auto [a_wide, b_wide] = track_ids(badet::immortal_tracker_options());
+  CHECK(a_wide.size() == 1);
+  CHECK(a_wide == b_wide);
+  const auto [a, b] = track_ids(badet::PipelineOptions{}.tracker);
+  REQUIRE(a.size() == 1);
+  REQUIRE(b.size() == 1);
+  CHECK(*a.begin() != *b.begin());
+  CHECK(badet::PipelineOptions{}.tracker.threshold == 0.0);
+}
+
 TEST_CASE("the acceptance test keeps the tracked boxes of the tracklets it rejects") {
   constexpr int kFrames = 24;
   badet::PipelineOptions strict;

@@ -18,6 +18,7 @@
 #include <numbers>
 #include <optional>
 #include <random>
+#include <set>
 #include <span>
 #include <string>
 #include <vector>
@@ -381,6 +382,39 @@ struct Oracle {
   }
 };
 
+/// `--detector-errors`: the simulated detector's error model as it is (`full`) or reduced, to bound
+/// what refinement can reach on this benchmark (measurement only). With e = sigma (sqrt(s) p(t) +
+/// sqrt(1 - s) n) and p(t) = sqrt(1 - drift^2) z0 + drift sqrt(2) sin(2 pi t / T + phi)
+/// (docs/sim.md), `persistent` keeps sigma sqrt(s) p(t), the per-frame jitter n and the flips
+/// removed: what a perfect temporal smoother of the detections would leave. `constant` keeps
+/// sigma sqrt(s (1 - drift^2)) z0, the oscillating bias removed as well. `depth-scale` keeps only
+/// that constant part of the depth error and makes every other parameter exact: what multi-view
+/// geometry leaves when it cannot observe an object's range (a constant-velocity object seen from
+/// a constant-velocity ego, docs/pipeline.md). The same random streams are drawn, so each
+/// object's z0, period and phase are those of the full model.
+badet::sim::DetectorOptions reduced_detector_errors(const std::string& mode) {
+  badet::sim::DetectorOptions o;
+  if (mode == "full") return o;
+  const double keep_drift = mode == "persistent" ? 1.0 : 1 - o.drift * o.drift;
+  const double pose = std::sqrt(o.persistent_share * keep_drift);
+  const double size = std::sqrt(o.size_persistent_share * keep_drift);
+  o.depth_sigma0 *= pose;
+  o.depth_sigma_rel *= pose;
+  o.depth_sigma_quad *= pose;
+  const double other_pose = mode == "depth-scale" ? 0.0 : pose;
+  const double other_size = mode == "depth-scale" ? 0.0 : size;
+  o.lateral_sigma_px *= other_pose;
+  o.vertical_sigma_px *= other_pose;
+  o.yaw_sigma0 *= other_pose;
+  o.yaw_sigma_rel *= other_pose;
+  o.size_sigma_rel *= other_size;
+  o.shape_sigma_rel *= other_size;
+  o.persistent_share = o.size_persistent_share = 1;
+  if (mode != "persistent") o.drift = 0;
+  o.flip_probability0 = o.flip_probability_rel = 0;
+  return o;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -482,6 +516,13 @@ int main(int argc, char** argv) {
   app.add_flag("--oracle-scores", oracle_scores,
                "measurement only: every stage's box scored as the simulated detector scores its own box "
                "(its logit moved by the IoU gain times the change of IoU with the ground truth)");
+  std::string detector_errors = "full";
+  app.add_option("--detector-errors", detector_errors,
+                 "measurement only: the simulated detector's errors as modelled (full), without their per-frame parts "
+                 "(persistent), reduced to their constant per-object parts (constant), or to the constant part of "
+                 "the depth alone (depth-scale)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"full", "persistent", "constant", "depth-scale"}));
   CLI11_PARSE(app, argc, argv);
   options.rescore.rule = *badet::parse_rescore_rule(rescore);  // CLI11 checked the name
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
@@ -508,7 +549,7 @@ int main(int argc, char** argv) {
   try {
     badet::sim::SequenceOptions so;
     so.num_frames = frames;
-    const badet::sim::SimulatedMonocularDetector sim_detector;
+    const badet::sim::SimulatedMonocularDetector sim_detector(reduced_detector_errors(detector_errors));
     std::array<badet::eval::ApEvaluator, kStages> ap;
     std::array<std::vector<badet::MotSequence>, kStages> mot;
     badet::PipelineStats total;
@@ -519,6 +560,11 @@ int main(int argc, char** argv) {
     const double band_edges[kBands + 1] = {0, 30, 50, 1e300};
     const char* const kBandNames[kBands] = {"[0, 30)", "[30, 50)", "[50, inf)"};
     std::array<std::array<ComponentErrors, kBands>, 3> comp;  // first stage, tracking, OBA
+    // The same for the boxes of the tracklets whose OBA boxes were accepted.
+    std::array<std::array<ComponentErrors, kBands>, 3> comp_refined;
+    // Boxes per band by what happened to their tracklet: accepted, rejected by the acceptance
+    // test, too few frames, too few keypoints, solver failed (or no tracklet).
+    std::array<std::array<long, 5>, kBands> box_fate{};
     std::array<ObservationCheck, kBands> obs_check;
     nlohmann::json tracklet_depths = nlohmann::json::array();
     ConvergenceCheck convergence(options.oba);
@@ -618,12 +664,35 @@ int main(int argc, char** argv) {
         if (s > 0) mot[s].push_back(std::move(seq));
       }
 
+      std::set<std::pair<int, int>> refined_boxes;  // (frame, detection) of accepted OBA tracklets
+      std::map<std::pair<int, int>, std::size_t> fate;  // (frame, detection) -> index into box_fate
+      for (const auto& t : result.tracklets) {
+        const std::size_t k = t.status == badet::oba::ObaStatus::refined ? (t.accepted ? 0 : 1)
+                              : t.status == badet::oba::ObaStatus::too_few_frames    ? 2
+                              : t.status == badet::oba::ObaStatus::too_few_keypoints ? 3
+                                                                                     : 4;
+        for (const auto& e : t.frames) {
+          fate[{e.frame, e.detection}] = k;
+          if (k == 0) refined_boxes.insert({e.frame, e.detection});
+        }
+      }
+      for (int f = 0; f < frames; ++f) {
+        for (const auto& b : result.stages[0][static_cast<std::size_t>(f)]) {
+          const auto* g = b.detection < 0 ? nullptr : truth_box(det_gt, gt_cam, f, b.detection);
+          if (g == nullptr) continue;
+          const auto it = fate.find({f, b.detection});
+          ++box_fate[band_of(band_edges, g->center.norm())][it == fate.end() ? 4 : it->second];
+        }
+      }
       for (std::size_t s = 0; s < comp.size(); ++s) {
         for (int f = 0; f < frames; ++f) {
           for (const auto& b : result.stages[s][static_cast<std::size_t>(f)]) {
             if (b.detection < 0) continue;
             const auto* g = truth_box(det_gt, gt_cam, f, b.detection);
-            if (g != nullptr) comp[s][band_of(band_edges, g->center.norm())].add(b.box, *g);
+            if (g == nullptr) continue;
+            const std::size_t band = band_of(band_edges, g->center.norm());
+            comp[s][band].add(b.box, *g);
+            if (refined_boxes.contains({f, b.detection})) comp_refined[s][band].add(b.box, *g);
           }
         }
       }
@@ -734,6 +803,7 @@ int main(int argc, char** argv) {
     std::printf("badet_demo: %ld simulated sequences (seeds %llu-%llu), %d frames each, %ld frames, %.1f s\n",
                 sequences, static_cast<unsigned long long>(first_seed), static_cast<unsigned long long>(last_seed),
                 frames, total.frames, seconds_since(wall0));
+    if (detector_errors != "full") std::printf("detector errors reduced: %s (measurement only)\n", detector_errors.c_str());
     std::printf("\nablation (3D AP / APH in %%, KITTI 40-point rule; MOTA / MOTP at 3D IoU 0.25)\n");
     std::printf("%-17s %6s %6s %6s | %-20s | %-20s | %6s %6s\n", "stage", "AP70", "APH70", "AP50",
                 "AP70 by band", "AP50 by band", "MOTA", "MOTP");
@@ -782,6 +852,28 @@ int main(int argc, char** argv) {
                   m(e1.dy), m(e2.dy), m(e0.dz), m(e1.dz), m(e2.dz), m(e0.dl), m(e1.dl), m(e2.dl), m(e0.dh), m(e1.dh),
                   m(e2.dh), m(e0.dyaw), m(e1.dyaw), m(e2.dyaw), ComponentErrors::share_above(e0.iou, 0.7),
                   ComponentErrors::share_above(e1.iou, 0.7), ComponentErrors::share_above(e2.iou, 0.7));
+    }
+    std::printf("\nfirst-stage boxes of real objects by their tracklet's OBA: accepted, rejected by the acceptance test, "
+                "too few frames, too few keypoints, failed or no tracklet\n");
+    for (std::size_t b = 0; b < kBands; ++b) {
+      long n = 0;
+      for (long c : box_fate[b]) n += c;
+      const auto share = [&](std::size_t k) { return n > 0 ? static_cast<double>(box_fate[b][k]) / static_cast<double>(n) : 0.0; };
+      std::printf("%-10s %6ld boxes   %5.3f %5.3f %5.3f %5.3f %5.3f\n", kBandNames[b], n, share(0), share(1), share(2), share(3),
+                  share(4));
+    }
+    std::printf("\nboxes of the tracklets whose OBA boxes were accepted: share of the band's boxes; median |dz| m and "
+                "IoU>=0.7 share, first stage / + tracking / + OBA\n");
+    for (std::size_t b = 0; b < kBands; ++b) {
+      const auto& e0 = comp_refined[0][b];
+      const auto& e1 = comp_refined[1][b];
+      const auto& e2 = comp_refined[2][b];
+      const double share = comp[0][b].iou.empty() ? std::nan("")
+                                                  : static_cast<double>(e0.iou.size()) / static_cast<double>(comp[0][b].iou.size());
+      std::printf("%-10s %5.3f   %5.2f/%5.2f/%5.2f   %5.3f/%5.3f/%5.3f\n", kBandNames[b], share,
+                  ComponentErrors::median(e0.dz), ComponentErrors::median(e1.dz), ComponentErrors::median(e2.dz),
+                  ComponentErrors::share_above(e0.iou, 0.7), ComponentErrors::share_above(e1.iou, 0.7),
+                  ComponentErrors::share_above(e2.iou, 0.7));
     }
     auto per_pair = [&](long v) {
       return total.frame_pairs > 0 ? static_cast<double>(v) / static_cast<double>(total.frame_pairs) : 0.0;
@@ -838,7 +930,8 @@ int main(int argc, char** argv) {
       std::printf("\npicture: %s\n", file.string().c_str());
     }
     if (!json_path.empty()) {
-      nlohmann::json j{{"seeds", {first_seed, last_seed}}, {"frames_per_sequence", frames}, {"frames", total.frames}};
+      nlohmann::json j{{"seeds", {first_seed, last_seed}}, {"frames_per_sequence", frames}, {"frames", total.frames},
+                     {"detector_errors", detector_errors}};
       j["stages"] = nlohmann::json::array();
       for (std::size_t s = 0; s < kStages; ++s) {
         nlohmann::json js{{"name", badet::to_string(static_cast<PipelineStage>(s))}, {"ap", badet::examples::to_json(res[s])}};

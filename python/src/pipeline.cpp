@@ -176,10 +176,11 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.interpolation.max_gap = get_as<int>(v, name);
     } else if (name == "tracker") {
       if (!py::isinstance<py::dict>(v)) value_error("options['tracker']: expected a dict of tracker options");
-      // Tracker options start from ImmortalTracker's; the dict overrides single fields.
+      // Tracker options start from the pipeline's (default_tracker_options: ImmortalTracker's
+      // with the GIoU gate at 0); the dict overrides single fields.
       const auto td = py::reinterpret_borrow<py::dict>(v);
       py::dict full;
-      const auto base = badet::immortal_tracker_options();
+      const auto base = badet::default_tracker_options();
       full["metric"] = "giou_3d";
       full["threshold"] = base.threshold;
       full["policy"] = "immortal";

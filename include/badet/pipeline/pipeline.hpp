@@ -95,8 +95,21 @@ inline oba::ObaOptions default_oba_options() {
 
 struct TrackletRecord;
 
+/// The pipeline's tracker: ImmortalTracker's settings with the association gate at GIoU > 0
+/// instead of its -0.5. For two equal boxes d apart along their length, GIoU = -(d - l) / (d + l)
+/// once they are disjoint, so GIoU > -0.5 admits a detection up to 3 box lengths from a track's
+/// prediction, and with it the next car of a queue; GIoU > 0 admits only a detection that overlaps
+/// the prediction. With monocular depth errors of metres the wider gate lets a track pass from
+/// one car to the next, and one tracklet then holds several objects, which OBA (one size, one
+/// smooth path) cannot fit (docs/pipeline.md, "The tracker's gate and mixed tracklets").
+inline TrackerOptions default_tracker_options() {
+  TrackerOptions o = immortal_tracker_options();
+  o.threshold = 0.0;
+  return o;
+}
+
 struct PipelineOptions {
-  TrackerOptions tracker = immortal_tracker_options();
+  TrackerOptions tracker = default_tracker_options();
   /// Matching of the entries (k, k + 1) and (k, k + tau) of a tracklet (paper: tau = 5, top
   /// k = 50), the RANSAC filter and the minimum feature-track length.
   features::TrackletTrackOptions tracks = default_track_options();
