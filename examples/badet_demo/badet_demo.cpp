@@ -469,6 +469,11 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1e-12, 0.999));
   app.add_option("--min-frames", options.oba.min_frames, "tracklets shorter than this are not refined")
       ->check(CLI::Range(1, 100000));
+  app.add_option("--tracker-giou-gate", options.tracker.threshold,
+                 "the tracker associates a detection with a track when their 3D GIoU exceeds this "
+                 "(ImmortalTracker: -0.5)")
+      ->capture_default_str()
+      ->check(CLI::Range(-1.0, 1.0));
   bool no_cell_weights = false, no_frame_times = false;
   app.add_flag("--no-cell-weights", no_cell_weights, "weight every observation alike (not by its cell's quantisation error)");
   app.add_flag("--equal-spacing", no_frame_times, "velocity prior as if a tracklet's frames were equally spaced");
