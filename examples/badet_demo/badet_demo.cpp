@@ -18,7 +18,6 @@
 #include <numbers>
 #include <optional>
 #include <random>
-#include <set>
 #include <span>
 #include <string>
 #include <vector>
@@ -669,25 +668,14 @@ int main(int argc, char** argv) {
         if (s > 0) mot[s].push_back(std::move(seq));
       }
 
-      std::set<std::pair<int, int>> refined_boxes;  // (frame, detection) of accepted OBA tracklets
-      std::map<std::pair<int, int>, std::size_t> fate;  // (frame, detection) -> index into box_fate
+      // (frame, detection) -> index into box_fate (0: in an accepted OBA tracklet).
+      std::map<std::pair<int, int>, std::size_t> fate;
       for (const auto& t : result.tracklets) {
         const std::size_t k = t.status == badet::oba::ObaStatus::refined ? (t.accepted ? 0 : 1)
                               : t.status == badet::oba::ObaStatus::too_few_frames    ? 2
                               : t.status == badet::oba::ObaStatus::too_few_keypoints ? 3
                                                                                      : 4;
-        for (const auto& e : t.frames) {
-          fate[{e.frame, e.detection}] = k;
-          if (k == 0) refined_boxes.insert({e.frame, e.detection});
-        }
-      }
-      for (int f = 0; f < frames; ++f) {
-        for (const auto& b : result.stages[0][static_cast<std::size_t>(f)]) {
-          const auto* g = b.detection < 0 ? nullptr : truth_box(det_gt, gt_cam, f, b.detection);
-          if (g == nullptr) continue;
-          const auto it = fate.find({f, b.detection});
-          ++box_fate[band_of(band_edges, g->center.norm())][it == fate.end() ? 4 : it->second];
-        }
+        for (const auto& e : t.frames) fate[{e.frame, e.detection}] = k;
       }
       for (std::size_t s = 0; s < comp.size(); ++s) {
         for (int f = 0; f < frames; ++f) {
@@ -696,8 +684,11 @@ int main(int argc, char** argv) {
             const auto* g = truth_box(det_gt, gt_cam, f, b.detection);
             if (g == nullptr) continue;
             const std::size_t band = band_of(band_edges, g->center.norm());
+            const auto it = fate.find({f, b.detection});
+            const std::size_t k = it == fate.end() ? 4 : it->second;
             comp[s][band].add(b.box, *g);
-            if (refined_boxes.contains({f, b.detection})) comp_refined[s][band].add(b.box, *g);
+            if (k == 0) comp_refined[s][band].add(b.box, *g);
+            if (s == 0) ++box_fate[band][k];
           }
         }
       }
