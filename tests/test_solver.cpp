@@ -400,6 +400,37 @@ void check_same_steps(const Traced& a, const Traced& b) {
 
 }  // namespace
 
+TEST_CASE("the Schur solvers' model decrease from the normal equations equals -r^T J d - 1/2 |J d|^2") {
+  // dense_normal takes the product J d; schur_dense and schur_sparse take 1/2 (d^T (D / mu) d - g^T d).
+  // With the same damping the first steps agree, so their predicted decreases must too.
+  auto model_changes = [](bs::LinearSolverType solver) {
+    badet::test::SyntheticBA ba(5, 30, 11, 1.0);
+    bs::Problem problem;
+    ba.add_to(problem);
+    std::vector<double> changes;
+    bs::Options options = tight_options(solver);
+    options.callback = [&changes](const bs::IterationSummary& it) {
+      changes.push_back(it.model_cost_change);
+      return true;
+    };
+    const auto s = bs::solve(options, problem);
+    CHECK(s.converged());
+    return changes;
+  };
+  const auto reference = model_changes(bs::LinearSolverType::dense_normal);
+  REQUIRE(reference.size() >= 3);
+  for (const auto solver : {bs::LinearSolverType::schur_dense, bs::LinearSolverType::schur_sparse}) {
+    CAPTURE(bs::to_string(solver));
+    const auto changes = model_changes(solver);
+    REQUIRE(changes.size() >= 3);
+    for (std::size_t i = 0; i < 3; ++i) {
+      CAPTURE(i);
+      CHECK(changes[i] > 0.0);
+      CHECK(changes[i] == doctest::Approx(reference[i]).epsilon(1e-7));
+    }
+  }
+}
+
 TEST_CASE("Jacobians at trial points: the same steps in fewer evaluations, through rejected steps too") {
   SUBCASE("bundle adjustment, every step accepted: one evaluation per iteration") {
     for (const auto solver : {bs::LinearSolverType::dense_normal, bs::LinearSolverType::schur_dense,
@@ -418,10 +449,13 @@ TEST_CASE("Jacobians at trial points: the same steps in fewer evaluations, throu
       const auto& on = runs[1].summary;
       REQUIRE(off.unsuccessful_steps == 0);
       // Without speculation: one Jacobian at the start and at every accepted point but the last,
-      // and the residuals at every trial point; with it, the Jacobians alone.
+      // and the residuals at every trial point; with it, the Jacobians alone, but for the last
+      // trial point when its predicted decrease is already below the function tolerance (it ends
+      // the solve, so its residuals are enough).
       CHECK(off.residual_evaluations >= off.iterations - 1);
-      CHECK(on.residual_evaluations == 0);
-      CHECK(on.jacobian_evaluations <= on.iterations + 1);
+      CHECK(on.residual_evaluations <= 1);
+      CHECK(on.jacobian_evaluations + on.residual_evaluations <= on.iterations + 1);
+      if (on.residual_evaluations == 1) CHECK(on.jacobian_evaluations == on.iterations);
       CHECK(on.jacobian_evaluations + on.residual_evaluations < off.jacobian_evaluations + off.residual_evaluations);
     }
   }

@@ -241,3 +241,38 @@ TEST_CASE("SE3 and yaw-pose manifolds in a pose solve converge to the true pose"
     for (std::size_t k = 4; k < 7; ++k) CHECK(ba.poses[i][k] == doctest::Approx(ba.poses_true[i][k]).epsilon(1e-7));
   }
 }
+
+TEST_CASE("DenseCholesky: the same factor and solve as Eigen's LLT on both sides of kMaxUnblocked; not PD gives false") {
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01;
+  constexpr int kLimit = static_cast<int>(bs::detail::DenseCholesky::kMaxUnblocked);
+  for (const int n : {1, 2, 3, 7, 80, kLimit, kLimit + 1, 300}) {
+    CAPTURE(n);
+    Eigen::MatrixXd G(n, n + 5);
+    for (Eigen::Index i = 0; i < G.size(); ++i) G.data()[i] = n01(rng);
+    const Eigen::MatrixXd A = G * G.transpose() + 1e-3 * Eigen::MatrixXd::Identity(n, n);
+    Eigen::VectorXd b(n);
+    for (Eigen::Index i = 0; i < n; ++i) b[i] = n01(rng);
+    Eigen::MatrixXd work = A;
+    work.triangularView<Eigen::StrictlyUpper>().setConstant(std::numeric_limits<double>::quiet_NaN());  // lower triangle only
+    bs::detail::DenseCholesky chol;
+    chol.reserve(n);
+    REQUIRE(chol.compute(work));
+    Eigen::VectorXd x = b;
+    chol.solve_in_place(x);
+    const Eigen::VectorXd oracle = A.llt().solve(b);
+    CHECK((x - oracle).norm() <= 1e-9 * oracle.norm());
+    CHECK((A * x - b).norm() <= 1e-9 * b.norm() * A.norm());
+  }
+  for (const int n : {3, 80, 300}) {
+    CAPTURE(n);
+    Eigen::MatrixXd A = Eigen::MatrixXd::Identity(n, n);
+    A(n - 1, n - 1) = -1.0;  // indefinite
+    bs::detail::DenseCholesky chol;
+    chol.reserve(n);
+    CHECK_FALSE(chol.compute(A));
+    Eigen::MatrixXd B = Eigen::MatrixXd::Identity(n, n);
+    B(1, 1) = std::numeric_limits<double>::quiet_NaN();
+    CHECK_FALSE(chol.compute(B));
+  }
+}

@@ -148,7 +148,12 @@ class LevenbergMarquardt {
       double model_change = 0;
       double damping_change = 0;
       double new_cost = 0;
-      if (valid) jacobian_times(step_scaled_, Jd_);
+      // The Schur solvers factor the damped normal equations (J^T J + D / mu) d = -g exactly (up to
+      // rounding), so the model decrease below follows from g and d without the product J d.
+      const bool model_from_normal_equations =
+          is_schur(options_.linear_solver) && options_.linear_solver != LinearSolverType::schur_pcg && !geodesic &&
+          !eval_.has_bounds();
+      if (valid && !model_from_normal_equations) jacobian_times(step_scaled_, Jd_);
       if (valid && geodesic) {
         // Geodesic acceleration (Transtrum & Sethna 2012): the second directional derivative
         // r_vv = (2 / h) ((r(x (+) h v) - r(x)) / h - J v) by one residual evaluation, the
@@ -191,20 +196,27 @@ class LevenbergMarquardt {
           step_scaled_ = step_.cwiseQuotient(scale_);
           jacobian_times(step_scaled_, Jd_);
         }
-        // L(0) - L(d) = -r^T J d - 1/2 |J d|^2, of the velocity v alone under geodesic
-        // acceleration (as GSL does: the acceleration is not part of the linear model).
-        model_change = -residuals_.dot(Jd_) - 0.5 * Jd_.squaredNorm();
-        valid = model_change > 0 && std::isfinite(model_change);
         // For an LM step that decrease is 1/2 |J d|^2 + d^T (D / mu) d: the second term is the part
         // the damping bought. (With geodesic acceleration this uses v + a / 2, an estimate.)
         damping_change = step_scaled_.cwiseProduct(step_scaled_).dot(D) / mu;
+        // L(0) - L(d) = -r^T J d - 1/2 |J d|^2, of the velocity v alone under geodesic
+        // acceleration (as GSL does: the acceleration is not part of the linear model). With
+        // J^T r = g and |J d|^2 = -g^T d - d^T (D / mu) d from the normal equations it is
+        // 1/2 (d^T (D / mu) d - g^T d), a sum of two positive terms.
+        model_change = model_from_normal_equations ? 0.5 * (damping_change - g_.dot(step_scaled_))
+                                                   : -residuals_.dot(Jd_) - 0.5 * Jd_.squaredNorm();
+        valid = model_change > 0 && std::isfinite(model_change);
       }
       bool evaluated = false;
       bool trial_jacobians = false;
       if (valid && !too_curved) {
         // A trial point whose Jacobians cannot be evaluated may still have finite residuals; that
         // is decided by a residual-only evaluation, as without speculation.
-        if (speculate) trial_jacobians = evaluate(x_trial_, true, new_cost, user_ok, s, true);
+        // A step whose predicted decrease is already below the function tolerance will most
+        // likely end the solve, which then does not need the trial point's Jacobians: evaluate it
+        // residual-only (if it does not end the solve, the accepted point's Jacobians follow).
+        const bool likely_last = model_change <= options_.function_tolerance * cost;
+        if (speculate && !likely_last) trial_jacobians = evaluate(x_trial_, true, new_cost, user_ok, s, true);
         evaluated = trial_jacobians || evaluate(x_trial_, false, new_cost, user_ok, s);
       }
       if (too_curved) {

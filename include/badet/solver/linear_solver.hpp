@@ -132,6 +132,59 @@ inline void sub_ft_hf(double* dst, const double* a, const double* b, int na, int
   });
 }
 
+/// Cholesky factorisation A = L L^T of a dense symmetric positive definite matrix from its lower
+/// triangle. Eigen's LLT factors in panels of max(8, 16 floor(n / 128)) columns, and below a few
+/// hundred columns the rank-8 updates of those panels through its matrix kernel cost more than
+/// they save: there a left-looking factorisation in place (one matrix-vector product per column)
+/// is used instead, measured at 27 against 44 us for 80 x 80 and 182 against 223 us for 160 x 160,
+/// while at 441 x 441 Eigen's takes 3.1 ms against 3.6 and is kept from kMaxUnblocked on.
+class DenseCholesky {
+ public:
+  static constexpr Eigen::Index kMaxUnblocked = 256;
+
+  /// Sizes the buffers for n x n matrices.
+  void reserve(Eigen::Index n) {
+    n_ = n;
+    if (n > kMaxUnblocked) llt_.compute(Eigen::MatrixXd::Identity(n, n));
+  }
+
+  /// Factors A (n x n, lower triangle read); below kMaxUnblocked A's lower triangle is
+  /// overwritten by L and A must outlive the solves. False when A is not positive definite.
+  bool compute(Eigen::MatrixXd& A) {
+    if (n_ > kMaxUnblocked) {
+      llt_.compute(A);
+      return llt_.info() == Eigen::Success && llt_.matrixLLT().diagonal().allFinite();
+    }
+    factor_ = &A;
+    for (Eigen::Index j = 0; j < n_; ++j) {
+      const double d2 = A(j, j) - A.row(j).head(j).squaredNorm();
+      if (!(d2 > 0.0) || !std::isfinite(d2)) return false;
+      const double d = std::sqrt(d2);
+      A(j, j) = d;
+      if (const Eigen::Index m = n_ - j - 1; m > 0) {
+        A.col(j).tail(m).noalias() -= A.bottomLeftCorner(m, j) * A.row(j).head(j).transpose();
+        A.col(j).tail(m) /= d;
+      }
+    }
+    return true;
+  }
+
+  /// x <- A^-1 x with the last factorisation.
+  void solve_in_place(Eigen::VectorXd& x) const {
+    if (n_ > kMaxUnblocked) {
+      llt_.solveInPlace(x);
+      return;
+    }
+    factor_->triangularView<Eigen::Lower>().solveInPlace(x);
+    factor_->triangularView<Eigen::Lower>().adjoint().solveInPlace(x);
+  }
+
+ private:
+  Eigen::Index n_{0};
+  const Eigen::MatrixXd* factor_{nullptr};
+  Eigen::LLT<Eigen::MatrixXd> llt_;
+};
+
 }  // namespace detail
 
 class LinearSolver {
@@ -539,7 +592,7 @@ class LinearSolver {
 
     if (type_ == LinearSolverType::schur_dense) {
       S_dense_.setZero(nc_, nc_);
-      llt_.compute(Eigen::MatrixXd::Identity(nc_, nc_));
+      reduced_cholesky_.reserve(nc_);
       return;
     }
     // Sparse pattern of the reduced system, stored as its upper triangle in AMD order for the LDLT.
@@ -637,13 +690,19 @@ class LinearSolver {
         // compile-time sizes under one dispatch.
         detail::with_block_size(q.cols, [&](auto C) {
           constexpr int kC = decltype(C)::value;
-          if constexpr (kScale) {
-            Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
-            Eigen::Map<Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
-            detail::column_pass<true, true, true>(Je, r, q.row, q.ecol, *scale, *D, *g);
-            detail::column_pass<true, true, true>(Jc, r, q.row, q.ccol, *scale, *D, *g);
+          if constexpr (kScale && kC != Eigen::Dynamic) {
+            add_scaled_reprojection<kC>(q, J, r, *scale, *D, *g);
+          } else {
+            if constexpr (kScale) {
+              Eigen::Map<Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
+              Eigen::Map<Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
+              detail::column_pass<true, true, true>(Je, r, q.row, q.ecol, *scale, *D, *g);
+              detail::column_pass<true, true, true>(Jc, r, q.row, q.ccol, *scale, *D, *g);
+            }
+            const Eigen::Map<const Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
+            const Eigen::Map<const Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
+            add_reprojection(q, Je, Jc, r);
           }
-          add_reprojection<kC>(q, J, r, Hee_[static_cast<std::size_t>(q.e)], ge_[static_cast<std::size_t>(q.e)]);
         });
         continue;
       }
@@ -705,16 +764,57 @@ class LinearSolver {
   // H_ee += J_e^T J_e, g_e += J_e^T r, F^T += J_c^T J_e and H_cc += J_c^T J_c for one
   // reprojection block, kC its c-block's width (a function of its own, small enough that the
   // compiler inlines the fixed-size products).
-  template <int kC>
-  void add_reprojection(const Reprojection& q, const double* J, const double* r, Eigen::Matrix3d& Hee, Eigen::Vector3d& ge) {
-    const Eigen::Map<const Eigen::Matrix<double, 2, 3, Eigen::RowMajor>> Je(J + q.je);
-    const Eigen::Map<const Eigen::Matrix<double, 2, kC, Eigen::RowMajor>> Jc(J + q.jc, 2, q.cols);
+  template <class Je_t, class Jc_t>
+  void add_reprojection(const Reprojection& q, const Je_t& Je, const Jc_t& Jc, const double* r) {
+    constexpr int kC = Jc_t::ColsAtCompileTime;
+    Eigen::Matrix3d& Hee = Hee_[static_cast<std::size_t>(q.e)];
     const Eigen::Map<const Eigen::Vector2d> r2(r + q.row);
     Hee.noalias() += Je.transpose().lazyProduct(Je);
-    ge.noalias() += Je.transpose().lazyProduct(r2);
+    ge_[static_cast<std::size_t>(q.e)].noalias() += Je.transpose().lazyProduct(r2);
     Eigen::Map<Eigen::Matrix<double, kC, 3, Eigen::RowMajor>>(f_values_.data() + q.f, q.cols, 3).noalias() += Jc.transpose().lazyProduct(Je);
     Eigen::Map<Eigen::Matrix<double, kC, kC, Eigen::RowMajor>>(hcc_values_.data() + q.hcc, q.cols, q.cols).noalias() +=
         Jc.transpose().lazyProduct(Jc);
+  }
+
+  // LM's pass (column norms into D, columns scaled, g += J^T r) and the products of one
+  // reprojection block of fixed width, on the block's two rows held in registers: the same
+  // arithmetic as column_pass followed by add_reprojection, term for term, but row by row (a row
+  // of each product is a broadcast times a row of J, no horizontal sums) and without loading the
+  // just-scaled values back from the Jacobian buffer (perf: those loads, stalled on the stores
+  // before them, were a third of the pass).
+  template <int kC>
+  void add_scaled_reprojection(const Reprojection& q, double* J, const double* r, const Eigen::VectorXd& scale,
+                               Eigen::VectorXd& D, Eigen::VectorXd& g) {
+    using RowE = Eigen::Matrix<double, 1, 3>;
+    using RowC = Eigen::Matrix<double, 1, kC>;
+    double* je = J + q.je;
+    double* jc = J + q.jc;
+    RowE e0 = Eigen::Map<const RowE>(je), e1 = Eigen::Map<const RowE>(je + 3);
+    RowC c0 = Eigen::Map<const RowC>(jc), c1 = Eigen::Map<const RowC>(jc + kC);
+    D.segment<3>(q.ecol) += (e0.array().square() + e1.array().square()).matrix().transpose();
+    D.template segment<kC>(q.ccol) += (c0.array().square() + c1.array().square()).matrix().transpose();
+    const RowE se = scale.segment<3>(q.ecol).transpose();
+    const RowC sc = scale.template segment<kC>(q.ccol).transpose();
+    e0 = e0.cwiseProduct(se);
+    e1 = e1.cwiseProduct(se);
+    c0 = c0.cwiseProduct(sc);
+    c1 = c1.cwiseProduct(sc);
+    Eigen::Map<RowE>{je} = e0;
+    Eigen::Map<RowE>{je + 3} = e1;
+    Eigen::Map<RowC>{jc} = c0;
+    Eigen::Map<RowC>{jc + kC} = c1;
+    const double r0 = r[q.row], r1 = r[q.row + 1];
+    g.segment<3>(q.ecol) += (e0 * r0 + e1 * r1).transpose();
+    g.template segment<kC>(q.ccol) += (c0 * r0 + c1 * r1).transpose();
+    Eigen::Matrix3d& Hee = Hee_[static_cast<std::size_t>(q.e)];  // symmetric: column a is row a
+    for (int a = 0; a < 3; ++a) Hee.col(a) += (e0 * e0[a] + e1 * e1[a]).transpose();
+    ge_[static_cast<std::size_t>(q.e)] += (e0 * r0 + e1 * r1).transpose();
+    double* f = f_values_.data() + q.f;      // F^T, kC x 3 row-major
+    double* h = hcc_values_.data() + q.hcc;  // kC x kC row-major
+    for (int a = 0; a < kC; ++a) {
+      Eigen::Map<RowE>(f + 3 * a) += e0 * c0[a] + e1 * c1[a];
+      Eigen::Map<RowC>(h + kC * a) += c0 * c0[a] + c1 * c1[a];
+    }
   }
 
   Eigen::Map<RowMat> slot_map(Eigen::VectorXd& values, const Slot& sl) {
@@ -837,7 +937,7 @@ class LinearSolver {
     if (nc_ > 0) {
       if (type_ == LinearSolverType::schur_dense) {
         dc_ = rhs_;
-        llt_.solveInPlace(dc_);
+        reduced_cholesky_.solve_in_place(dc_);
       } else if (type_ == LinearSolverType::schur_sparse) {
         for (int i = 0; i < nc_; ++i) rhs_perm_[perm_.indices()[i]] = rhs_[i];
         sparse_ldlt_._solve_impl(rhs_perm_, sol_perm_);
@@ -862,10 +962,9 @@ class LinearSolver {
         const Eigen::Map<const Eigen::MatrixXd> Gt(strip_values_.data() + st.value, st.width, st.rank);
         S_dense_.block(st.col, st.col, st.width, st.width).selfadjointView<Eigen::Lower>().rankUpdate(Gt, -1.0);
       }
-      llt_.compute(S_dense_);
-      if (llt_.info() != Eigen::Success) return false;
+      if (!reduced_cholesky_.compute(S_dense_)) return false;
       dc_ = rhs_;
-      llt_.solveInPlace(dc_);
+      reduced_cholesky_.solve_in_place(dc_);
       return dc_.allFinite();
     }
     double* values = S_sparse_.valuePtr();
@@ -960,6 +1059,7 @@ class LinearSolver {
   // dense_normal
   Eigen::MatrixXd H_, A_;
   Eigen::LLT<Eigen::MatrixXd> llt_;
+  detail::DenseCholesky reduced_cholesky_;  // schur_dense's reduced system, factored in S_dense_
   // dense_qr
   Eigen::MatrixXd Aqr_;
   Eigen::VectorXd bqr_, rqr_, workspace_;
