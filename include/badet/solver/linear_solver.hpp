@@ -780,8 +780,8 @@ class LinearSolver {
   // reprojection block of fixed width, on the block's two rows held in registers: the same
   // arithmetic as column_pass followed by add_reprojection, term for term, but row by row (a row
   // of each product is a broadcast times a row of J, no horizontal sums) and without loading the
-  // just-scaled values back from the Jacobian buffer (perf: those loads, stalled on the stores
-  // before them, were a third of the pass).
+  // just-scaled values back from the Jacobian buffer (perf annotate put 40 % of the gradient's
+  // samples on one such load, stalled on the stores before it).
   template <int kC>
   void add_scaled_reprojection(const Reprojection& q, double* J, const double* r, const Eigen::VectorXd& scale,
                                Eigen::VectorXd& D, Eigen::VectorXd& g) {
@@ -804,11 +804,12 @@ class LinearSolver {
     Eigen::Map<RowC>{jc} = c0;
     Eigen::Map<RowC>{jc + kC} = c1;
     const double r0 = r[q.row], r1 = r[q.row + 1];
-    g.segment<3>(q.ecol) += (e0 * r0 + e1 * r1).transpose();
+    const Eigen::Vector3d ge = (e0 * r0 + e1 * r1).transpose();
+    g.segment<3>(q.ecol) += ge;
+    ge_[static_cast<std::size_t>(q.e)] += ge;
     g.template segment<kC>(q.ccol) += (c0 * r0 + c1 * r1).transpose();
     Eigen::Matrix3d& Hee = Hee_[static_cast<std::size_t>(q.e)];  // symmetric: column a is row a
     for (int a = 0; a < 3; ++a) Hee.col(a) += (e0 * e0[a] + e1 * e1[a]).transpose();
-    ge_[static_cast<std::size_t>(q.e)] += (e0 * r0 + e1 * r1).transpose();
     double* f = f_values_.data() + q.f;      // F^T, kC x 3 row-major
     double* h = hcc_values_.data() + q.hcc;  // kC x kC row-major
     for (int a = 0; a < kC; ++a) {
