@@ -359,6 +359,83 @@ TEST_CASE("homography: RANSAC without local optimisation reaches the brute-force
   }
 }
 
+// The symmetric transfer error in pixels, sum |x2 - pi(H x1)|^2 + |x1 - pi(H^-1 x2)|^2.
+double symmetric_transfer_cost(const Mat3& H, const Points& a, const Points& b) {
+  const Mat3 G = H.inverse();
+  double s = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) s += (apply_h(H, a[i]) - b[i]).squaredNorm() + (apply_h(G, b[i]) - a[i]).squaredNorm();
+  return s;
+}
+
+TEST_CASE("homography polish: a local minimum of the symmetric transfer error (no entry's nudge lowers it)") {
+  std::mt19937_64 rng(17);
+  for (int c = 0; c < badet::test::num_cases(5); ++c) {
+    const Mat3 H = random_homography(rng);
+    const auto p = homography_problem(rng, H, 80, 0.0, 1.0);
+    const HomographyEstimator est(p.x1, p.x2);
+    std::vector<int> idx(p.x1.size());
+    std::iota(idx.begin(), idx.end(), 0);
+    const std::vector<double> w(idx.size(), 1.0);
+    Mat3 dlt = H;
+    REQUIRE(est.refit(idx, w, dlt));
+    Mat3 polished = dlt;
+    REQUIRE(est.polish(idx, w, polished));
+    const double cost = symmetric_transfer_cost(polished, p.x1, p.x2);
+    CHECK(cost < symmetric_transfer_cost(dlt, p.x1, p.x2));
+    // Nudges of each entry by 1e-6 of the largest entry of its row: a wrong gradient or normal
+    // matrix in the polish stops it where some nudge still lowers the cost (weighting the
+    // backward term's normal equations by 0.3 fails 17 of these checks).
+    for (int r = 0; r < 3; ++r) {
+      for (int col = 0; col < 3; ++col) {
+        for (const double sign : {-1.0, 1.0}) {
+          Mat3 n = polished;
+          n(r, col) += sign * 1e-6 * polished.row(r).cwiseAbs().maxCoeff();
+          CHECK(cost <= symmetric_transfer_cost(n, p.x1, p.x2) * (1 + 1e-9));
+        }
+      }
+    }
+  }
+}
+
+/// The homography estimator with a refit counter, claiming or not that its fits depend on the
+/// data only.
+template <bool kDataOnly>
+struct CountingHomography : HomographyEstimator {
+  using HomographyEstimator::HomographyEstimator;
+  static constexpr bool fits_depend_only_on_inliers = kDataOnly;
+  mutable int refits = 0;
+  bool refit(std::span<const int> idx, std::span<const double> w, Model& H) const {
+    ++refits;
+    return HomographyEstimator::refit(idx, w, H);
+  }
+};
+
+TEST_CASE("local optimisation stops refitting a set it already fitted, at the same model, when fits depend on the data only") {
+  std::mt19937_64 rng(19);
+  int fewer = 0;
+  const int cases = badet::test::num_cases(6);
+  for (int c = 0; c < cases; ++c) {
+    const auto p = homography_problem(rng, random_homography(rng), 300, 0.3, 1.0);
+    const CountingHomography<true> stop(p.x1, p.x2);
+    const CountingHomography<false> go_on(p.x1, p.x2);
+    RansacOptions o;
+    o.threshold = 4.3;
+    o.seed = static_cast<std::uint64_t>(c);
+    Ransac<CountingHomography<true>> r_stop(o);
+    Ransac<CountingHomography<false>> r_go_on(o);
+    const auto a = r_stop.run(stop);
+    const auto b = r_go_on.run(go_on);
+    REQUIRE(a.ok());
+    REQUIRE(b.ok());
+    CHECK(stop.refits <= go_on.refits);
+    fewer += stop.refits < go_on.refits ? 1 : 0;
+    // Refitting a set again changes the model by rounding only: the same inliers and cost.
+    CHECK(a.stats.num_inliers == b.stats.num_inliers);
+    CHECK(a.stats.cost == doctest::Approx(b.stats.cost).epsilon(1e-6));
+  }
+  CHECK(fewer == cases);
+}
+
 TEST_CASE("fundamental: the 7-point solver has the true F among its solutions") {
   std::mt19937_64 rng(17);
   for (int c = 0; c < badet::test::num_cases(20); ++c) {

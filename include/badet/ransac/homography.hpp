@@ -25,6 +25,10 @@ class HomographyEstimator {
   using Model = Eigen::Matrix3d;
   static constexpr int sample_size = 4;
   static constexpr int max_models = 1;
+  /// The refit is a DLT (inverse iteration from the given model only speeds its convergence);
+  /// the polish runs LM from the better of that DLT and the given model to a relative 1e-6, so
+  /// from a model it already polished on the same data it ends where it started, to that tolerance.
+  static constexpr bool fits_depend_only_on_inliers = true;
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   HomographyEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
@@ -35,6 +39,20 @@ class HomographyEstimator {
     T2_inv_ = T2_.inverse();
     n1_ = detail::apply(T1_, x1);
     n2_ = detail::apply(T2_, x2);
+    // The refit's sums, per correspondence: the 6 distinct entries of p p^T, p = (x, y, 1) in
+    // normalised image-1 coordinates, times 1, u, v and u^2 + v^2 (normalised image 2). A refit
+    // is then one weighted sum of these columns (24 multiply-adds per point instead of four 3x3
+    // outer products).
+    moments_.resize(Moments::RowsAtCompileTime, static_cast<Eigen::Index>(n1_.size()));
+    for (std::size_t i = 0; i < n1_.size(); ++i) {
+      const double x = n1_[i].x(), y = n1_[i].y(), u = n2_[i].x(), v = n2_[i].y();
+      const Eigen::Matrix<double, 6, 1> pp{x * x, x * y, x, y * y, y, 1.0};
+      auto col = moments_.col(static_cast<Eigen::Index>(i));
+      col.segment<6>(0) = pp;
+      col.segment<6>(6) = u * pp;
+      col.segment<6>(12) = v * pp;
+      col.segment<6>(18) = (u * u + v * v) * pp;
+    }
   }
 
   int num_data() const { return static_cast<int>(x1_.size()); }
@@ -76,8 +94,9 @@ class HomographyEstimator {
     const auto& q = x2_[static_cast<std::size_t>(i)];
     const double z = H(2, 0) * p.x() + H(2, 1) * p.y() + H(2, 2);
     if (!(std::abs(z) > std::numeric_limits<double>::min())) return std::numeric_limits<double>::max();
-    const double u = (H(0, 0) * p.x() + H(0, 1) * p.y() + H(0, 2)) / z - q.x();
-    const double v = (H(1, 0) * p.x() + H(1, 1) * p.y() + H(1, 2)) / z - q.y();
+    const double iz = 1.0 / z;  // one division instead of two: most of a residual's cost
+    const double u = (H(0, 0) * p.x() + H(0, 1) * p.y() + H(0, 2)) * iz - q.x();
+    const double v = (H(1, 0) * p.x() + H(1, 1) * p.y() + H(1, 2)) * iz - q.y();
     return u * u + v * v;
   }
 
@@ -86,20 +105,18 @@ class HomographyEstimator {
   /// the fit is singular.
   bool refit(std::span<const int> idx, std::span<const double> w, Model& H) const {
     if (idx.size() < 4) return false;
+    Moments sum = Moments::Zero();
+    for (std::size_t k = 0; k < idx.size(); ++k) sum.noalias() += w[k] * moments_.col(idx[k]);
     // With p = (x, y, 1) and q = (u, v), the DLT rows are (-p, 0, u p) and (0, -p, v p), so
     // M = [S, 0, -Su; 0, S, -Sv; -Su, -Sv, Suv] with S = sum w p p^T, Su = sum w u p p^T,
-    // Sv = sum w v p p^T and Suv = sum w (u^2 + v^2) p p^T.
-    Eigen::Matrix3d S = Eigen::Matrix3d::Zero(), Su = S, Sv = S, Suv = S;
-    for (std::size_t k = 0; k < idx.size(); ++k) {
-      const auto& p = n1_[static_cast<std::size_t>(idx[k])];
-      const auto& q = n2_[static_cast<std::size_t>(idx[k])];
-      const Eigen::Vector3d ph = p.homogeneous();
-      const Eigen::Matrix3d P = w[k] * ph * ph.transpose();
-      S += P;
-      Su += q.x() * P;
-      Sv += q.y() * P;
-      Suv += q.squaredNorm() * P;
-    }
+    // Sv = sum w v p p^T and Suv = sum w (u^2 + v^2) p p^T; each is read from its 6 sums.
+    const auto sym = [&](int block) {
+      const double* m = sum.data() + 6 * block;
+      Eigen::Matrix3d P;
+      P << m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5];
+      return P;
+    };
+    const Eigen::Matrix3d S = sym(0), Su = sym(1), Sv = sym(2), Suv = sym(3);
     Eigen::Matrix<double, 9, 9> M = Eigen::Matrix<double, 9, 9>::Zero();
     M.block<3, 3>(0, 0) = S;
     M.block<3, 3>(3, 3) = S;
@@ -203,24 +220,28 @@ class HomographyEstimator {
   double symmetric_cost(const Eigen::Matrix3d& Hn, std::span<const int> idx, std::span<const double> w) const {
     const Eigen::Matrix3d G = Hn.inverse();
     const double s1 = T1_(0, 0), s2 = T2_(0, 0);
-    double c = 0;
+    // Forward and backward sums apart, each scaled once at the end; one division per projection.
+    double cf = 0, cb = 0;
     for (std::size_t k = 0; k < idx.size(); ++k) {
       const auto i = static_cast<std::size_t>(idx[k]);
       const Eigen::Vector3d q = Hn * n1_[i].homogeneous();
       const Eigen::Vector3d z = G * n2_[i].homogeneous();
       if (std::abs(q.z()) < 1e-300 || std::abs(z.z()) < 1e-300) return std::numeric_limits<double>::infinity();
-      c += w[k] * ((q.hnormalized() - n2_[i]).squaredNorm() / (s2 * s2) +
-                   (z.hnormalized() - n1_[i]).squaredNorm() / (s1 * s1));
+      cf += w[k] * (q.head<2>() * (1.0 / q.z()) - n2_[i]).squaredNorm();
+      cb += w[k] * (z.head<2>() * (1.0 / z.z()) - n1_[i]).squaredNorm();
     }
+    const double c = cf / (s2 * s2) + cb / (s1 * s1);
     return std::isfinite(c) ? c : std::numeric_limits<double>::infinity();
   }
 
   // J^T J and J^T r of the symmetric transfer residuals, parameters h = vec(Hn) (row-major).
+  // The forward residual's Jacobian is Dq (x) p^T (Kronecker: d u / d H_rc = Dq_(:, r) p_c), so
+  // its J^T J is (Dq^T Dq) (x) (p p^T), and likewise the backward one's (Dz G)^T (Dz G) (x) (z z^T):
+  // 2 x 45 products per point for the upper triangle, instead of a 9 x 4 by 4 x 9 product.
   void accumulate_normal_equations(const Eigen::Matrix3d& Hn, std::span<const int> idx, std::span<const double> w,
                                    Eigen::Matrix<double, 9, 9>& JtJ, Eigen::Matrix<double, 9, 1>& Jtr) const {
     const Eigen::Matrix3d G = Hn.inverse();
     const double s1 = T1_(0, 0), s2 = T2_(0, 0);
-    Eigen::Matrix<double, 2, 9> Jf, Jb;
     for (std::size_t k = 0; k < idx.size(); ++k) {
       const auto i = static_cast<std::size_t>(idx[k]);
       const Eigen::Vector3d p = n1_[i].homogeneous();
@@ -230,19 +251,19 @@ class HomographyEstimator {
       // Forward: u = pi(Hn p), du/dH_rc = du/dq_r p_c.
       const Eigen::Matrix<double, 2, 3> Dq = projection_jacobian(q) / s2;
       // Backward: v = pi(Hn^-1 y), dz = -G dH z, so dv/dH_rc = -dv/dz G_(:, r) z_c.
-      const Eigen::Matrix<double, 2, 3> Dz = projection_jacobian(z) / s1;
-      const Eigen::Matrix<double, 2, 3> DzG = -Dz * G;
-      for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 3; ++c) {
-          Jf.col(3 * r + c) = Dq.col(r) * p[c];
-          Jb.col(3 * r + c) = DzG.col(r) * z[c];
-        }
-      }
+      const Eigen::Matrix<double, 2, 3> DzG = -(projection_jacobian(z) / s1) * G;
       const Eigen::Vector2d rf = (q.hnormalized() - n2_[i]) / s2;
       const Eigen::Vector2d rb = (z.hnormalized() - n1_[i]) / s1;
-      JtJ.noalias() += w[k] * (Jf.transpose() * Jf + Jb.transpose() * Jb);
-      Jtr.noalias() += w[k] * (Jf.transpose() * rf + Jb.transpose() * rb);
+      const Eigen::Matrix3d A = w[k] * Dq.transpose() * Dq, B = p * p.transpose();
+      const Eigen::Matrix3d C = w[k] * DzG.transpose() * DzG, E = z * z.transpose();
+      for (int r = 0; r < 3; ++r) {
+        for (int c = r; c < 3; ++c) JtJ.block<3, 3>(3 * r, 3 * c) += A(r, c) * B + C(r, c) * E;
+      }
+      const Eigen::Vector3d gf = w[k] * Dq.transpose() * rf, gb = w[k] * DzG.transpose() * rb;
+      for (int r = 0; r < 3; ++r) Jtr.segment<3>(3 * r) += gf[r] * p + gb[r] * z;
     }
+    // The diagonal blocks were summed whole; the blocks below them mirror those above.
+    JtJ.triangularView<Eigen::StrictlyLower>() = JtJ.transpose();
   }
 
   static Eigen::Matrix<double, 2, 3> projection_jacobian(const Eigen::Vector3d& q) {
@@ -252,7 +273,10 @@ class HomographyEstimator {
     return D;
   }
 
+  using Moments = Eigen::Matrix<double, 24, 1>;
+
   std::vector<Eigen::Vector2d> x1_, x2_, n1_, n2_;
+  Eigen::Matrix<double, 24, Eigen::Dynamic> moments_;
   Eigen::Matrix3d T1_, T2_, T2_inv_;
 };
 

@@ -36,7 +36,11 @@ namespace badet::ransac {
 ///    `indices` (model in: the current fit; out: the new one), false when it fails; used by the
 ///    local optimisation;
 ///  - `polish(indices, weights, model)`: a costlier final refinement on the inliers (for example
-///    a nonlinear least-squares fit of the geometric error), same contract as refit.
+///    a nonlinear least-squares fit of the geometric error), same contract as refit;
+///  - `static constexpr bool fits_depend_only_on_inliers`: true when refit and polish with unit
+///    weights give (up to rounding) the same model for the same data whatever model they start
+///    from, so that refitting a set again is useless (a plain DLT: yes; a fit reweighted by the
+///    current model's Sampson denominators: no). False when absent.
 template <class E>
 concept Estimator = requires(const E& e, std::span<const int> sample, typename E::Model* models,
                              const typename E::Model& model, int i) {
@@ -67,6 +71,14 @@ template <class E>
 concept SampleCheckingEstimator = Estimator<E> && requires(const E& e, std::span<const int> sample) {
   { e.sample_is_degenerate(sample) } -> std::convertible_to<bool>;
 };
+
+namespace detail {
+template <class E>
+constexpr bool fits_depend_only_on_inliers() {
+  if constexpr (requires { E::fits_depend_only_on_inliers; }) return static_cast<bool>(E::fits_depend_only_on_inliers);
+  else return false;
+}
+}  // namespace detail
 
 /// How a model's support is scored (lower cost is better).
 enum class Scoring {
@@ -361,6 +373,7 @@ class Ransac {
     const auto cap = static_cast<std::size_t>(std::max(n_, 0));
     inliers_.reserve(cap);
     work_.reserve(cap);
+    fitted_.reserve(cap);
     best_work_.reserve(cap);
     lo_sample_.reserve(cap);
     weights_.reserve(cap);
@@ -480,29 +493,40 @@ class Ransac {
   }
 
   // The inliers of `model` into `out`, their refit weights into `weights` when not null, and the
-  // model's cost (the same as score's without a bound), in one pass.
-  Cost collect_inliers(const E& est, const Model& model, std::vector<int>& out, std::vector<double>* weights) const {
+  // model's cost (the same as score's), in one pass. Stops early, returning a cost >= bound with
+  // `out` and `weights` incomplete, once the model cannot beat `bound`.
+  Cost collect_inliers(const E& est, const Model& model, std::vector<int>& out, std::vector<double>* weights,
+                       double bound = std::numeric_limits<double>::infinity()) const {
     const double t_sq = opt_.threshold * opt_.threshold;
-    out.clear();
-    if (weights != nullptr) weights->clear();
+    const bool magsac = opt_.scoring == Scoring::magsac;
+    out.resize(static_cast<std::size_t>(n_));
+    if (weights != nullptr) weights->resize(static_cast<std::size_t>(n_));
+    int* const inl = out.data();
+    double* const wts = weights != nullptr ? weights->data() : nullptr;
     Cost c{0.0, 0};
     for (int i = 0; i < n_; ++i) {
       const double r_sq = static_cast<double>(est.squared_residual(model, i));
       const double r = std::isnan(r_sq) ? std::numeric_limits<double>::infinity() : r_sq;
       c.cost += datum_cost(r);
+      if (c.cost >= bound) break;
       if (!(r <= t_sq)) continue;
-      out.push_back(i);
-      if (weights != nullptr) weights->push_back(opt_.scoring == Scoring::magsac ? magsac_.weight(r) : 1.0);
+      inl[c.inliers] = i;
+      if (wts != nullptr) wts[c.inliers] = magsac ? magsac_.weight(r) : 1.0;
+      ++c.inliers;
     }
-    c.inliers = static_cast<int>(out.size());
+    out.resize(static_cast<std::size_t>(c.inliers));
+    if (weights != nullptr) weights->resize(static_cast<std::size_t>(c.inliers));
     return c;
   }
 
-  // Refits `model` on its own inliers up to `rounds` times while the cost improves.
+  // Refits `model` on its inliers up to `rounds` times while the cost improves. `work_` and
+  // `weights_` hold the inliers of `model` (cost `cost`) on entry; on return they are scratch.
+  // When the estimator's fits depend only on the data (`fits_depend_only_on_inliers`), under
+  // MSAC (unit weights) a fit that keeps the set it was fitted to ends the rounds: another round
+  // would fit the same set again (on 9 of the 10 homography pairs of docs/ransac.md, 30-45 % fewer
+  // refits).
   template <bool use_polish>
-  Cost refine(const E& est, Model& model, Cost cost, int rounds) {
-    if (rounds <= 0) return cost;
-    collect_inliers(est, model, work_, &weights_);
+  Cost refine_collected(const E& est, Model& model, Cost cost, int rounds) {
     for (int r = 0; r < rounds; ++r) {
       if (static_cast<int>(work_.size()) < m) break;
       Model candidate = model;
@@ -510,12 +534,22 @@ class Ransac {
       if constexpr (use_polish) fitted = est.polish(std::span<const int>(work_), std::span<const double>(weights_), candidate);
       else fitted = est.refit(std::span<const int>(work_), std::span<const double>(weights_), candidate);
       if (!fitted) break;
-      const Cost c = collect_inliers(est, candidate, work_, &weights_);
+      std::swap(work_, fitted_);  // both hold capacity n_: no allocation
+      const Cost c = collect_inliers(est, candidate, work_, &weights_, cost.cost);
       if (!(c.cost < cost.cost)) break;
       model = candidate;
       cost = c;
+      if (detail::fits_depend_only_on_inliers<E>() && opt_.scoring == Scoring::msac && work_ == fitted_) break;
     }
     return cost;
+  }
+
+  // refine_collected, collecting the inliers of `model` first.
+  template <bool use_polish>
+  Cost refine(const E& est, Model& model, Cost cost, int rounds) {
+    if (rounds <= 0) return cost;
+    collect_inliers(est, model, work_, &weights_);
+    return refine_collected<use_polish>(est, model, cost, rounds);
   }
 
   // LO-RANSAC on a new best model (best_model_ with cost `best`): refinement by refitting on the
@@ -538,9 +572,9 @@ class Ransac {
       weights_.assign(static_cast<std::size_t>(size), 1.0);
       Model candidate = best_model_;
       if (!est.refit(std::span<const int>(lo_sample_), std::span<const double>(weights_), candidate)) continue;
-      Cost c = score(est, candidate, std::numeric_limits<double>::infinity());
+      Cost c = collect_inliers(est, candidate, work_, &weights_);
       if (c.inliers < m) continue;
-      c = refine<false>(est, candidate, c, opt_.lo_refit_iterations);
+      c = refine_collected<false>(est, candidate, c, opt_.lo_refit_iterations);
       if (c.cost < best.cost) {
         best = c;
         best_model_ = candidate;
@@ -573,7 +607,7 @@ class Ransac {
   bool exhaustive_ = false;
   std::array<Model, static_cast<std::size_t>(E::max_models)> models_{};
   Model best_model_{};
-  std::vector<int> order_, inliers_, work_, best_work_, lo_sample_;
+  std::vector<int> order_, inliers_, work_, fitted_, best_work_, lo_sample_;
   std::vector<unsigned char> seen_;
   std::vector<double> weights_;
 };

@@ -97,18 +97,16 @@ bool null_space(Eigen::Matrix<double, R, 9> A, Eigen::Matrix<double, 9, 9 - R>& 
   return true;
 }
 
-/// Accumulates the normal matrix M = sum_i w_i a_i a_i^T of 9-vector rows a_i (its upper
-/// triangle, 45 products per row; `matrix()` fills in the rest).
+/// Accumulates the normal matrix M = sum_i w_i a_i a_i^T of 9-vector rows a_i.
 class NormalMatrix9 {
  public:
-  void add(const Eigen::Matrix<double, 1, 9>& a, double w) {
-    for (int i = 0; i < 9; ++i) {
-      const double wa = w * a[i];
-      for (int j = i; j < 9; ++j) M_(i, j) += wa * a[j];
-    }
-  }
+  /// A whole 9 x 9 rank-one update, column by column: 81 products that vectorise. The 45 of the
+  /// upper triangle alone ran along the rows of the column-major matrix, and find_fundamental on
+  /// the castle pair took 0.91 ms with them against 0.57 with this.
+  void add(const Eigen::Matrix<double, 1, 9>& a, double w) { M_.noalias() += (w * a.transpose()).lazyProduct(a); }
+  /// M, made exactly symmetric (its lower triangle mirrored).
   const Eigen::Matrix<double, 9, 9>& matrix() {
-    M_.triangularView<Eigen::StrictlyLower>() = M_.transpose();
+    M_.triangularView<Eigen::StrictlyUpper>() = M_.transpose();
     return M_;
   }
 
