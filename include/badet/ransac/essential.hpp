@@ -20,6 +20,7 @@
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
+#include <Eigen/QR>
 #include <Eigen/SVD>
 
 #include "badet/geometry/camera.hpp"
@@ -92,17 +93,26 @@ struct Poly3 {
     for (auto& v : a.c) v *= s;
     return a;
   }
-  /// The product; the caller guarantees a degree of at most 3.
+  /// The product; the caller guarantees a degree of at most 3. The monomials are ordered by
+  /// decreasing degree, so each factor's terms start at its first nonzero coefficient: a linear
+  /// times a quadratic factor takes 4 x 10 products instead of 20 x 20 (the same sums in the same
+  /// order: only zero terms are skipped).
   friend Poly3 operator*(const Poly3& a, const Poly3& b) {
     Poly3 r;
-    for (std::size_t i = 0; i < 20; ++i) {
+    const std::size_t jb = b.first_nonzero();
+    for (std::size_t i = a.first_nonzero(); i < 20; ++i) {
       if (a.c[i] == 0) continue;
-      for (std::size_t j = 0; j < 20; ++j) {
+      for (std::size_t j = jb; j < 20; ++j) {
         const int k = monomial_products[i][j];
         if (k >= 0) r.c[static_cast<std::size_t>(k)] += a.c[i] * b.c[j];
       }
     }
     return r;
+  }
+  std::size_t first_nonzero() const {
+    std::size_t i = 0;
+    while (i < 20 && c[i] == 0) ++i;
+    return i;
   }
 };
 
@@ -290,8 +300,9 @@ class EssentialEstimator : public detail::CalibratedCorrespondences {
 
   /// The 5-point solver: up to 10 essential matrices from the 4-dimensional null space of the
   /// epipolar constraints, the cubic constraints det(E) = 0 and 2 E E^T E - tr(E E^T) E = 0, and
-  /// the eigenvectors of the action matrix of x on C[x, y, z] / I; each E is decomposed and kept
-  /// with the (R, t) that puts all five points in front of both cameras.
+  /// the action matrix of x on C[x, y, z] / I, whose real eigenvalues are the solutions' x (y
+  /// and z then follow linearly); each E is decomposed and kept with the (R, t) that puts all
+  /// five points in front of both cameras.
   int minimal_solve(std::span<const int> s, Model* out) const {
     Eigen::Matrix<double, 5, 9> A;
     for (int k = 0; k < 5; ++k) A.row(k) = constraint_row(s[static_cast<std::size_t>(k)]);
@@ -339,15 +350,34 @@ class EssentialEstimator : public detail::CalibratedCorrespondences {
     Act(7, 1) = 1;                                      // x*y = xy
     Act(8, 2) = 1;                                      // x*z = xz
     Act(9, 6) = 1;                                      // x*1 = x
-    const Eigen::EigenSolver<Eigen::Matrix<double, 10, 10>> eig(Act, true);
+    // Eigenvalues only: the eigenvectors' accumulation of the Schur vectors cost about a fifth
+    // of the solver. At an eigenvalue x, the eigenvector is the basis evaluated at the solution,
+    // v = [x^2, xy, xz, y^2, yz, z^2, x, y, z, 1], and rows 0-5 of Act v = x v, that is
+    // G.row(r) v + x v_r = 0, are 6 linear equations in u = (y^2, yz, z^2, y, z).
+    const Eigen::EigenSolver<Eigen::Matrix<double, 10, 10>> eig(Act, false);
     if (eig.info() != Eigen::Success) return 0;
     int count = 0;
     for (int k = 0; k < 10; ++k) {
       const auto lambda = eig.eigenvalues()[k];
       if (std::abs(lambda.imag()) > 1e-8 * (1 + std::abs(lambda.real()))) continue;
-      const Eigen::Matrix<double, 10, 1> v = eig.eigenvectors().col(k).real();
-      if (!(std::abs(v[9]) > 1e-12 * v.norm())) continue;
-      const double x = v[6] / v[9], y = v[7] / v[9], z = v[8] / v[9];
+      const double x = lambda.real();
+      Eigen::Matrix<double, 6, 5> B;
+      Eigen::Matrix<double, 6, 1> rhs;
+      for (int r = 0; r < 6; ++r) {
+        const auto g = G.row(r);
+        B.row(r) << g(3), g(4), g(5), g(1) * x + g(7), g(2) * x + g(8);
+        rhs(r) = -(g(0) * x * x + g(6) * x + g(9));
+      }
+      // The x v_r terms: x * x^2 is known, x * (xy, xz, y^2, yz, z^2) fall on u.
+      rhs(0) -= x * x * x;
+      B(1, 3) += x * x;
+      B(2, 4) += x * x;
+      B(3, 0) += x;
+      B(4, 1) += x;
+      B(5, 2) += x;
+      const Eigen::Matrix<double, 5, 1> u = B.colPivHouseholderQr().solve(rhs);
+      if (!u.allFinite()) continue;
+      const double y = u(3), z = u(4);
       const Eigen::Matrix<double, 9, 1> ev = x * N.col(0) + y * N.col(1) + z * N.col(2) + N.col(3);
       Eigen::Matrix3d Em;
       Em << ev[0], ev[1], ev[2], ev[3], ev[4], ev[5], ev[6], ev[7], ev[8];
