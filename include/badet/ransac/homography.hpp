@@ -74,18 +74,33 @@ class HomographyEstimator {
     return false;
   }
 
-  /// The 4-point DLT in normalised coordinates (Hartley and Zisserman, Alg. 4.2).
+  /// The homography of 4 correspondences in normalised coordinates, through projective bases
+  /// (Hartley and Zisserman, Sec. 2.3 and Ex. 2.10): with M = [p1 p2 p3] and lambda = M^-1 p4,
+  /// B = M diag(lambda) maps e1, e2, e3 and (1, 1, 1) to the four points of an image, so
+  /// H = B2 B1^-1 = M2 diag(lambda2 / lambda1) M1^-1. Three 3 x 3 cofactor inverses instead of
+  /// eliminating the 8 x 9 DLT system: zero for three collinear points in either image.
   int minimal_solve(std::span<const int> s, Model* out) const {
-    Eigen::Matrix<double, 8, 9> A;
+    Eigen::Matrix3d M1, M2;
+    Eigen::Vector3d p4, q4;
     for (int k = 0; k < 4; ++k) {
-      const auto& p = n1_[static_cast<std::size_t>(s[static_cast<std::size_t>(k)])];
-      const auto& q = n2_[static_cast<std::size_t>(s[static_cast<std::size_t>(k)])];
-      A.row(2 * k) << -p.x(), -p.y(), -1, 0, 0, 0, q.x() * p.x(), q.x() * p.y(), q.x();
-      A.row(2 * k + 1) << 0, 0, 0, -p.x(), -p.y(), -1, q.y() * p.x(), q.y() * p.y(), q.y();
+      const auto i = static_cast<std::size_t>(s[static_cast<std::size_t>(k)]);
+      const Eigen::Vector3d p = n1_[i].homogeneous(), q = n2_[i].homogeneous();
+      if (k < 3) {
+        M1.col(k) = p;
+        M2.col(k) = q;
+      } else {
+        p4 = p;
+        q4 = q;
+      }
     }
-    Eigen::Matrix<double, 9, 1> h;
-    if (!detail::null_space<8>(A, h)) return 0;
-    return denormalise(from_vector(h), out[0]) ? 1 : 0;
+    // Normalised points are O(1): a determinant this small is three collinear points.
+    const double d1 = M1.determinant(), d2 = M2.determinant();
+    if (!(std::abs(d1) > collinear_tol) || !(std::abs(d2) > collinear_tol)) return 0;
+    const Eigen::Matrix3d M1_inv = M1.inverse();
+    const Eigen::Vector3d l1 = M1_inv * p4, l2 = M2.inverse() * q4;
+    if (!(l1.cwiseAbs().minCoeff() > collinear_tol) || !(l2.cwiseAbs().minCoeff() > collinear_tol)) return 0;
+    const Eigen::Matrix3d Hn = M2 * l2.cwiseQuotient(l1).asDiagonal() * M1_inv;
+    return denormalise(Hn, out[0]) ? 1 : 0;
   }
 
   /// |x2 - pi(H x1)|^2 in squared pixels; the largest double when H x1 is at infinity.
