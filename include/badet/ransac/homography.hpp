@@ -93,11 +93,15 @@ class HomographyEstimator {
         q4 = q;
       }
     }
-    // Normalised points are O(1): a determinant this small is three collinear points.
-    const double d1 = M1.determinant(), d2 = M2.determinant();
-    if (!(std::abs(d1) > collinear_tol) || !(std::abs(d2) > collinear_tol)) return 0;
-    const Eigen::Matrix3d M1_inv = M1.inverse();
-    const Eigen::Vector3d l1 = M1_inv * p4, l2 = M2.inverse() * q4;
+    // Normalised points are O(1): a determinant this small is three collinear points. The
+    // inverse and its determinant come from the same cofactors.
+    Eigen::Matrix3d M1_inv, M2_inv;
+    double d1 = 0, d2 = 0;
+    bool ok1 = false, ok2 = false;
+    M1.computeInverseAndDetWithCheck(M1_inv, d1, ok1, collinear_tol);
+    M2.computeInverseAndDetWithCheck(M2_inv, d2, ok2, collinear_tol);
+    if (!ok1 || !ok2) return 0;
+    const Eigen::Vector3d l1 = M1_inv * p4, l2 = M2_inv * q4;
     if (!(l1.cwiseAbs().minCoeff() > collinear_tol) || !(l2.cwiseAbs().minCoeff() > collinear_tol)) return 0;
     const Eigen::Matrix3d Hn = M2 * l2.cwiseQuotient(l1).asDiagonal() * M1_inv;
     return denormalise(Hn, out[0]) ? 1 : 0;
