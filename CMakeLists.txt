@@ -14,6 +14,7 @@ option(BADET_BUILD_PYTHON "Build the Python module badet._core" ${PROJECT_IS_TOP
 option(BADET_INSTALL "Generate the install and package-config rules" ${PROJECT_IS_TOP_LEVEL})
 option(BADET_WARNINGS_AS_ERRORS "Treat warnings on badet's own targets as errors" OFF)
 option(BADET_SANITIZE "Build badet's own targets with AddressSanitizer and UBSan" OFF)
+option(BADET_BUILD_FUZZERS "Build the libFuzzer harnesses of fuzz/ (Clang only)" OFF)
 
 # Real data lives outside the repository; tests and examples that need it skip when it is absent.
 set(BADET_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "Reference data folder (tests and examples)")
@@ -78,6 +79,9 @@ if(BADET_BUILD_EXAMPLES)
 endif()
 if(BADET_BUILD_PYTHON)
   add_subdirectory(python)
+endif()
+if(BADET_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
 endif()
 
 if(BADET_INSTALL)

@@ -283,3 +283,40 @@ TEST_CASE("Box3D and wrap_angle with autodiff scalars") {
   CHECK(invalid_argument_message([&] { bad.validate("jet"); }) ==
         "jet: h must be positive, got -1");
 }
+
+TEST_CASE_TEMPLATE("wrap_angle and heading_difference take any finite angle", T, float, double) {
+  // Fuzzing found the tracker's filter turning NaN on a yaw of -1.8e308: the floor formula left
+  // such angles out of range, and the difference of two opposite huge headings overflowed.
+  constexpr T pi = std::numbers::pi_v<T>;
+  const T big = std::numeric_limits<T>::max();
+  for (const T a : {big, -big, T(1e30), T(-3e20), T(1 << 21) + T(0.5), T(123456789)}) {
+    CAPTURE(a);
+    const T w = badet::wrap_angle(a);
+    CHECK(w > -pi);
+    CHECK(w <= pi);
+    // Exact: the IEEE remainder by the rounded 2 pi.
+    CHECK(std::abs(w - std::remainder(a, T(2) * pi)) <= T(2) * pi * std::numeric_limits<T>::epsilon());
+    const T d = badet::heading_difference(a, -a);
+    CHECK(std::isfinite(d));
+    CHECK(std::abs(d) <= pi);
+  }
+}
+
+TEST_CASE_TEMPLATE("a box's range: sizes and coordinates of safe magnitude", T, float, double) {
+  const Box3D<T> good = sample_box<T>();
+  Box3D<T> b = good;
+  b.l = Box3D<T>::kMinSize;
+  CHECK(b.is_valid());
+  b.l = Box3D<T>::kMinSize / T(2);
+  CHECK_FALSE(b.is_valid());
+  CHECK(invalid_argument_message([&] { b.validate("where"); }).starts_with("where: l must be in ["));
+  b = good;
+  b.center.x() = -Box3D<T>::kMaxMagnitude;
+  CHECK(b.is_valid());
+  b.center.x() = Box3D<T>::kMaxMagnitude * T(2);
+  CHECK_FALSE(b.is_valid());
+  CHECK(invalid_argument_message([&] { b.validate("where"); }).starts_with("where: center.x must be in ["));
+  b = good;
+  b.h = std::numeric_limits<T>::denorm_min();
+  CHECK(invalid_argument_message([&] { b.validate("where"); }).starts_with("where: h must be a normal number"));
+}

@@ -93,4 +93,10 @@ TEST_CASE("parse_kitti_projection reads a P2 line and splits off the stereo offs
   CHECK_THROWS_AS(badet::parse_kitti_projection("P2: 1 0 0 0 0 1 0 0 0 0 2 0"), std::invalid_argument);
   CHECK_THROWS_AS(badet::parse_kitti_projection("P2: 1 0 0 0 0 1 0 0 0 0 1 nan"), std::invalid_argument);
   CHECK_THROWS_AS(badet::parse_kitti_projection("P2: 0 0 0 0 0 1 0 0 0 0 1 0"), std::invalid_argument);
+  // Fuzzing found a subnormal focal length accepted, giving a NaN offset; a tiny normal one with an
+  // offset column overflows the offset instead.
+  CHECK_THROWS_WITH_AS(badet::parse_kitti_projection("P2: 1e-320 0 0 0 0 1 0 0 0 0 1 0"),
+                       doctest::Contains("fx must be a normal number"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(badet::parse_kitti_projection("P2: 1e-300 0 0 1e10 0 1 0 0 0 0 1 0"),
+                       doctest::Contains("overflows"), std::invalid_argument);
 }

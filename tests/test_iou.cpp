@@ -744,3 +744,63 @@ TEST_CASE("degenerate configurations stay in range and accurate") {
           doctest::Approx(overlap / (2 * a.l * a.w - overlap)).epsilon(1e-9));
   }
 }
+
+TEST_CASE_TEMPLATE("boxes at the ends of the valid range give exact overlaps; beyond it they are rejected", T, float, double) {
+  using B = Box3D<T>;
+  // Fuzzing found finite boxes of sizes near 1e-110 and 1e110 (double) whose IoU came out NaN,
+  // or 0 for clearly overlapping boxes: their areas and volumes overflowed or underflowed.
+  for (const T s : {B::kMinSize, T(1), B::kMaxMagnitude / T(4)}) {
+    CAPTURE(s);
+    for (const T c : {T(0), s, T(-2) * s}) {
+      B a;
+      a.center = typename B::Vector3(c, c, c);
+      a.l = s;
+      a.w = s;
+      a.h = s;
+      a.yaw = T(0.3);
+      B b = a;
+      b.center.x() += s / T(2);  // overlap: half the length
+      const T bev = badet::iou_bev(a, b);
+      const T iou = badet::iou_3d(a, b);
+      const T giou = badet::giou_3d(a, b);
+      CAPTURE(c);
+      CHECK(badet::iou_3d(a, a) == doctest::Approx(1.0).epsilon(1e-5));
+      CHECK(badet::giou_3d(a, a) == doctest::Approx(1.0).epsilon(1e-5));
+      // Shifted by half a side along camera x, turned 0.3 rad: overlap computed at unit scale.
+      B a1 = a, b1 = b;
+      a1.center.setZero();
+      a1.l = a1.w = a1.h = T(1);
+      b1 = a1;
+      b1.center.x() = T(0.5);
+      CHECK(bev == doctest::Approx(badet::iou_bev(a1, b1)).epsilon(1e-4));
+      CHECK(iou == doctest::Approx(badet::iou_3d(a1, b1)).epsilon(1e-4));
+      CHECK(giou == doctest::Approx(badet::giou_3d(a1, b1)).epsilon(1e-4));
+      CHECK(iou > T(0.25));
+    }
+  }
+  // Far apart at the largest coordinates: no overlap, GIoU near -1.
+  B a;
+  a.l = a.w = a.h = T(1);
+  B b = a;
+  a.center.x() = -B::kMaxMagnitude;
+  b.center.x() = B::kMaxMagnitude;
+  CHECK(badet::iou_3d(a, b) == T(0));
+  CHECK(badet::giou_3d(a, b) >= T(-1));
+  CHECK(badet::giou_3d(a, b) < T(-0.99));
+  B bad = a;
+  bad.l = B::kMinSize / T(2);
+  CHECK(invalid_argument_message([&] { badet::iou_3d(bad, a); }).starts_with("iou_3d: a.l must be in ["));
+  bad = a;
+  bad.w = B::kMaxMagnitude * T(2);
+  CHECK_THROWS_AS(badet::giou_3d(a, bad), std::invalid_argument);
+  bad = a;
+  bad.center.z() = -B::kMaxMagnitude * T(2);
+  CHECK(invalid_argument_message([&] { badet::iou_bev(a, bad); }).starts_with("iou_bev: b.center.z must be in ["));
+  if constexpr (std::is_same_v<T, double>) {
+    bad = a;
+    bad.h = 1e-110;
+    CHECK_THROWS_AS(badet::iou_3d(bad, a), std::invalid_argument);
+    bad.h = 1e110;
+    CHECK_THROWS_AS(badet::iou_3d(bad, a), std::invalid_argument);
+  }
+}

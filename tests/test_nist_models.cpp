@@ -110,6 +110,9 @@ TEST_CASE("nist: malformed files throw std::invalid_argument naming file and lin
   l = synthetic_lines();
   l[46] = "Number of Observations:                            4";
   expect(l, "Number of Observations is 4");
+  // Fuzzing found this count cast to int before it was bounded (undefined behaviour).
+  l[46] = "Number of Observations:                            1e10";
+  expect(l, "Bad.dat: Number of Observations is 1e+10, more than the 3 lines of the data block");
   l = synthetic_lines();
   l[43] = "";
   expect(l, "no \"Residual Sum of Squares\" line");

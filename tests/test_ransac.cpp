@@ -884,25 +884,36 @@ TEST_CASE("degenerate input gives a status, not a crash") {
   CHECK(find_fundamental(few1, few2).stats.status == RansacStatus::too_few_data);
   CHECK(find_essential(few1, few2, camera, camera).stats.status == RansacStatus::too_few_data);
   CHECK(find_homography(Points{}, Points{}).stats.status == RansacStatus::too_few_data);
-  // All points collinear in both images.
+  // All points collinear in both images. Fuzzing found such input running all max_iterations
+  // samples (about 50 ms a call for the fundamental matrix): it now ends before the first.
   Points line1, line2;
   for (int i = 0; i < 50; ++i) {
     line1.emplace_back(10.0 * i, 2.0 * i + 5);
     line2.emplace_back(8.0 * i + 3, 1.5 * i);
   }
-  RansacOptions o;
-  o.max_iterations = 500;
-  const auto hl = find_homography(line1, line2, o);
-  CHECK(hl.stats.status == RansacStatus::no_model);
-  CHECK(hl.stats.degenerate_samples == hl.stats.iterations);
-  CHECK(std::count(hl.inlier_mask.begin(), hl.inlier_mask.end(), 1) == 0);
-  CHECK(find_fundamental(line1, line2, o).stats.status == RansacStatus::no_model);
-  CHECK(find_essential(line1, line2, camera, camera, o).stats.status == RansacStatus::no_model);
+  const auto expect_degenerate = [](const auto& r, const std::string& what) {
+    CAPTURE(what);
+    CHECK(r.stats.status == RansacStatus::degenerate_data);
+    CHECK(r.stats.iterations == 0);
+    CHECK(std::count(r.inlier_mask.begin(), r.inlier_mask.end(), 1) == 0);
+  };
+  expect_degenerate(find_homography(line1, line2), "find_homography line1, line2");
+  expect_degenerate(find_fundamental(line1, line2), "find_fundamental line1, line2");
+  expect_degenerate(find_essential(line1, line2, camera, camera), "find_essential line1, line2");
+  expect_degenerate(find_upright_essential(line1, line2, camera, camera), "find_upright_essential line1, line2");
+  // Collinear in one image only, and far from the origin (rounding of the coordinates).
+  Points spread2 = line2, far1;
+  for (int i = 0; i < 50; ++i) {
+    spread2[static_cast<std::size_t>(i)].y() += 7.0 * (i % 5);
+    far1.emplace_back(1e6 + 0.1 * i, 2e6 + 0.3 * i);
+  }
+  expect_degenerate(find_fundamental(line1, spread2), "find_fundamental line1, spread2");
+  expect_degenerate(find_homography(far1, spread2), "find_homography far1, spread2");
   // Every point the same.
   const Points same1(40, Vec2(3, 4)), same2(40, Vec2(5, 6));
-  CHECK(find_homography(same1, same2, o).stats.status == RansacStatus::no_model);
-  CHECK(find_fundamental(same1, same2, o).stats.status == RansacStatus::no_model);
-  CHECK(find_essential(same1, same2, camera, camera, o).stats.status == RansacStatus::no_model);
+  expect_degenerate(find_homography(same1, same2), "find_homography same1, same2");
+  expect_degenerate(find_fundamental(same1, same2), "find_fundamental same1, same2");
+  expect_degenerate(find_essential(same1, same2, camera, camera), "find_essential same1, same2");
   // Duplicated points: 5 distinct correspondences repeated; a homography needs 4 but no
   // fundamental matrix is determined by 5.
   const Scene s = random_scene(rng, 5);
@@ -912,7 +923,17 @@ TEST_CASE("degenerate input gives a status, not a crash") {
     dup.x1.insert(dup.x1.end(), base.x1.begin(), base.x1.end());
     dup.x2.insert(dup.x2.end(), base.x2.begin(), base.x2.end());
   }
-  CHECK(find_fundamental(dup.x1, dup.x2, o).stats.status == RansacStatus::no_model);
+  expect_degenerate(find_fundamental(dup.x1, dup.x2), "find_fundamental dup.x1, dup.x2");
+  CHECK(find_homography(dup.x1, dup.x2).stats.status != RansacStatus::degenerate_data);
+  // Degenerate samples of non-degenerate data still give no_model: every sample rejected.
+  Points bent1 = line1, bent2 = line2;
+  bent1.emplace_back(0.0, 100.0);
+  bent2.emplace_back(0.0, 100.0);
+  RansacOptions o;
+  o.max_iterations = 200;
+  const auto hb = find_homography(bent1, bent2, o);
+  CHECK(hb.stats.status == RansacStatus::no_model);
+  CHECK(hb.stats.degenerate_samples == hb.stats.iterations);
 }
 
 TEST_CASE("invalid input throws std::invalid_argument naming the argument") {

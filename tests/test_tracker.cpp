@@ -12,6 +12,8 @@
 
 #include <doctest/doctest.h>
 
+#include <limits>
+
 #include "badet/eval/clear_mot.hpp"
 #include "badet/eval/kitti_io.hpp"
 #include "badet/tracking/tracker.hpp"
@@ -301,6 +303,25 @@ TEST_CASE("bad input and bad options throw std::invalid_argument naming the argu
   CHECK_THROWS_WITH_AS(Tracker<double>{o}, doctest::Contains("threshold"), std::invalid_argument);
   CHECK_FALSE(badet::parse_association_metric("iou3d").has_value());
   CHECK(badet::parse_track_policy("immortal") == badet::TrackPolicy::immortal);
+}
+
+TEST_CASE("headings of any finite size keep the tracks finite") {
+  // Fuzzing found a track turning NaN when one detection's yaw was -7.7e307 and the next -1.8e308.
+  TrackerOptions o;
+  o.min_hits = 1;
+  Tracker<double> tr(o);
+  int id = -1;
+  for (const double yaw : {-7.7e307, -std::numeric_limits<double>::max(), 1e300, 0.3}) {
+    Box b = car(0, 0);
+    b.yaw = yaw;
+    const std::vector<Box> boxes{b};
+    const std::vector<double> scores{1.0};
+    const auto out = tr.update(boxes, scores);
+    REQUIRE(out.size() == 1);
+    CHECK(out[0].box.is_valid());
+    if (id < 0) id = out[0].id;
+    CHECK(out[0].id == id);  // one track throughout
+  }
 }
 
 TEST_CASE("score gating drops low detections and the tracker is deterministic") {

@@ -1,9 +1,10 @@
 // Solves a BAL problem with the native LM variants and with Ceres 2.1 side by side:
-//   bal_solve FILE --solver NAME [--loss huber --loss-scale S] [--json]
+//   bal_solve FILE --solver NAME [--loss huber --loss-scale S] [--cameras K --point-stride S] [--json]
 // NAME is a native linear solver (schur_dense, schur_sparse, schur_pcg, dense_normal, dense_qr),
 // ceres_<same> (Ceres with badet's functor through the adapter), ceres_autodiff_<same> (Ceres with
 // its own autodiff of the same templated functor, Ceres at its best), or `all`.
-// Prints initial and final cost, iterations, time and termination per solver.
+// Prints initial and final cost, iterations, time and termination per solver. --cameras K solves the
+// sub-problem of the first K cameras (and every S-th point two of them see): bal_subproblem.
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -86,6 +87,7 @@ int main(int argc, char** argv) {
   std::string file, solver = "schur_dense", loss_name = "trivial";
   double loss_scale = 1.0;
   int max_iterations = 200;
+  int cameras = 0, point_stride = 1;
   bool json = false;
   std::string names;
   for (const auto& n : all_solver_names()) names += " " + n;
@@ -94,6 +96,8 @@ int main(int argc, char** argv) {
   app.add_option("--loss", loss_name, "trivial, huber, cauchy, tukey, soft_l1, arctan");
   app.add_option("--loss-scale", loss_scale, "scale of the robust loss, in pixels");
   app.add_option("--max-iterations", max_iterations, "iteration limit");
+  app.add_option("--cameras", cameras, "solve the sub-problem of the first K cameras (0: all)");
+  app.add_option("--point-stride", point_stride, "with --cameras: keep every S-th point");
   app.add_flag("--json", json, "print one JSON object");
   CLI11_PARSE(app, argc, argv);
 
@@ -118,7 +122,8 @@ int main(int argc, char** argv) {
     solvers = {solver};
   }
   try {
-    const bs::BalProblem bal = bs::read_bal(file);
+    const bs::BalProblem bal =
+        cameras > 0 ? bs::bal_subproblem(bs::read_bal(file), cameras, point_stride) : bs::read_bal(file);
     bs::Options options;
     options.max_iterations = max_iterations;
     std::vector<Run> runs;

@@ -132,10 +132,11 @@ def test_prosac_quality_and_magsac_scoring_are_accepted():
     assert (mask == truth).all()
 
 
-def test_degenerate_input_gives_no_model():
+def test_degenerate_input_gives_a_status():
     x = np.c_[np.arange(50.0), 2.0 * np.arange(50.0)]
     H, mask, stats = ransac.find_homography(x, x + 1.0, return_stats=True)
-    assert H is None and not mask.any() and stats["status"] == "no_model"
+    assert H is None and not mask.any() and stats["status"] == "degenerate_data"
+    assert stats["iterations"] == 0
     F, mask = ransac.find_fundamental(x[:5], x[:5])
     assert F is None and mask.shape == (5,)
     E, R, t, mask, stats = ransac.find_essential(x[:3], x[:3], K, return_stats=True)

@@ -3,6 +3,7 @@
 // names the argument; hot-path functions return std::optional or a status instead.
 #pragma once
 
+#include <cmath>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -32,13 +33,19 @@ void require_finite(const Scalar& x, std::string_view where, std::string_view na
   }
 }
 
-/// Requires a finite, strictly positive value.
+/// Requires a finite, strictly positive value that is a normal number: a subnormal one (below
+/// about 2.2e-308 for double) is rejected too, since its reciprocal overflows to infinity.
 template <class Scalar>
 void require_positive(const Scalar& x, std::string_view where, std::string_view name) {
   require_finite(x, where, name);
   if (!(scalar_value(x) > 0)) {
     std::ostringstream os;
     os << name << " must be positive, got " << static_cast<double>(scalar_value(x));
+    require(false, where, os.str());
+  }
+  if (!std::isnormal(scalar_value(x))) {
+    std::ostringstream os;
+    os << name << " must be a normal number (its reciprocal overflows), got " << static_cast<double>(scalar_value(x));
     require(false, where, os.str());
   }
 }

@@ -44,4 +44,17 @@ auto small_angle_sq_threshold() {
   return static_cast<Real>(sqrt(real_epsilon<Scalar>()));
 }
 
+namespace detail {
+
+/// 2^e as a double, at compile time (std::ldexp is not constexpr before C++23); exact for every e
+/// whose power is a normal double.
+constexpr double pow2(int e) {
+  double v = 1.0;
+  for (; e > 0; --e) v *= 2.0;
+  for (; e < 0; ++e) v /= 2.0;
+  return v;
+}
+
+}  // namespace detail
+
 }  // namespace badet

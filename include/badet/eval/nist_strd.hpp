@@ -176,6 +176,16 @@ inline Dataset parse_dataset(std::string_view text, const std::filesystem::path&
   d.certified_rss = detail::labelled_value(lines, file, "Residual Sum of Squares", s_last + 1, c_last);
   const double n_obs = detail::labelled_value(lines, file, "Number of Observations", s_last + 1, c_last);
   require(n_obs == std::floor(n_obs) && n_obs >= 1, file.string(), "Number of Observations must be a positive integer");
+  // Bounded by the data block before the cast to int: a count larger than the rows there is an
+  // error whatever the rows hold.
+  if (n_obs > static_cast<double>(d_last - d_first + 1)) {
+    std::ostringstream count;
+    count << n_obs;
+    require(false, file.string(),
+            "Number of Observations is " + count.str() + ", more than the " +
+                std::to_string(d_last - d_first + 1) + " lines of the data block (lines " + std::to_string(d_first) +
+                " to " + std::to_string(d_last) + ")");
+  }
   d.num_observations = static_cast<int>(n_obs);
 
   // Data: "y x" or "y x1 x2"; the column count is fixed by the first row and held by every row.

@@ -6,7 +6,9 @@
 #pragma once
 
 #include <cmath>
+#include <limits>
 #include <numbers>
+#include <sstream>
 #include <string>
 #include <string_view>
 
@@ -18,7 +20,9 @@
 namespace badet {
 
 /// Wraps an angle into (-pi, pi]. Angles already in range are returned unchanged; the result
-/// has derivative 1 for autodiff scalars.
+/// has derivative 1 for autodiff scalars. Any finite angle is wrapped: beyond 2^20 rad, where
+/// subtracting 2 pi floor((a + pi) / 2 pi) would lose more than 2^-32 rad (and for the largest
+/// doubles leave the range altogether), by the IEEE remainder, which is exact.
 template <class Scalar>
 Scalar wrap_angle(Scalar a) {
   using std::floor;
@@ -27,7 +31,12 @@ Scalar wrap_angle(Scalar a) {
   constexpr Real two_pi = 2 * pi;
   const auto v = scalar_value(a);
   if (-pi < v && v <= pi) return a;
-  Scalar r = a - Scalar(two_pi) * floor((a + Scalar(pi)) / Scalar(two_pi));
+  Scalar r = a;
+  if (std::abs(v) <= Real(1 << 20)) {
+    r = a - Scalar(two_pi) * floor((a + Scalar(pi)) / Scalar(two_pi));
+  } else {
+    r = (a - Scalar(v)) + Scalar(std::remainder(v, two_pi));
+  }
   if (scalar_value(r) <= -pi) {
     r = r + Scalar(two_pi);
   } else if (scalar_value(r) > pi) {
@@ -36,10 +45,11 @@ Scalar wrap_angle(Scalar a) {
   return r;
 }
 
-/// The signed difference a - b of two headings, wrapped into (-pi, pi].
+/// The signed difference a - b of two headings, wrapped into (-pi, pi]. Headings out of range are
+/// wrapped first, so that the difference of two finite ones never overflows.
 template <class Scalar>
 Scalar heading_difference(Scalar a, Scalar b) {
-  return wrap_angle(Scalar(a - b));
+  return wrap_angle(Scalar(wrap_angle(a) - wrap_angle(b)));
 }
 
 /// An axis-aligned image box in continuous pixel coordinates, (x1, y1) top left and (x2, y2)
@@ -130,11 +140,28 @@ struct Box3D {
 
   Scalar volume() const { return l * w * h; }
 
-  /// True when the centre and yaw are finite and l, w, h are finite and positive.
+  using Real = typename ScalarTraits<Scalar>::Real;
+  /// The range of the numbers of a valid box: |centre| <= kMaxMagnitude and kMinSize <= l, w, h <=
+  /// kMaxMagnitude. Overlap measures form products of up to three lengths (volumes, the enclosing
+  /// prism of two boxes: up to about (4 kMaxMagnitude)^3); within this range every such product is a
+  /// finite normal number, so IoU and GIoU never meet an overflow, an underflow to zero or a NaN.
+  /// For double, 2^336 (about 1.4e101) and 2^-339 (about 8.9e-103).
+  static constexpr Real kMaxMagnitude = static_cast<Real>(
+      detail::pow2(std::numeric_limits<Real>::max_exponent / 3 - 5));
+  static constexpr Real kMinSize = static_cast<Real>(detail::pow2(std::numeric_limits<Real>::min_exponent / 3 + 1));
+
+  /// True when the centre and yaw are finite, |centre| <= kMaxMagnitude and l, w, h are in
+  /// [kMinSize, kMaxMagnitude].
   bool is_valid() const {
-    return is_finite(center.x()) && is_finite(center.y()) && is_finite(center.z()) &&
-           is_finite(yaw) && is_finite(l) && is_finite(w) && is_finite(h) &&
-           scalar_value(l) > 0 && scalar_value(w) > 0 && scalar_value(h) > 0;
+    const auto coordinate = [](const Scalar& v) {
+      return is_finite(v) && std::abs(static_cast<Real>(scalar_value(v))) <= kMaxMagnitude;
+    };
+    const auto size = [](const Scalar& v) {
+      const Real r = static_cast<Real>(scalar_value(v));
+      return r >= kMinSize && r <= kMaxMagnitude;  // false for NaN
+    };
+    return coordinate(center.x()) && coordinate(center.y()) && coordinate(center.z()) && is_finite(yaw) &&
+           size(l) && size(w) && size(h);
   }
 
   /// Throws std::invalid_argument("<where>: <prefix><field> must be ...") naming the first bad
@@ -142,6 +169,14 @@ struct Box3D {
   void validate(std::string_view where, std::string_view prefix = {}) const {
     if (is_valid()) return;
     const std::string p(prefix);
+    const auto in_range = [&](const Scalar& v, Real lo, Real hi, const std::string& name) {
+      const Real r = static_cast<Real>(scalar_value(v));
+      if (r >= lo && r <= hi) return;
+      std::ostringstream os;
+      os << name << " must be in [" << static_cast<double>(lo) << ", " << static_cast<double>(hi) << "], got "
+         << static_cast<double>(r);
+      detail::require(false, where, os.str());
+    };
     detail::require_finite(center.x(), where, p + "center.x");
     detail::require_finite(center.y(), where, p + "center.y");
     detail::require_finite(center.z(), where, p + "center.z");
@@ -149,6 +184,12 @@ struct Box3D {
     detail::require_positive(l, where, p + "l");
     detail::require_positive(w, where, p + "w");
     detail::require_positive(h, where, p + "h");
+    in_range(center.x(), -kMaxMagnitude, kMaxMagnitude, p + "center.x");
+    in_range(center.y(), -kMaxMagnitude, kMaxMagnitude, p + "center.y");
+    in_range(center.z(), -kMaxMagnitude, kMaxMagnitude, p + "center.z");
+    in_range(l, kMinSize, kMaxMagnitude, p + "l");
+    in_range(w, kMinSize, kMaxMagnitude, p + "w");
+    in_range(h, kMinSize, kMaxMagnitude, p + "h");
   }
 
   /// (x, y, z, l, w, h, yaw) with (x, y, z) the geometric centre.

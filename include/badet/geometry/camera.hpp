@@ -137,6 +137,7 @@ inline KittiProjection parse_kitti_projection(std::string_view line) {
   detail::require(pinhole, where, "not a zero-skew pinhole matrix K [I | b] with K(2,2) = 1");
   kp.camera = PinholeCamera<double>(P(0, 0), P(1, 1), P(0, 2), P(1, 2));
   kp.t_cam_rect = kp.camera.K().inverse() * P.col(3);
+  detail::require(kp.t_cam_rect.allFinite(), where, "the offset K^-1 P(:, 3) overflows (focal length too small)");
   return kp;
 }
 

@@ -159,12 +159,14 @@ Scalar convex_hull_area(std::array<Vec2<Scalar>, N> pts) {
 }
 
 /// Per-box quantities reused by every pair: BEV centre, footprint offsets from it (CCW),
-/// vertical extent, area, volume, and the circumradius and inradius of the footprint.
+/// vertical centre and half height, area, volume, and the circumradius and inradius of the
+/// footprint. Vertical extents are compared relative to one box's centre (vertical_extents), so a
+/// height far below the resolution of its centre's coordinate still overlaps its own box.
 template <class Scalar>
 struct PreparedBox {
   Vec2<Scalar> center;
   std::array<Vec2<Scalar>, 4> offsets;
-  Scalar top, bottom, height, area, volume, radius, inradius;
+  Scalar center_y, half_height, height, area, volume, radius, inradius;
 
   explicit PreparedBox(const Box3D<Scalar>& b) {
     using std::sqrt;
@@ -172,8 +174,8 @@ struct PreparedBox {
     Box3D<Scalar> at_origin = b;
     at_origin.center.setZero();
     offsets = bev_footprint(at_origin);
-    top = b.center.y() - b.h / Scalar(2);
-    bottom = b.center.y() + b.h / Scalar(2);
+    center_y = b.center.y();
+    half_height = b.h / Scalar(2);
     height = b.h;
     area = b.l * b.w;
     volume = area * b.h;
@@ -207,13 +209,29 @@ Scalar bev_intersection(const PreparedBox<Scalar>& a, const PreparedBox<Scalar>&
   return min(inter, min(a.area, b.area));
 }
 
+/// The overlap and the enclosing extent of the vertical extents, in coordinates centred on one box.
+/// The pair is taken in a fixed order (by centre, then half height), so that the result does not
+/// depend on the order of the arguments, to the bit.
+template <class Scalar>
+std::pair<Scalar, Scalar> vertical_extents(const PreparedBox<Scalar>& first, const PreparedBox<Scalar>& second) {
+  using std::max;
+  using std::min;
+  const bool swap = second.center_y < first.center_y ||
+                    (second.center_y == first.center_y && second.half_height < first.half_height);
+  const PreparedBox<Scalar>& a = swap ? second : first;
+  const PreparedBox<Scalar>& b = swap ? first : second;
+  const Scalar dy = b.center_y - a.center_y;
+  const Scalar overlap = min(a.half_height, Scalar(dy + b.half_height)) - max(Scalar(-a.half_height), Scalar(dy - b.half_height));
+  const Scalar enclosing = max(a.half_height, Scalar(dy + b.half_height)) - min(Scalar(-a.half_height), Scalar(dy - b.half_height));
+  return {overlap, enclosing};
+}
+
 /// Length of the overlap of the vertical extents, clamped to the smaller height.
 template <class Scalar>
 Scalar vertical_overlap(const PreparedBox<Scalar>& a, const PreparedBox<Scalar>& b) {
   using std::max;
   using std::min;
-  const Scalar overlap = min(a.bottom, b.bottom) - max(a.top, b.top);
-  return max(Scalar(0), min(overlap, min(a.height, b.height)));
+  return max(Scalar(0), min(vertical_extents(a, b).first, min(a.height, b.height)));
 }
 
 template <class Scalar>
@@ -249,7 +267,7 @@ Scalar giou_3d_prepared(const PreparedBox<Scalar>& a, const PreparedBox<Scalar>&
   std::array<Vec2<Scalar>, 8> pts;
   std::copy(fa.begin(), fa.end(), pts.begin());
   std::copy(fb.begin(), fb.end(), pts.begin() + 4);
-  const Scalar height = max(a.bottom, b.bottom) - min(a.top, b.top);
+  const Scalar height = vertical_extents(a, b).second;
   const Scalar enclosing = max(Scalar(convex_hull_area(pts) * height), uni);
   return inter / uni - (enclosing - uni) / enclosing;
 }
@@ -268,7 +286,7 @@ Scalar giou_3d_upper_bound(const PreparedBox<Scalar>& a, const PreparedBox<Scala
   if (bev_circles_overlap(a, b)) return Scalar(1);
   const Scalar d = sqrt((a.center - b.center).squaredNorm());
   const Scalar uni = a.volume + b.volume;
-  const Scalar height = max(a.bottom, b.bottom) - min(a.top, b.top);
+  const Scalar height = vertical_extents(a, b).second;
   return uni / max(uni, d * (a.inradius + b.inradius) * height) - Scalar(1);
 }
 

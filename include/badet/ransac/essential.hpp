@@ -255,6 +255,14 @@ class CalibratedCorrespondences {
 
   int num_data() const { return static_cast<int>(f1_.size()); }
 
+  /// True when the correspondences determine no relative pose from samples of m (see
+  /// DataCheckingEstimator): fewer than m distinct ones, or an image's points on a line.
+  bool data_is_degenerate_for(int m) const {
+    return correspondences_degenerate(
+        f1_.size(), m, [&](std::size_t i) -> Eigen::Vector2d { return f1_[i].head<2>(); },
+        [&](std::size_t i) -> Eigen::Vector2d { return f2_[i].head<2>(); });
+  }
+
   /// Sampson distance squared of x2^T E x1 = 0, in squared normalised units.
   double squared_residual(const RelativePose& model, int i) const {
     return sampson_squared(model.E, f1_[static_cast<std::size_t>(i)], f2_[static_cast<std::size_t>(i)]);
@@ -293,6 +301,8 @@ class EssentialEstimator : public detail::CalibratedCorrespondences {
   using Model = RelativePose;
   static constexpr int sample_size = 5;
   static constexpr int max_models = 10;
+  /// See DataCheckingEstimator.
+  bool data_is_degenerate() const { return data_is_degenerate_for(sample_size); }
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   EssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)

@@ -108,6 +108,12 @@ class FundamentalEstimator {
 
   int num_data() const { return static_cast<int>(x1_.size()); }
 
+  /// See DataCheckingEstimator: fewer than 7 distinct correspondences, or an image's points on a line.
+  bool data_is_degenerate() const {
+    return detail::correspondences_degenerate(
+        x1_.size(), sample_size, [&](std::size_t i) { return x1_[i]; }, [&](std::size_t i) { return x2_[i]; });
+  }
+
   /// The 7-point algorithm (Hartley and Zisserman, Sec. 11.1.2) in normalised coordinates: the
   /// 2-dimensional null space F1, F2 of the epipolar constraints and the real roots a of
   /// det(a F1 + (1 - a) F2) = 0. Models that violate the oriented epipolar constraint on the

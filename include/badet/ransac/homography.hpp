@@ -57,6 +57,12 @@ class HomographyEstimator {
 
   int num_data() const { return static_cast<int>(x1_.size()); }
 
+  /// See DataCheckingEstimator: fewer than 4 distinct correspondences, or an image's points on a line.
+  bool data_is_degenerate() const {
+    return detail::correspondences_degenerate(
+        x1_.size(), sample_size, [&](std::size_t i) { return x1_[i]; }, [&](std::size_t i) { return x2_[i]; });
+  }
+
   /// A sample is degenerate when three of its points are collinear (or coincide) in either image,
   /// or when the orientations of its point triples disagree between the images, which no
   /// homography of a real plane seen by two cameras produces (the "oriented" check).

@@ -72,6 +72,15 @@ concept SampleCheckingEstimator = Estimator<E> && requires(const E& e, std::span
   { e.sample_is_degenerate(sample) } -> std::convertible_to<bool>;
 };
 
+/// An estimator with the optional data check `data_is_degenerate`: true when no sample of the
+/// data can determine a model (for the two-view estimators: fewer distinct points than a sample,
+/// or every point of an image on one line). RANSAC then stops before drawing any sample, instead
+/// of drawing max_iterations degenerate ones.
+template <class E>
+concept DataCheckingEstimator = Estimator<E> && requires(const E& e) {
+  { e.data_is_degenerate() } -> std::convertible_to<bool>;
+};
+
 namespace detail {
 template <class E>
 constexpr bool fits_depend_only_on_inliers() {
@@ -137,8 +146,9 @@ struct RansacOptions {
 /// Outcome of a run.
 enum class RansacStatus {
   success,       ///< a model with at least sample_size inliers was found
-  too_few_data,  ///< fewer data than the minimal sample size
-  no_model,      ///< every sample was degenerate, or no model had sample_size inliers
+  too_few_data,    ///< fewer data than the minimal sample size
+  no_model,        ///< every sample was degenerate, or no model had sample_size inliers
+  degenerate_data, ///< the data determine no model (E::data_is_degenerate), so no sample was drawn
 };
 
 inline const char* to_string(RansacStatus s) {
@@ -146,6 +156,7 @@ inline const char* to_string(RansacStatus s) {
     case RansacStatus::success: return "success";
     case RansacStatus::too_few_data: return "too_few_data";
     case RansacStatus::no_model: return "no_model";
+    case RansacStatus::degenerate_data: return "degenerate_data";
   }
   return "unknown";
 }
@@ -278,6 +289,13 @@ class Ransac {
       st.status = RansacStatus::too_few_data;
       st.seconds = seconds_since(t0);
       return result;
+    }
+    if constexpr (DataCheckingEstimator<E>) {
+      if (est.data_is_degenerate()) {
+        st.status = RansacStatus::degenerate_data;
+        st.seconds = seconds_since(t0);
+        return result;
+      }
     }
     rng_.state = opt_.seed;
     prosac_reset();

@@ -6,6 +6,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <span>
 #include <string>
 #include <string_view>
@@ -135,6 +136,52 @@ bool smallest_eigenvector(const Eigen::Matrix<double, N, N>& M, Eigen::Matrix<do
     v /= n;
   }
   return true;
+}
+
+/// True when the points p(0) .. p(n - 1) all lie on one line, to rounding: the smaller principal
+/// spread (square root of the centred scatter's smaller eigenvalue) is at most 1e-7 of the larger
+/// plus 16 eps of the largest coordinate magnitude (the rounding of exactly collinear
+/// coordinates). The smaller eigenvalue is itself known to about 4 eps of the larger, so the
+/// spread ratio of exactly collinear points can read up to 2 sqrt(eps) = 3e-8.
+template <class Point>
+bool points_collinear(std::size_t n, Point&& p) {
+  if (n == 0) return true;
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  double magnitude = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector2d q = p(i);
+    mean += q;
+    magnitude = std::max(magnitude, q.cwiseAbs().maxCoeff());
+  }
+  mean /= static_cast<double>(n);
+  Eigen::Matrix2d scatter = Eigen::Matrix2d::Zero();
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector2d d = p(i) - mean;
+    scatter += d * d.transpose();
+  }
+  scatter /= static_cast<double>(n);
+  // Eigenvalues of the symmetric 2 x 2 scatter: centre +- radius of its Mohr circle.
+  const double centre = (scatter(0, 0) + scatter(1, 1)) / 2;
+  const double radius = std::hypot((scatter(0, 0) - scatter(1, 1)) / 2, scatter(0, 1));
+  const double larger = std::sqrt(centre + radius);
+  const double smaller = std::sqrt(std::max(0.0, centre - radius));
+  return smaller <= 1e-7 * larger + 16 * std::numeric_limits<double>::epsilon() * magnitude;
+}
+
+/// True when n correspondences (p1(i), p2(i)) determine no two-view model from samples of m:
+/// fewer than m distinct correspondences, or every point of one image on a line (a homography,
+/// a fundamental or an essential matrix is then not determined).
+template <class Point1, class Point2>
+bool correspondences_degenerate(std::size_t n, int m, Point1&& p1, Point2&& p2) {
+  if (points_collinear(n, p1) || points_collinear(n, p2)) return true;
+  std::vector<std::array<double, 4>> rows(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector2d a = p1(i), b = p2(i);
+    rows[i] = {a.x(), a.y(), b.x(), b.y()};
+  }
+  std::sort(rows.begin(), rows.end());
+  const auto distinct = static_cast<std::size_t>(std::unique(rows.begin(), rows.end()) - rows.begin());
+  return distinct < static_cast<std::size_t>(m);
 }
 
 /// The inlier mask of a run.

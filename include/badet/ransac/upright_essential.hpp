@@ -77,6 +77,8 @@ class UprightEssentialEstimator : public detail::CalibratedCorrespondences {
   using Model = RelativePose;
   static constexpr int sample_size = 3;
   static constexpr int max_models = 4;
+  /// See DataCheckingEstimator.
+  bool data_is_degenerate() const { return data_is_degenerate_for(sample_size); }
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   UprightEssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)

@@ -7,13 +7,15 @@
 #pragma once
 
 #include <cmath>
-#include <cstdio>
+#include <cstdint>
 #include <filesystem>
-#include <memory>
+#include <limits>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "badet/common/error.hpp"
+#include "badet/common/text.hpp"
 #include "badet/solver/problem.hpp"
 
 namespace badet::solver {
@@ -34,35 +36,72 @@ struct BalProblem {
   int num_points() const { return static_cast<int>(points.size() / 3); }
   double* camera(int i) { return cameras.data() + 9 * static_cast<std::ptrdiff_t>(i); }
   double* point(int j) { return points.data() + 3 * static_cast<std::ptrdiff_t>(j); }
+  const double* camera(int i) const { return cameras.data() + 9 * static_cast<std::ptrdiff_t>(i); }
+  const double* point(int j) const { return points.data() + 3 * static_cast<std::ptrdiff_t>(j); }
 };
 
-/// Reads a BAL text file. Throws std::invalid_argument naming the file on a malformed,
-/// truncated or inconsistent file (indices out of range, non-finite numbers).
+/// Reads a BAL text file. Throws std::invalid_argument naming the file and line on a malformed,
+/// truncated or inconsistent file: a count or index that is not an integer in range, counts that
+/// need more numbers than the file holds (checked before anything is allocated), non-finite numbers.
 inline BalProblem read_bal(const std::filesystem::path& file) {
-  const std::string where = "read_bal(" + file.string() + ")";
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(file.string().c_str(), "r"), &std::fclose);
-  badet::detail::require(f != nullptr, where, "cannot open the file");
-  int nc = 0, np = 0, no = 0;
-  badet::detail::require(std::fscanf(f.get(), "%d %d %d", &nc, &np, &no) == 3, where, "missing header");
-  badet::detail::require(nc > 0 && np > 0 && no > 0, where, "header counts must be positive");
+  const std::string text = badet::detail::read_text_file(file, "read_bal(" + file.string() + ")");
+  badet::detail::NumberCursor in(text, file.string());
+  constexpr int kMax = std::numeric_limits<int>::max();
+  const int nc = in.next_int<int>("the camera count", 1, kMax);
+  const int np = in.next_int<int>("the point count", 1, kMax);
+  const int no = in.next_int<int>("the observation count", 1, kMax);
+  const std::uint64_t numbers = 4 * static_cast<std::uint64_t>(no) + 9 * static_cast<std::uint64_t>(nc) +
+                                3 * static_cast<std::uint64_t>(np);
+  if (numbers > in.max_tokens_left()) {
+    in.fail("the header's counts need " + std::to_string(numbers) + " numbers, but the rest of the file can hold at most " +
+            std::to_string(in.max_tokens_left()));
+  }
   BalProblem p;
   p.observations.resize(static_cast<std::size_t>(no));
   for (auto& o : p.observations) {
-    badet::detail::require(std::fscanf(f.get(), "%d %d %lf %lf", &o.camera, &o.point, &o.x, &o.y) == 4, where,
-                           "truncated observations");
-    badet::detail::require(o.camera >= 0 && o.camera < nc && o.point >= 0 && o.point < np, where,
-                           "observation index out of range");
-    badet::detail::require(std::isfinite(o.x) && std::isfinite(o.y), where, "non-finite observation");
+    o.camera = in.next_int<int>("an observation's camera index", 0, nc - 1);
+    o.point = in.next_int<int>("an observation's point index", 0, np - 1);
+    o.x = in.next_double("an observation's x");
+    o.y = in.next_double("an observation's y");
   }
   p.cameras.resize(9 * static_cast<std::size_t>(nc));
   p.points.resize(3 * static_cast<std::size_t>(np));
-  for (double& v : p.cameras) {
-    badet::detail::require(std::fscanf(f.get(), "%lf", &v) == 1 && std::isfinite(v), where, "truncated or bad cameras");
-  }
-  for (double& v : p.points) {
-    badet::detail::require(std::fscanf(f.get(), "%lf", &v) == 1 && std::isfinite(v), where, "truncated or bad points");
-  }
+  for (double& v : p.cameras) v = in.next_double("a camera parameter");
+  for (double& v : p.points) v = in.next_double("a point coordinate");
+  if (!in.at_end()) in.fail("unexpected data after the last point");
   return p;
+}
+
+/// The sub-problem of the first `num_cameras` cameras of `bal` and every `point_stride`-th point
+/// that at least two of them observe, with those observations, renumbered in their original order.
+/// A way to cut problems of every size from one file. Throws std::invalid_argument unless
+/// 1 <= num_cameras <= bal.num_cameras() and point_stride >= 1, or when no point remains.
+inline BalProblem bal_subproblem(const BalProblem& bal, int num_cameras, int point_stride = 1) {
+  constexpr std::string_view where = "bal_subproblem";
+  badet::detail::require(num_cameras >= 1 && num_cameras <= bal.num_cameras(), where,
+                         "num_cameras must be in [1, " + std::to_string(bal.num_cameras()) + "], got " +
+                             std::to_string(num_cameras));
+  badet::detail::require(point_stride >= 1, where, "point_stride must be >= 1, got " + std::to_string(point_stride));
+  std::vector<int> seen(static_cast<std::size_t>(bal.num_points()), 0);
+  for (const auto& o : bal.observations) {
+    if (o.camera < num_cameras && o.point % point_stride == 0) ++seen[static_cast<std::size_t>(o.point)];
+  }
+  BalProblem out;
+  std::vector<int> new_index(seen.size(), -1);
+  for (std::size_t j = 0; j < seen.size(); ++j) {
+    if (seen[j] < 2) continue;
+    new_index[j] = static_cast<int>(out.points.size() / 3);
+    out.points.insert(out.points.end(), bal.points.begin() + static_cast<std::ptrdiff_t>(3 * j),
+                      bal.points.begin() + static_cast<std::ptrdiff_t>(3 * j + 3));
+  }
+  badet::detail::require(!out.points.empty(), where, "no point is observed by two of the kept cameras");
+  out.cameras.assign(bal.cameras.begin(), bal.cameras.begin() + 9 * static_cast<std::ptrdiff_t>(num_cameras));
+  for (const auto& o : bal.observations) {
+    if (o.camera < num_cameras && new_index[static_cast<std::size_t>(o.point)] >= 0) {
+      out.observations.push_back({o.camera, new_index[static_cast<std::size_t>(o.point)], o.x, o.y});
+    }
+  }
+  return out;
 }
 
 /// The BAL reprojection residual (predicted - observed), templated for autodiff by badet or Ceres.

@@ -133,11 +133,12 @@ inline void sub_ft_hf(double* dst, const double* a, const double* b, int na, int
 }
 
 /// Cholesky factorisation A = L L^T of a dense symmetric positive definite matrix from its lower
-/// triangle. Eigen's LLT factors in panels of max(8, 16 floor(n / 128)) columns, and below a few
-/// hundred columns the rank-8 updates of those panels through its matrix kernel cost more than
-/// they save: there a left-looking factorisation in place (one matrix-vector product per column)
-/// is used instead, measured at 27 against 44 us for 80 x 80 and 182 against 223 us for 160 x 160,
-/// while at 441 x 441 Eigen's takes 3.1 ms against 3.6 and is kept from kMaxUnblocked on.
+/// triangle, into a buffer of its own: the caller's matrix is never written, so a caller that
+/// refreshes only some blocks of A between factorisations (the Schur complement's blocks of
+/// camera pairs that share a point) keeps the zeros of the others. Eigen's LLT factors in panels
+/// of max(8, 16 floor(n / 128)) columns, and below a few hundred columns the rank-8 updates of
+/// those panels through its matrix kernel cost more than they save: there a left-looking
+/// factorisation (one matrix-vector product per column) is used, and Eigen's from kMaxUnblocked on.
 class DenseCholesky {
  public:
   static constexpr Eigen::Index kMaxUnblocked = 256;
@@ -145,25 +146,28 @@ class DenseCholesky {
   /// Sizes the buffers for n x n matrices.
   void reserve(Eigen::Index n) {
     n_ = n;
-    if (n > kMaxUnblocked) llt_.compute(Eigen::MatrixXd::Identity(n, n));
+    if (n > kMaxUnblocked) {
+      llt_.compute(Eigen::MatrixXd::Identity(n, n));
+    } else {
+      L_.setZero(n, n);
+    }
   }
 
-  /// Factors A (n x n, lower triangle read); below kMaxUnblocked A's lower triangle is
-  /// overwritten by L and A must outlive the solves. False when A is not positive definite.
-  bool compute(Eigen::MatrixXd& A) {
+  /// Factors A (n x n, lower triangle read). False when A is not positive definite.
+  bool compute(const Eigen::MatrixXd& A) {
     if (n_ > kMaxUnblocked) {
       llt_.compute(A);
       return llt_.info() == Eigen::Success && llt_.matrixLLT().diagonal().allFinite();
     }
-    factor_ = &A;
+    L_.triangularView<Eigen::Lower>() = A.triangularView<Eigen::Lower>();
     for (Eigen::Index j = 0; j < n_; ++j) {
-      const double d2 = A(j, j) - A.row(j).head(j).squaredNorm();
+      const double d2 = L_(j, j) - L_.row(j).head(j).squaredNorm();
       if (!(d2 > 0.0) || !std::isfinite(d2)) return false;
       const double d = std::sqrt(d2);
-      A(j, j) = d;
+      L_(j, j) = d;
       if (const Eigen::Index m = n_ - j - 1; m > 0) {
-        A.col(j).tail(m).noalias() -= A.bottomLeftCorner(m, j) * A.row(j).head(j).transpose();
-        A.col(j).tail(m) /= d;
+        L_.col(j).tail(m).noalias() -= L_.bottomLeftCorner(m, j) * L_.row(j).head(j).transpose();
+        L_.col(j).tail(m) /= d;
       }
     }
     return true;
@@ -175,13 +179,13 @@ class DenseCholesky {
       llt_.solveInPlace(x);
       return;
     }
-    factor_->triangularView<Eigen::Lower>().solveInPlace(x);
-    factor_->triangularView<Eigen::Lower>().adjoint().solveInPlace(x);
+    L_.triangularView<Eigen::Lower>().solveInPlace(x);
+    L_.triangularView<Eigen::Lower>().adjoint().solveInPlace(x);
   }
 
  private:
   Eigen::Index n_{0};
-  const Eigen::MatrixXd* factor_{nullptr};
+  Eigen::MatrixXd L_;  // the factor below kMaxUnblocked (lower triangle)
   Eigen::LLT<Eigen::MatrixXd> llt_;
 };
 
@@ -1060,7 +1064,7 @@ class LinearSolver {
   // dense_normal
   Eigen::MatrixXd H_, A_;
   Eigen::LLT<Eigen::MatrixXd> llt_;
-  detail::DenseCholesky reduced_cholesky_;  // schur_dense's reduced system, factored in S_dense_
+  detail::DenseCholesky reduced_cholesky_;  // schur_dense's factor of S_dense_
   // dense_qr
   Eigen::MatrixXd Aqr_;
   Eigen::VectorXd bqr_, rqr_, workspace_;

@@ -224,8 +224,7 @@ class Tracker {
       const auto& x = t.kf.state();
       ++t.pending;
       t.prepared->center += detail::Vec2<Scalar>(x[7], x[9]);
-      t.prepared->top += x[8];
-      t.prepared->bottom += x[8];
+      t.prepared->center_y += x[8];
       ++t.age;
       if (t.time_since_update > 0) t.hit_streak = 0;
       ++t.time_since_update;

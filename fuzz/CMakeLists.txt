@@ -1,0 +1,17 @@
+# One libFuzzer harness per fuzz/fuzz_*.cpp, with AddressSanitizer and the whole of UBSan
+# (scripts/fuzz.sh builds and runs them; CI runs each for a short time).
+if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  message(FATAL_ERROR "BADET_BUILD_FUZZERS needs Clang (libFuzzer), got ${CMAKE_CXX_COMPILER_ID}")
+endif()
+if(BADET_SANITIZE)
+  message(FATAL_ERROR "BADET_BUILD_FUZZERS brings its own sanitizers: configure it without BADET_SANITIZE")
+endif()
+set(badet_fuzz_flags -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+file(GLOB badet_fuzz_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_*.cpp)
+foreach(src IN LISTS badet_fuzz_sources)
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE badet::badet badet_dev_flags)
+  target_compile_options(${name} PRIVATE ${badet_fuzz_flags})
+  target_link_options(${name} PRIVATE ${badet_fuzz_flags})
+endforeach()
