@@ -804,3 +804,22 @@ TEST_CASE_TEMPLATE("boxes at the ends of the valid range give exact overlaps; be
     CHECK_THROWS_AS(badet::iou_3d(bad, a), std::invalid_argument);
   }
 }
+
+TEST_CASE("a box whose height is below the resolution of its centre overlaps itself") {
+  // Fuzzing found iou_3d(a, a) = 0 for h = 5e-17 at centre y = 1.376: the box's top and bottom
+  // (y -+ h / 2) rounded to the same number. Vertical extents are now compared relative to one box.
+  Box3D<double> a;
+  a.center = Vec3(23.528, 1.3764705882352848, 62.67);
+  a.l = 9.098;
+  a.w = 3.639;
+  a.h = 5.0306980803327406e-17;
+  a.yaw = 5.737;
+  CHECK(badet::iou_3d(a, a) == doctest::Approx(1.0).epsilon(1e-12));
+  CHECK(badet::giou_3d(a, a) == doctest::Approx(1.0).epsilon(1e-12));
+  // At a centre where half the height is representable, a shift by it leaves a third.
+  Box3D<double> c = a, d = a;
+  c.center.y() = 0;
+  d.center.y() = a.h / 2;
+  CHECK(badet::iou_3d(c, d) == doctest::Approx(1.0 / 3).epsilon(1e-9));
+  CHECK(badet::iou_3d(d, c) == badet::iou_3d(c, d));
+}

@@ -6,15 +6,14 @@
 #include <charconv>
 #include <cmath>
 #include <cstddef>
-#include <cstdint>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
-#include <limits>
 #include <stdexcept>
 #include <string>
 #include <string_view>
 #include <system_error>
+#include <utility>
 
 #include "badet/common/error.hpp"
 
@@ -33,12 +32,6 @@ inline std::string read_text_file(const std::filesystem::path& file, std::string
 class NumberCursor {
  public:
   NumberCursor(std::string_view text, std::string file) : text_(text), file_(std::move(file)) {}
-
-  /// "<file>:<line>" of the next token (after skipping whitespace).
-  std::string where() {
-    skip_space();
-    return file_ + ":" + std::to_string(line_);
-  }
 
   /// The largest number of tokens the rest of the text can hold: each takes at least one byte and
   /// is followed by a separator or the end. Lets a reader bound a count from a header by the data

@@ -242,8 +242,9 @@ bool polish_relative_pose(std::span<const Eigen::Vector3d> f1s, std::span<const 
 class CalibratedCorrespondences {
  public:
   /// Throws std::invalid_argument (naming `where`) when sizes differ or a coordinate is not finite.
+  /// `sample_size` is the derived estimator's, for data_is_degenerate.
   CalibratedCorrespondences(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2,
-                            std::string_view where) {
+                            std::string_view where, int sample_size) {
     check_correspondences(x1, x2, where);
     f1_.reserve(x1.size());
     f2_.reserve(x2.size());
@@ -251,17 +252,16 @@ class CalibratedCorrespondences {
       f1_.push_back(x1[i].homogeneous());
       f2_.push_back(x2[i].homogeneous());
     }
+    degenerate_ = correspondences_degenerate(
+        x1.size(), sample_size, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
   }
+
+  /// See DataCheckingEstimator: fewer distinct correspondences than a sample, or an image's points
+  /// on a line (decided in the constructor: a run allocates nothing).
+  bool data_is_degenerate() const { return degenerate_; }
 
   int num_data() const { return static_cast<int>(f1_.size()); }
 
-  /// True when the correspondences determine no relative pose from samples of m (see
-  /// DataCheckingEstimator): fewer than m distinct ones, or an image's points on a line.
-  bool data_is_degenerate_for(int m) const {
-    return correspondences_degenerate(
-        f1_.size(), m, [&](std::size_t i) -> Eigen::Vector2d { return f1_[i].head<2>(); },
-        [&](std::size_t i) -> Eigen::Vector2d { return f2_[i].head<2>(); });
-  }
 
   /// Sampson distance squared of x2^T E x1 = 0, in squared normalised units.
   double squared_residual(const RelativePose& model, int i) const {
@@ -290,6 +290,7 @@ class CalibratedCorrespondences {
 
  protected:
   std::vector<Eigen::Vector3d> f1_, f2_;
+  bool degenerate_{false};
 };
 
 }  // namespace detail
@@ -301,12 +302,10 @@ class EssentialEstimator : public detail::CalibratedCorrespondences {
   using Model = RelativePose;
   static constexpr int sample_size = 5;
   static constexpr int max_models = 10;
-  /// See DataCheckingEstimator.
-  bool data_is_degenerate() const { return data_is_degenerate_for(sample_size); }
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   EssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
-      : CalibratedCorrespondences(x1, x2, "EssentialEstimator") {}
+      : CalibratedCorrespondences(x1, x2, "EssentialEstimator", sample_size) {}
 
   /// The 5-point solver: up to 10 essential matrices from the 4-dimensional null space of the
   /// epipolar constraints, the cubic constraints det(E) = 0 and 2 E E^T E - tr(E E^T) E = 0, and

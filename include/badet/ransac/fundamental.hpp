@@ -104,15 +104,15 @@ class FundamentalEstimator {
     T2_ = detail::normalising_transform(x2);
     n1_ = detail::apply(T1_, x1);
     n2_ = detail::apply(T2_, x2);
+    degenerate_ = detail::correspondences_degenerate(
+        x1.size(), sample_size, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
   }
 
   int num_data() const { return static_cast<int>(x1_.size()); }
 
-  /// See DataCheckingEstimator: fewer than 7 distinct correspondences, or an image's points on a line.
-  bool data_is_degenerate() const {
-    return detail::correspondences_degenerate(
-        x1_.size(), sample_size, [&](std::size_t i) { return x1_[i]; }, [&](std::size_t i) { return x2_[i]; });
-  }
+  /// See DataCheckingEstimator: fewer than 7 distinct correspondences, or an image's points on a
+  /// line (decided in the constructor: a run allocates nothing).
+  bool data_is_degenerate() const { return degenerate_; }
 
   /// The 7-point algorithm (Hartley and Zisserman, Sec. 11.1.2) in normalised coordinates: the
   /// 2-dimensional null space F1, F2 of the epipolar constraints and the real roots a of
@@ -250,6 +250,7 @@ class FundamentalEstimator {
   }
 
   std::vector<Eigen::Vector2d> x1_, x2_, n1_, n2_;
+  bool degenerate_{false};  // data_is_degenerate
   Eigen::Matrix3d T1_, T2_;
 };
 

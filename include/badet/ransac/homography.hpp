@@ -39,6 +39,8 @@ class HomographyEstimator {
     T2_inv_ = T2_.inverse();
     n1_ = detail::apply(T1_, x1);
     n2_ = detail::apply(T2_, x2);
+    degenerate_ = detail::correspondences_degenerate(
+        x1.size(), sample_size, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
     // The refit's sums, per correspondence: the 6 distinct entries of p p^T, p = (x, y, 1) in
     // normalised image-1 coordinates, times 1, u, v and u^2 + v^2 (normalised image 2). A refit
     // is then one weighted sum of these columns (24 multiply-adds per point instead of four 3x3
@@ -57,11 +59,9 @@ class HomographyEstimator {
 
   int num_data() const { return static_cast<int>(x1_.size()); }
 
-  /// See DataCheckingEstimator: fewer than 4 distinct correspondences, or an image's points on a line.
-  bool data_is_degenerate() const {
-    return detail::correspondences_degenerate(
-        x1_.size(), sample_size, [&](std::size_t i) { return x1_[i]; }, [&](std::size_t i) { return x2_[i]; });
-  }
+  /// See DataCheckingEstimator: fewer than 4 distinct correspondences, or an image's points on a
+  /// line (decided in the constructor: a run allocates nothing).
+  bool data_is_degenerate() const { return degenerate_; }
 
   /// A sample is degenerate when three of its points are collinear (or coincide) in either image,
   /// or when the orientations of its point triples disagree between the images, which no
@@ -301,6 +301,7 @@ class HomographyEstimator {
   using Moments = Eigen::Matrix<double, 24, 1>;
 
   std::vector<Eigen::Vector2d> x1_, x2_, n1_, n2_;
+  bool degenerate_{false};  // data_is_degenerate
   Eigen::Matrix<double, 24, Eigen::Dynamic> moments_;
   Eigen::Matrix3d T1_, T2_, T2_inv_;
 };

@@ -77,12 +77,10 @@ class UprightEssentialEstimator : public detail::CalibratedCorrespondences {
   using Model = RelativePose;
   static constexpr int sample_size = 3;
   static constexpr int max_models = 4;
-  /// See DataCheckingEstimator.
-  bool data_is_degenerate() const { return data_is_degenerate_for(sample_size); }
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   UprightEssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
-      : CalibratedCorrespondences(x1, x2, "UprightEssentialEstimator") {}
+      : CalibratedCorrespondences(x1, x2, "UprightEssentialEstimator", sample_size) {}
 
   /// The 3-point solver. x2^T [t]x R x1 = t . (R x1 x x2) = 0, so t is orthogonal to the three
   /// vectors v_i = R f1_i x f2_i, which therefore have det[v_1 v_2 v_3] = 0. With q = tan(theta /
