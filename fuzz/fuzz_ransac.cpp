@@ -1,8 +1,9 @@
 // find_homography, find_fundamental and find_essential on arbitrary correspondences: a status,
 // and with success a finite model and an inlier mask of one entry per correspondence; or
 // std::invalid_argument for non-finite coordinates. The input is text in the layout of the shared
-// pairs (rows "x1 y1 1 x2 y2 1 label", at most 200 read), after one byte that picks the estimator
-// and the scoring, so the real pairs seed it. The iteration bound keeps a run short.
+// pairs (rows "x1 y1 1 x2 y2 1 label", at most 48 read), after one byte that picks the estimator
+// and the scoring, so the real pairs seed it. The row and iteration bounds keep a run short (about a
+// millisecond under the sanitizers).
 #include <cstdlib>
 #include <stdexcept>
 #include <string>
@@ -17,11 +18,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   if (size == 0) return 0;
   const int which = data[0] % 3;
   badet::ransac::RansacOptions o;
-  o.max_iterations = 300;
+  o.max_iterations = 60;
   o.scoring = (data[0] / 3) % 2 == 0 ? badet::ransac::Scoring::msac : badet::ransac::Scoring::magsac;
   const std::string text(reinterpret_cast<const char*>(data) + 1, size - 1);
   std::vector<double> v;
-  for (const char* p = text.c_str(); *p != '\0' && v.size() < 7 * 200;) {
+  for (const char* p = text.c_str(); *p != '\0' && v.size() < 7 * 48;) {
     char* end = nullptr;
     const double x = std::strtod(p, &end);
     if (end == p) {

@@ -51,7 +51,7 @@ seed() {
     fuzz_ransac)
       # The first byte picks the estimator (0 homography, 1 fundamental, 2 essential).
       for f in "$data"/ransac/*/*_pts.txt; do
-        for k in 0 1 2; do { printf "%s" "$k"; head -n 200 "$f"; } > "$dir/$k-$(basename "$f")"; done
+        for k in 0 1 2; do { printf "%s" "$k"; head -n 48 "$f"; } > "$dir/$k-$(basename "$f")"; done
       done ;;
   esac
 }

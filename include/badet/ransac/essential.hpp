@@ -252,12 +252,15 @@ class CalibratedCorrespondences {
       f1_.push_back(x1[i].homogeneous());
       f2_.push_back(x2[i].homogeneous());
     }
+    // Only too few distinct correspondences count here: points on one image line are left to the
+    // samples, as they were before the data check (the pipeline's matcher meets such RoI pairs, a
+    // row of grid cells, and its figures were measured with them).
     degenerate_ = correspondences_degenerate(
-        x1.size(), sample_size, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
+        x1.size(), sample_size, false, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
   }
 
-  /// See DataCheckingEstimator: fewer distinct correspondences than a sample, or an image's points
-  /// on a line (decided in the constructor: a run allocates nothing).
+  /// See DataCheckingEstimator: fewer distinct correspondences than a sample (decided in the
+  /// constructor: a run allocates nothing).
   bool data_is_degenerate() const { return degenerate_; }
 
   int num_data() const { return static_cast<int>(f1_.size()); }

@@ -169,11 +169,12 @@ bool points_collinear(std::size_t n, Point&& p) {
 }
 
 /// True when n correspondences (p1(i), p2(i)) determine no two-view model from samples of m:
-/// fewer than m distinct correspondences, or every point of one image on a line (a homography,
-/// a fundamental or an essential matrix is then not determined).
+/// fewer than m distinct correspondences, or, with `lines`, every point of one image on a line
+/// (the scene points then lie on a plane through that camera's centre, and neither a homography
+/// nor a fundamental matrix is determined).
 template <class Point1, class Point2>
-bool correspondences_degenerate(std::size_t n, int m, Point1&& p1, Point2&& p2) {
-  if (points_collinear(n, p1) || points_collinear(n, p2)) return true;
+bool correspondences_degenerate(std::size_t n, int m, bool lines, Point1&& p1, Point2&& p2) {
+  if (lines && (points_collinear(n, p1) || points_collinear(n, p2))) return true;
   std::vector<std::array<double, 4>> rows(n);
   for (std::size_t i = 0; i < n; ++i) {
     const Eigen::Vector2d a = p1(i), b = p2(i);
