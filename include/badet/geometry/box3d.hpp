@@ -153,15 +153,8 @@ struct Box3D {
   /// True when the centre and yaw are finite, |centre| <= kMaxMagnitude and l, w, h are in
   /// [kMinSize, kMaxMagnitude].
   bool is_valid() const {
-    const auto coordinate = [](const Scalar& v) {
-      return is_finite(v) && std::abs(static_cast<Real>(scalar_value(v))) <= kMaxMagnitude;
-    };
-    const auto size = [](const Scalar& v) {
-      const Real r = static_cast<Real>(scalar_value(v));
-      return r >= kMinSize && r <= kMaxMagnitude;  // false for NaN
-    };
-    return coordinate(center.x()) && coordinate(center.y()) && coordinate(center.z()) && is_finite(yaw) &&
-           size(l) && size(w) && size(h);
+    return coordinate_in_range(center.x()) && coordinate_in_range(center.y()) && coordinate_in_range(center.z()) &&
+           is_finite(yaw) && size_in_range(l) && size_in_range(w) && size_in_range(h);
   }
 
   /// Throws std::invalid_argument("<where>: <prefix><field> must be ...") naming the first bad
@@ -169,12 +162,11 @@ struct Box3D {
   void validate(std::string_view where, std::string_view prefix = {}) const {
     if (is_valid()) return;
     const std::string p(prefix);
-    const auto in_range = [&](const Scalar& v, Real lo, Real hi, const std::string& name) {
-      const Real r = static_cast<Real>(scalar_value(v));
-      if (r >= lo && r <= hi) return;
+    const auto require_range = [&](bool ok, const Scalar& v, Real lo, Real hi, const std::string& name) {
+      if (ok) return;
       std::ostringstream os;
       os << name << " must be in [" << static_cast<double>(lo) << ", " << static_cast<double>(hi) << "], got "
-         << static_cast<double>(r);
+         << static_cast<double>(scalar_value(v));
       detail::require(false, where, os.str());
     };
     detail::require_finite(center.x(), where, p + "center.x");
@@ -184,12 +176,23 @@ struct Box3D {
     detail::require_positive(l, where, p + "l");
     detail::require_positive(w, where, p + "w");
     detail::require_positive(h, where, p + "h");
-    in_range(center.x(), -kMaxMagnitude, kMaxMagnitude, p + "center.x");
-    in_range(center.y(), -kMaxMagnitude, kMaxMagnitude, p + "center.y");
-    in_range(center.z(), -kMaxMagnitude, kMaxMagnitude, p + "center.z");
-    in_range(l, kMinSize, kMaxMagnitude, p + "l");
-    in_range(w, kMinSize, kMaxMagnitude, p + "w");
-    in_range(h, kMinSize, kMaxMagnitude, p + "h");
+    require_range(coordinate_in_range(center.x()), center.x(), -kMaxMagnitude, kMaxMagnitude, p + "center.x");
+    require_range(coordinate_in_range(center.y()), center.y(), -kMaxMagnitude, kMaxMagnitude, p + "center.y");
+    require_range(coordinate_in_range(center.z()), center.z(), -kMaxMagnitude, kMaxMagnitude, p + "center.z");
+    require_range(size_in_range(l), l, kMinSize, kMaxMagnitude, p + "l");
+    require_range(size_in_range(w), w, kMinSize, kMaxMagnitude, p + "w");
+    require_range(size_in_range(h), h, kMinSize, kMaxMagnitude, p + "h");
+  }
+
+  /// A finite coordinate with |v| <= kMaxMagnitude.
+  static bool coordinate_in_range(const Scalar& v) {
+    return is_finite(v) && std::abs(static_cast<Real>(scalar_value(v))) <= kMaxMagnitude;
+  }
+
+  /// A size in [kMinSize, kMaxMagnitude] (false for NaN).
+  static bool size_in_range(const Scalar& v) {
+    const Real r = static_cast<Real>(scalar_value(v));
+    return r >= kMinSize && r <= kMaxMagnitude;
   }
 
   /// (x, y, z, l, w, h, yaw) with (x, y, z) the geometric centre.

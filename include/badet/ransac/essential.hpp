@@ -14,6 +14,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Cholesky>
@@ -243,8 +244,9 @@ class CalibratedCorrespondences {
  public:
   /// Throws std::invalid_argument (naming `where`) when sizes differ or a coordinate is not finite.
   /// `sample_size` is the derived estimator's, for data_is_degenerate.
+  template <int SampleSize>
   CalibratedCorrespondences(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2,
-                            std::string_view where, int sample_size) {
+                            std::string_view where, std::integral_constant<int, SampleSize> /*sample_size*/) {
     check_correspondences(x1, x2, where);
     f1_.reserve(x1.size());
     f2_.reserve(x2.size());
@@ -255,8 +257,8 @@ class CalibratedCorrespondences {
     // Only too few distinct correspondences count here: points on one image line are left to the
     // samples, as they were before the data check (the pipeline's matcher meets such RoI pairs, a
     // row of grid cells, and its figures were measured with them).
-    degenerate_ = correspondences_degenerate(
-        x1.size(), sample_size, false, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
+    degenerate_ = correspondences_degenerate<SampleSize>(
+        x1.size(), false, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
   }
 
   /// See DataCheckingEstimator: fewer distinct correspondences than a sample (decided in the
@@ -264,7 +266,6 @@ class CalibratedCorrespondences {
   bool data_is_degenerate() const { return degenerate_; }
 
   int num_data() const { return static_cast<int>(f1_.size()); }
-
 
   /// Sampson distance squared of x2^T E x1 = 0, in squared normalised units.
   double squared_residual(const RelativePose& model, int i) const {
@@ -308,7 +309,7 @@ class EssentialEstimator : public detail::CalibratedCorrespondences {
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   EssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
-      : CalibratedCorrespondences(x1, x2, "EssentialEstimator", sample_size) {}
+      : CalibratedCorrespondences(x1, x2, "EssentialEstimator", std::integral_constant<int, sample_size>{}) {}
 
   /// The 5-point solver: up to 10 essential matrices from the 4-dimensional null space of the
   /// epipolar constraints, the cubic constraints det(E) = 0 and 2 E E^T E - tr(E E^T) E = 0, and

@@ -104,8 +104,8 @@ class FundamentalEstimator {
     T2_ = detail::normalising_transform(x2);
     n1_ = detail::apply(T1_, x1);
     n2_ = detail::apply(T2_, x2);
-    degenerate_ = detail::correspondences_degenerate(
-        x1.size(), sample_size, true, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
+    degenerate_ = detail::correspondences_degenerate<sample_size>(
+        x1.size(), true, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
   }
 
   int num_data() const { return static_cast<int>(x1_.size()); }

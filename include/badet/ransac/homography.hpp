@@ -39,8 +39,8 @@ class HomographyEstimator {
     T2_inv_ = T2_.inverse();
     n1_ = detail::apply(T1_, x1);
     n2_ = detail::apply(T2_, x2);
-    degenerate_ = detail::correspondences_degenerate(
-        x1.size(), sample_size, true, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
+    degenerate_ = detail::correspondences_degenerate<sample_size>(
+        x1.size(), true, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
     // The refit's sums, per correspondence: the 6 distinct entries of p p^T, p = (x, y, 1) in
     // normalised image-1 coordinates, times 1, u, v and u^2 + v^2 (normalised image 2). A refit
     // is then one weighted sum of these columns (24 multiply-adds per point instead of four 3x3

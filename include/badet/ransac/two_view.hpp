@@ -168,21 +168,24 @@ bool points_collinear(std::size_t n, Point&& p) {
   return smaller <= 1e-7 * larger + 16 * std::numeric_limits<double>::epsilon() * magnitude;
 }
 
-/// True when n correspondences (p1(i), p2(i)) determine no two-view model from samples of m:
-/// fewer than m distinct correspondences, or, with `lines`, every point of one image on a line
+/// True when n correspondences (p1(i), p2(i)) determine no two-view model from samples of M:
+/// fewer than M distinct correspondences, or, with `lines`, every point of one image on a line
 /// (the scene points then lie on a plane through that camera's centre, and neither a homography
 /// nor a fundamental matrix is determined).
-template <class Point1, class Point2>
-bool correspondences_degenerate(std::size_t n, int m, bool lines, Point1&& p1, Point2&& p2) {
+template <int M, class Point1, class Point2>
+bool correspondences_degenerate(std::size_t n, bool lines, Point1&& p1, Point2&& p2) {
   if (lines && (points_collinear(n, p1) || points_collinear(n, p2))) return true;
-  std::vector<std::array<double, 4>> rows(n);
-  for (std::size_t i = 0; i < n; ++i) {
+  // Counts distinct correspondences until M are found (usually among the first M), on the stack:
+  // the estimators run this in their constructors, once per RANSAC call of the matcher.
+  std::array<std::array<double, 4>, M> seen{};
+  const auto end = [&](int k) { return seen.begin() + k; };
+  int distinct = 0;
+  for (std::size_t i = 0; i < n && distinct < M; ++i) {
     const Eigen::Vector2d a = p1(i), b = p2(i);
-    rows[i] = {a.x(), a.y(), b.x(), b.y()};
+    const std::array<double, 4> row{a.x(), a.y(), b.x(), b.y()};
+    if (std::find(seen.begin(), end(distinct), row) == end(distinct)) seen[static_cast<std::size_t>(distinct++)] = row;
   }
-  std::sort(rows.begin(), rows.end());
-  const auto distinct = static_cast<std::size_t>(std::unique(rows.begin(), rows.end()) - rows.begin());
-  return distinct < static_cast<std::size_t>(m);
+  return distinct < M;
 }
 
 /// The inlier mask of a run.

@@ -16,6 +16,7 @@
 #include <cmath>
 #include <complex>
 #include <span>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -80,7 +81,8 @@ class UprightEssentialEstimator : public detail::CalibratedCorrespondences {
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   UprightEssentialEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
-      : CalibratedCorrespondences(x1, x2, "UprightEssentialEstimator", sample_size) {}
+      : CalibratedCorrespondences(x1, x2, "UprightEssentialEstimator",
+                                  std::integral_constant<int, sample_size>{}) {}
 
   /// The 3-point solver. x2^T [t]x R x1 = t . (R x1 x x2) = 0, so t is orthogonal to the three
   /// vectors v_i = R f1_i x f2_i, which therefore have det[v_1 v_2 v_3] = 0. With q = tan(theta /
