@@ -5,6 +5,7 @@ project(badet VERSION 0.1.0 LANGUAGES CXX
 include(CMakeDependentOption)
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
+include(${CMAKE_CURRENT_LIST_DIR}/cmake/badetBackends.cmake)
 
 # Everything beyond the library itself defaults on only when badet is the top-level project.
 option(BADET_BUILD_TESTS "Build the doctest suite" ${PROJECT_IS_TOP_LEVEL})
@@ -66,6 +67,12 @@ if(BADET_SANITIZE)
     -fsanitize=${BADET_SANITIZERS} -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(badet_dev_flags INTERFACE -fsanitize=${BADET_SANITIZERS})
 endif()
+
+# Fixtures of badet's own tests, benchmarks, examples and fuzzers (the NIST StRD models, synthetic
+# OBA tracklets): headers in tests/, never installed, not part of the library.
+add_library(badet_fixtures INTERFACE)
+target_include_directories(badet_fixtures INTERFACE ${PROJECT_SOURCE_DIR}/tests)
+target_link_libraries(badet_fixtures INTERFACE badet)
 
 if(BADET_BUILD_TESTS)
   enable_testing()

@@ -13,7 +13,7 @@
 #include <ceres/ceres.h>
 #include <glog/logging.h>
 
-#include "badet/eval/nist_strd.hpp"
+#include "nist_strd.hpp"
 #include "badet/solver/levenberg_marquardt.hpp"
 
 namespace fs = std::filesystem;

@@ -1,6 +1,6 @@
 // Object-centric bundle adjustment: the native solver (badet/oba/solver.hpp) against the same
 // problem in Ceres 2.1 (badet/ceres/oba.hpp, DENSE_SCHUR, one thread), on synthetic tracklets
-// (badet/oba/synthetic.hpp: one car 10-70 m ahead, keypoints seen in contiguous runs of frames,
+// (tests/oba_synthetic.hpp: one car 10-70 m ahead, keypoints seen in contiguous runs of frames,
 // 0.7 px noise, detection noise growing with depth) of T = 10, 20, 40 frames and m = 20, 50, 100
 // keypoints, and of T = 60, 100, 150 for native schur_pcg against Ceres's DENSE_SCHUR and
 // ITERATIVE_SCHUR (against DENSE_SCHUR also at the short sizes: the pipeline's options at every
@@ -16,7 +16,7 @@
 
 #include "badet/ceres/oba.hpp"
 #include "badet/oba/solver.hpp"
-#include "badet/oba/synthetic.hpp"
+#include "oba_synthetic.hpp"
 
 namespace {
 

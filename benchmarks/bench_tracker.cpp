@@ -21,7 +21,7 @@ using Box = badet::Box3D<double>;
 namespace {
 
 void BM_KalmanPredictUpdate(benchmark::State& state) {
-  using KF = badet::KalmanFilter<double, 10, 7>;
+  using KF = badet::tracking::KalmanFilter<double, 10, 7>;
   KF::StateMatrix F = KF::StateMatrix::Identity();
   F.block<3, 3>(0, 7).setIdentity();
   const KF::StateMatrix Q = KF::StateMatrix::Identity();
@@ -37,21 +37,21 @@ void BM_KalmanPredictUpdate(benchmark::State& state) {
 }
 BENCHMARK(BM_KalmanPredictUpdate);
 
-template <badet::AssignmentMethod Method>
+template <badet::tracking::AssignmentMethod Method>
 void BM_Assignment(benchmark::State& state) {
   const auto n = static_cast<int>(state.range(0));
   std::mt19937_64 rng(1);
   std::uniform_real_distribution<double> u(0, 1);
   const Eigen::MatrixXd C = Eigen::MatrixXd::NullaryExpr(n, n, [&] { return u(rng); });
-  badet::LinearAssignment<double> solver;
-  std::vector<badet::AssignmentPair> pairs;
+  badet::tracking::LinearAssignment<double> solver;
+  std::vector<badet::tracking::AssignmentPair> pairs;
   for (auto _ : state) {
     solver.solve(C, 0.5, Method, pairs);
     benchmark::DoNotOptimize(pairs.data());
   }
 }
-BENCHMARK(BM_Assignment<badet::AssignmentMethod::optimal>)->Name("BM_AssignmentOptimal")->Arg(10)->Arg(50)->Arg(200);
-BENCHMARK(BM_Assignment<badet::AssignmentMethod::greedy>)->Name("BM_AssignmentGreedy")->Arg(10)->Arg(50)->Arg(200);
+BENCHMARK(BM_Assignment<badet::tracking::AssignmentMethod::optimal>)->Name("BM_AssignmentOptimal")->Arg(10)->Arg(50)->Arg(200);
+BENCHMARK(BM_Assignment<badet::tracking::AssignmentMethod::greedy>)->Name("BM_AssignmentGreedy")->Arg(10)->Arg(50)->Arg(200);
 
 // `n` cars on parallel lanes at constant velocity with 5 cm noise; one iteration is one frame.
 void BM_TrackerSynthetic(benchmark::State& state) {
@@ -69,7 +69,7 @@ void BM_TrackerSynthetic(benchmark::State& state) {
     }
   }
   const std::vector<double> scores(static_cast<std::size_t>(n), 1.0);
-  badet::Tracker<double> tracker;
+  badet::tracking::Tracker<double> tracker;
   std::size_t t = 0;
   for (auto _ : state) {
     if (t == frames) {
@@ -102,11 +102,11 @@ const KittiFrames* kitti_frames() {
     for (const auto& e : fs::directory_iterator(dir)) files.push_back(e.path());
     std::sort(files.begin(), files.end());
     for (const auto& f : files) {
-      const auto dets = badet::read_kitti_detections(f);
+      const auto dets = badet::eval::read_kitti_detections(f);
       int n = 0;
       for (const auto& x : dets) n = std::max(n, x.frame + 1);
       if (fs::is_regular_file(root / "label_02" / f.filename())) {
-        for (const auto& l : badet::read_kitti_labels(root / "label_02" / f.filename())) n = std::max(n, l.frame + 1);
+        for (const auto& l : badet::eval::read_kitti_labels(root / "label_02" / f.filename())) n = std::max(n, l.frame + 1);
       }
       std::vector<std::vector<Box>> b(static_cast<std::size_t>(n));
       std::vector<std::vector<double>> s(static_cast<std::size_t>(n));
@@ -132,15 +132,15 @@ void BM_TrackerKitti(benchmark::State& state) {
     state.SkipWithError("KITTI tracking data not found (set BADET_DATA_DIR)");
     return;
   }
-  badet::TrackerOptions o;
-  if (state.range(0) >= 1) o.policy = badet::TrackPolicy::immortal;
+  badet::tracking::TrackerOptions o;
+  if (state.range(0) >= 1) o.policy = badet::tracking::TrackPolicy::immortal;
   if (state.range(0) == 2) {
-    o.metric = badet::AssociationMetric::giou_3d;
+    o.metric = badet::tracking::AssociationMetric::giou_3d;
     o.threshold = -0.5;
   }
   for (auto _ : state) {
     for (std::size_t s = 0; s < d->boxes.size(); ++s) {
-      badet::Tracker<double> tracker(o);
+      badet::tracking::Tracker<double> tracker(o);
       for (std::size_t f = 0; f < d->boxes[s].size(); ++f) {
         benchmark::DoNotOptimize(tracker.update(d->boxes[s][f], d->scores[s][f]).size());
       }

@@ -71,7 +71,7 @@ double seconds_since(Clock::time_point t0) { return std::chrono::duration<double
 
 struct CarFrame {
   int frame_index = 0;  // into the frames list
-  const badet::KittiLabel* label = nullptr;
+  const badet::eval::KittiLabel* label = nullptr;
 };
 
 /// Fundamental matrix of the relative motion T_b_a: F = K^-T [t]x R K^-1.
@@ -81,12 +81,12 @@ Eigen::Matrix3d fundamental_of(const badet::SE3<double>& T_b_a, const Eigen::Mat
 }
 
 /// T_cam_obj of a label in camera 2: the box pose in rectified coordinates, then P2's offset.
-badet::SE3<double> label_pose(const badet::KittiLabel& l, const badet::KittiProjection& P2) {
+badet::SE3<double> label_pose(const badet::eval::KittiLabel& l, const badet::KittiProjection& P2) {
   return P2.T_cam_rect() * badet::SE3<double>(badet::SO3<double>::rot_y(l.box3d.yaw), l.box3d.center);
 }
 
 /// The label motion T_b_a = T_cam_obj(b) T_cam_obj(a)^-1 of every car labelled in frames a and b.
-std::map<int, badet::SE3<double>> label_motions(const std::vector<badet::KittiLabel>& labels, int frame_a, int frame_b,
+std::map<int, badet::SE3<double>> label_motions(const std::vector<badet::eval::KittiLabel>& labels, int frame_a, int frame_b,
                                                  const badet::KittiProjection& P2) {
   std::map<int, badet::SE3<double>> T_a, out;
   for (const auto& l : labels) {
@@ -209,9 +209,9 @@ int main(int argc, char** argv) {
     return 2;
   }
   try {
-    const auto P2 = badet::read_kitti_p2(root / "calib.txt");
+    const auto P2 = badet::eval::read_kitti_p2(root / "calib.txt");
     const auto& camera = P2.camera;
-    const auto labels = badet::read_kitti_labels(root / "label_frames_10_15_20.txt");
+    const auto labels = badet::eval::read_kitti_labels(root / "label_frames_10_15_20.txt");
     std::vector<badet::ImageF> images(frame_ids.size());
     for (std::size_t f = 0; f < frame_ids.size(); ++f) {
       char name[32];
@@ -270,7 +270,7 @@ int main(int argc, char** argv) {
     for (const auto& [id, seen] : cars) {
       if (seen.size() < 2) continue;
       std::vector<bf::FeatureMatrix> feats(seen.size());
-      std::vector<bf::TrackletFrame> frames(seen.size());
+      std::vector<bf::RoiFrame> frames(seen.size());
       for (std::size_t i = 0; i < seen.size(); ++i) {
         const auto& b = seen[i].label->box2d;
         const int r = rows > 0 ? rows : std::clamp(static_cast<int>(std::lround(b.height() / cell_px)), 8, 60);

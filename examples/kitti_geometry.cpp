@@ -70,12 +70,12 @@ int count_correct(const Eigen::MatrixXd& M, const std::vector<int>& ids_a, const
 SequenceStats run_sequence(const fs::path& root, const std::string& seq) {
   SequenceStats s;
   s.name = seq;
-  const auto P2 = badet::read_kitti_p2(root / "calib" / (seq + ".txt"));
-  std::map<int, std::vector<badet::KittiLabel>> by_frame;
-  for (auto& l : badet::read_kitti_labels(root / "label_02" / (seq + ".txt"))) {
+  const auto P2 = badet::eval::read_kitti_p2(root / "calib" / (seq + ".txt"));
+  std::map<int, std::vector<badet::eval::KittiLabel>> by_frame;
+  for (auto& l : badet::eval::read_kitti_labels(root / "label_02" / (seq + ".txt"))) {
     if (l.is_dont_care()) continue;
     if (l.type == "Car" && l.truncated == 0 && l.occluded == 0) {
-      if (const auto projected = badet::project_box(P2, l.box3d)) {
+      if (const auto projected = badet::eval::project_box(P2, l.box3d)) {
         s.projection_ious.push_back(badet::iou_2d(*projected, l.box2d));
       }
     }

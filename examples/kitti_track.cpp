@@ -1,5 +1,5 @@
 // 3D multi-object tracking of the PointRCNN car detections on KITTI tracking sequences, in the
-// camera frame (no ego poses): runs badet::Tracker, writes one KITTI tracking result file per
+// camera frame (no ego poses): runs badet::tracking::Tracker, writes one KITTI tracking result file per
 // sequence (the devkit's format), evaluates CLEAR-MOT / sAMOTA with KITTI's rules at 3D IoU 0.25,
 // 0.5 and 0.7, and reports the tracker's frames per second (tracking only, no I/O).
 // ctest: --seqs 0000,0002 --json --repeat 1
@@ -33,10 +33,10 @@ fs::path default_data_dir() {
 struct Frames {
   std::vector<std::vector<badet::Box3D<double>>> boxes;
   std::vector<std::vector<double>> scores;
-  std::vector<std::vector<const badet::KittiDetection*>> rows;
+  std::vector<std::vector<const badet::eval::KittiDetection*>> rows;
 };
 
-Frames by_frame(const std::vector<badet::KittiDetection>& dets, int num_frames) {
+Frames by_frame(const std::vector<badet::eval::KittiDetection>& dets, int num_frames) {
   Frames f;
   const auto n = static_cast<std::size_t>(num_frames);
   f.boxes.resize(n);
@@ -53,11 +53,11 @@ Frames by_frame(const std::vector<badet::KittiDetection>& dets, int num_frames) 
 }
 
 // Runs the tracker over a sequence; returns the result rows and adds the tracking time.
-std::vector<badet::KittiTrackingResult> track(const Frames& f, const badet::TrackerOptions& options,
+std::vector<badet::eval::KittiTrackingResult> track(const Frames& f, const badet::tracking::TrackerOptions& options,
                                               double& seconds) {
   using Clock = std::chrono::steady_clock;
-  badet::Tracker<double> tracker(options);
-  std::vector<badet::KittiTrackingResult> out;
+  badet::tracking::Tracker<double> tracker(options);
+  std::vector<badet::eval::KittiTrackingResult> out;
   out.reserve(4096);
   double elapsed = 0;
   for (std::size_t k = 0; k < f.boxes.size(); ++k) {
@@ -73,7 +73,7 @@ std::vector<badet::KittiTrackingResult> track(const Frames& f, const badet::Trac
   return out;
 }
 
-nlohmann::json to_json(const badet::ClearMotResult& r) {
+nlohmann::json to_json(const badet::eval::ClearMotResult& r) {
   return {{"mota", r.mota},         {"motp", r.motp},         {"moda", r.moda},         {"precision", r.precision},
           {"recall", r.recall},     {"f1", r.f1},             {"tp", r.tp},             {"fp", r.fp},
           {"fn", r.fn},             {"id_switches", r.id_switches}, {"fragments", r.fragments},
@@ -93,7 +93,7 @@ int main(int argc, char** argv) {
   bool json = false;
   int repeat = 5;
   std::string metric = "iou_3d", policy = "max_age", assignment = "optimal";
-  badet::TrackerOptions options;
+  badet::tracking::TrackerOptions options;
   app.add_option("--data", data, "KITTI tracking folder with label_02/, detections/pointrcnn_Car/, calib/");
   app.add_option("--seqs", seqs, "sequences (default: every label file)")->delimiter(',');
   app.add_option("--out", out_dir, "folder for the result files (SSSS.txt, KITTI tracking format; default: a temp folder)");
@@ -119,36 +119,36 @@ int main(int argc, char** argv) {
       std::cerr << "no label_02/ or detections/pointrcnn_Car/ under " << data << " (pass --data or set BADET_DATA_DIR)\n";
       return 2;
     }
-    const auto m = badet::parse_association_metric(metric);
-    const auto p = badet::parse_track_policy(policy);
+    const auto m = badet::tracking::parse_association_metric(metric);
+    const auto p = badet::tracking::parse_track_policy(policy);
     if (!m || !p || (assignment != "optimal" && assignment != "greedy")) {
       std::cerr << "error: unknown --metric, --policy or --assignment\n";
       return 1;
     }
     options.metric = *m;
     options.policy = *p;
-    options.assignment = assignment == "greedy" ? badet::AssignmentMethod::greedy : badet::AssignmentMethod::optimal;
+    options.assignment = assignment == "greedy" ? badet::tracking::AssignmentMethod::greedy : badet::tracking::AssignmentMethod::optimal;
     if (seqs.empty()) {
       for (const auto& e : fs::directory_iterator(data / "label_02")) seqs.push_back(e.path().stem().string());
       std::sort(seqs.begin(), seqs.end());
     }
     fs::create_directories(out_dir);
 
-    std::vector<badet::MotSequence> mot;
+    std::vector<badet::eval::MotSequence> mot;
     std::vector<double> seconds(seqs.size(), 0.0);
     long total_frames = 0;
     for (std::size_t k = 0; k < seqs.size(); ++k) {
       std::cerr << "[" << k + 1 << "/" << seqs.size() << "] sequence " << seqs[k] << "\n";
-      badet::MotSequence s;
+      badet::eval::MotSequence s;
       s.name = seqs[k];
-      s.ground_truth = badet::read_kitti_labels(data / "label_02" / (seqs[k] + ".txt"));
-      const auto dets = badet::read_kitti_detections(data / "detections" / "pointrcnn_Car" / (seqs[k] + ".txt"));
+      s.ground_truth = badet::eval::read_kitti_labels(data / "label_02" / (seqs[k] + ".txt"));
+      const auto dets = badet::eval::read_kitti_detections(data / "detections" / "pointrcnn_Car" / (seqs[k] + ".txt"));
       for (const auto& g : s.ground_truth) s.num_frames = std::max(s.num_frames, g.frame + 1);
       for (const auto& d : dets) s.num_frames = std::max(s.num_frames, d.frame + 1);
       const Frames f = by_frame(dets, s.num_frames);
       s.results = track(f, options, seconds[k]);
       for (int r = 1; r < repeat; ++r) track(f, options, seconds[k]);
-      badet::write_kitti_tracking_results(out_dir / (seqs[k] + ".txt"), s.results);
+      badet::eval::write_kitti_tracking_results(out_dir / (seqs[k] + ".txt"), s.results);
       total_frames += s.num_frames;
       mot.push_back(std::move(s));
     }
@@ -170,7 +170,7 @@ int main(int argc, char** argv) {
                   out_dir.string().c_str());
     }
     for (double iou : ious) {
-      badet::ClearMotOptions eo;
+      badet::eval::ClearMotOptions eo;
       eo.min_overlap = iou;
       eo.dontcare_min_overlap = dontcare;
       nlohmann::json rows = nlohmann::json::array();
@@ -181,9 +181,9 @@ int main(int argc, char** argv) {
       }
       for (std::size_t k = 0; k <= mot.size(); ++k) {
         const bool overall = k == mot.size();
-        const std::span<const badet::MotSequence> sel =
-            overall ? std::span<const badet::MotSequence>(mot) : std::span<const badet::MotSequence>(&mot[k], 1);
-        const auto s = badet::evaluate_kitti_mot(sel, eo);
+        const std::span<const badet::eval::MotSequence> sel =
+            overall ? std::span<const badet::eval::MotSequence>(mot) : std::span<const badet::eval::MotSequence>(&mot[k], 1);
+        const auto s = badet::eval::evaluate_kitti_mot(sel, eo);
         const std::string name = overall ? "all" : mot[k].name;
         const long frames = overall ? total_frames : mot[k].num_frames;
         const double sec = overall ? total_seconds : seconds[k];

@@ -19,7 +19,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
-#include "badet/eval/nist_strd.hpp"
+#include "nist_strd.hpp"
 #include "badet/solver/levenberg_marquardt.hpp"
 
 namespace fs = std::filesystem;

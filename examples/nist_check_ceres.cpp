@@ -20,7 +20,7 @@
 #include <glog/logging.h>
 #include <nlohmann/json.hpp>
 
-#include "badet/eval/nist_strd.hpp"
+#include "nist_strd.hpp"
 #include "badet/solver/levenberg_marquardt.hpp"
 
 namespace fs = std::filesystem;

@@ -11,7 +11,7 @@ file(GLOB badet_fuzz_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_
 foreach(src IN LISTS badet_fuzz_sources)
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
-  target_link_libraries(${name} PRIVATE badet::badet badet_dev_flags)
+  target_link_libraries(${name} PRIVATE badet::badet badet_fixtures badet_dev_flags)
   target_compile_options(${name} PRIVATE ${badet_fuzz_flags})
   target_link_options(${name} PRIVATE ${badet_fuzz_flags})
 endforeach()

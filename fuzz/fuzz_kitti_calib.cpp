@@ -22,7 +22,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
   const auto file = badet::fuzz::as_file(data, size, "calib.txt");
   try {
-    check(badet::read_kitti_p2(file));
+    check(badet::eval::read_kitti_p2(file));
   } catch (const std::invalid_argument&) {
   }
   return 0;

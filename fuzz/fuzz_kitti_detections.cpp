@@ -3,5 +3,5 @@
 #include "fuzz_common.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  return badet::fuzz::read_rows(data, size, "kitti_detections.txt", [](const auto& file) { return badet::read_kitti_detections(file); });
+  return badet::fuzz::read_rows(data, size, "kitti_detections.txt", [](const auto& file) { return badet::eval::read_kitti_detections(file); });
 }

@@ -2,7 +2,7 @@
 #include <stdexcept>
 #include <string_view>
 
-#include "badet/eval/nist_strd.hpp"
+#include "nist_strd.hpp"
 #include "fuzz_common.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {

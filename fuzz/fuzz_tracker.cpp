@@ -9,12 +9,12 @@
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   FuzzedDataProvider in(data, size);
-  badet::TrackerOptions o;
+  badet::tracking::TrackerOptions o;
   o.min_hits = in.ConsumeIntegralInRange<int>(1, 3);
   o.max_age = in.ConsumeIntegralInRange<int>(1, 5);
-  o.metric = in.ConsumeBool() ? badet::AssociationMetric::giou_3d : badet::AssociationMetric::iou_3d;
-  o.threshold = o.metric == badet::AssociationMetric::giou_3d ? -0.5 : 0.01;
-  badet::Tracker<double> tracker(o);
+  o.metric = in.ConsumeBool() ? badet::tracking::AssociationMetric::giou_3d : badet::tracking::AssociationMetric::iou_3d;
+  o.threshold = o.metric == badet::tracking::AssociationMetric::giou_3d ? -0.5 : 0.01;
+  badet::tracking::Tracker<double> tracker(o);
   using badet::fuzz::expect;
   const int frames = in.ConsumeIntegralInRange<int>(1, 12);
   for (int f = 0; f < frames && in.remaining_bytes() > 0; ++f) {

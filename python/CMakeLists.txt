@@ -21,8 +21,6 @@ endif()
 file(GLOB badet_binding_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 pybind11_add_module(_core MODULE ${badet_binding_sources})
 target_link_libraries(_core PRIVATE badet::badet badet_dev_flags)
-# badet.batch runs the reference detector of examples/ (a header) on simulated sequences.
-target_include_directories(_core PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../examples/reference_detector)
 
 if(SKBUILD)
   install(TARGETS _core LIBRARY DESTINATION badet)

@@ -1,7 +1,7 @@
 find_package(doctest REQUIRED)
 
 add_library(badet_test_main OBJECT doctest_main.cpp)
-target_link_libraries(badet_test_main PUBLIC badet::badet doctest::doctest badet_dev_flags)
+target_link_libraries(badet_test_main PUBLIC badet::badet badet_fixtures doctest::doctest badet_dev_flags)
 
 function(badet_add_test name)
   add_executable(${name} ${name}.cpp)
@@ -15,16 +15,7 @@ endfunction()
 file(GLOB badet_test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 foreach(src IN LISTS badet_test_sources)
   get_filename_component(name ${src} NAME_WE)
-  set(extra "")
-  set(available TRUE)
-  foreach(backend IN ITEMS ceres nlopt)
-    if(name MATCHES "_${backend}")
-      list(APPEND extra badet::${backend})
-      if(NOT TARGET badet::${backend})
-        set(available FALSE)
-      endif()
-    endif()
-  endforeach()
+  badet_backends_of(${name} extra available)
   if(available)
     badet_add_test(${name} ${extra})
   else()
@@ -38,3 +29,13 @@ badet_readme_example(${PROJECT_SOURCE_DIR}/README.md cpp ${CMAKE_CURRENT_BINARY_
 add_executable(readme_example ${CMAKE_CURRENT_BINARY_DIR}/readme_example.cpp)
 target_link_libraries(readme_example PRIVATE badet::badet badet_dev_flags)
 add_test(NAME readme_example COMMAND readme_example)
+
+# The layering rule of docs/conventions.md: no header includes another area on its own or a higher layer.
+add_test(NAME layering COMMAND ${CMAKE_COMMAND} -DBADET_INCLUDE_DIR=${PROJECT_SOURCE_DIR}/include
+                                -P ${PROJECT_SOURCE_DIR}/cmake/check_layers.cmake)
+# The same check on a tree where geometry/ includes pipeline/ must report that include.
+add_test(NAME layering_detects_violation
+         COMMAND ${CMAKE_COMMAND} -DBADET_INCLUDE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/layering_violation
+                 -P ${PROJECT_SOURCE_DIR}/cmake/check_layers.cmake)
+set_tests_properties(layering_detects_violation PROPERTIES
+  PASS_REGULAR_EXPRESSION "geometry/upward.hpp \\(layer 1\\) includes pipeline/ \\(layer 4\\)")

@@ -15,8 +15,8 @@
 namespace {
 
 using Mat = Eigen::MatrixXd;
-using badet::AssignmentMethod;
-using badet::AssignmentPair;
+using badet::tracking::AssignmentMethod;
+using badet::tracking::AssignmentPair;
 
 struct Best {
   int count = 0;
@@ -83,7 +83,7 @@ TEST_CASE("optimal and greedy assignment match brute force on random rectangular
   std::mt19937_64 rng(11);
   std::uniform_int_distribution<int> size(1, 6);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  badet::LinearAssignment<double> solver;
+  badet::tracking::LinearAssignment<double> solver;
   std::vector<AssignmentPair> pairs;
   int cases_with_gated = 0;
   for (int c = 0; c < badet::test::num_cases(400); ++c) {
@@ -112,17 +112,17 @@ TEST_CASE("hand-worked 3 x 3: optimal 1 + 2 + 2 = 5, greedy 0 + 2 + 4 = 6") {
   C << 4, 1, 3,  //
       2, 0, 5,   //
       3, 2, 2;
-  const auto opt = badet::linear_assignment(C, 100.0);
+  const auto opt = badet::tracking::linear_assignment(C, 100.0);
   REQUIRE(opt.size() == 3);
   CHECK(opt[0] == AssignmentPair{0, 1});
   CHECK(opt[1] == AssignmentPair{1, 0});
   CHECK(opt[2] == AssignmentPair{2, 2});
   CHECK(total(C, opt) == 5.0);
-  const auto greedy = badet::linear_assignment(C, 100.0, AssignmentMethod::greedy);
+  const auto greedy = badet::tracking::linear_assignment(C, 100.0, AssignmentMethod::greedy);
   CHECK(total(C, greedy) == 6.0);
   // Gate at 2.5: (0,1), (1,0), (2,2) all admissible -> same; at 1.5 only (0,1), (1,1) are:
   // at most one of them, the cheaper (1,1).
-  const auto gated = badet::linear_assignment(C, 1.5);
+  const auto gated = badet::tracking::linear_assignment(C, 1.5);
   REQUIRE(gated.size() == 1);
   CHECK(gated[0] == AssignmentPair{1, 1});
 }
@@ -131,7 +131,7 @@ TEST_CASE("more admissible pairs beat a cheaper smaller matching, as with the de
   // (0,0) alone costs -10; (0,1) + (1,0) cost -2 in total but match two pairs.
   Mat C(2, 2);
   C << -10, -1, -1, std::numeric_limits<double>::infinity();
-  const auto p = badet::linear_assignment(C, 0.0);
+  const auto p = badet::tracking::linear_assignment(C, 0.0);
   REQUIRE(p.size() == 2);
   CHECK(p[0] == AssignmentPair{0, 1});
   CHECK(p[1] == AssignmentPair{1, 0});
@@ -140,23 +140,23 @@ TEST_CASE("more admissible pairs beat a cheaper smaller matching, as with the de
 TEST_CASE("tall matrices, empty matrices, ties and bad input") {
   Mat tall(4, 2);
   tall << 5, 9, 1, 9, 9, 9, 9, 2;
-  const auto p = badet::linear_assignment(tall, 100.0);
+  const auto p = badet::tracking::linear_assignment(tall, 100.0);
   REQUIRE(p.size() == 2);
   CHECK(p[0] == AssignmentPair{1, 0});
   CHECK(p[1] == AssignmentPair{3, 1});
-  CHECK(badet::linear_assignment(Mat(0, 3), 1.0).empty());
-  CHECK(badet::linear_assignment(Mat(3, 0), 1.0).empty());
+  CHECK(badet::tracking::linear_assignment(Mat(0, 3), 1.0).empty());
+  CHECK(badet::tracking::linear_assignment(Mat(3, 0), 1.0).empty());
   const Mat ties = Mat::Ones(3, 3);
-  const auto g = badet::linear_assignment(ties, 1.0, AssignmentMethod::greedy);
+  const auto g = badet::tracking::linear_assignment(ties, 1.0, AssignmentMethod::greedy);
   REQUIRE(g.size() == 3);
   CHECK(g[0] == AssignmentPair{0, 0});
   CHECK(g[2] == AssignmentPair{2, 2});
-  CHECK(badet::linear_assignment(ties, 1.0) == badet::linear_assignment(ties, 1.0));
+  CHECK(badet::tracking::linear_assignment(ties, 1.0) == badet::tracking::linear_assignment(ties, 1.0));
   Mat bad = Mat::Zero(2, 2);
   bad(1, 0) = std::numeric_limits<double>::quiet_NaN();
-  CHECK_THROWS_WITH_AS(badet::linear_assignment(bad, 1.0), doctest::Contains("cost(1, 0) is NaN"),
+  CHECK_THROWS_WITH_AS(badet::tracking::linear_assignment(bad, 1.0), doctest::Contains("cost(1, 0) is NaN"),
                        std::invalid_argument);
-  CHECK_THROWS_WITH_AS(badet::linear_assignment(Mat::Zero(2, 2), std::numeric_limits<double>::quiet_NaN()),
+  CHECK_THROWS_WITH_AS(badet::tracking::linear_assignment(Mat::Zero(2, 2), std::numeric_limits<double>::quiet_NaN()),
                        doctest::Contains("max_cost"), std::invalid_argument);
 }
 
@@ -165,7 +165,7 @@ TEST_CASE("a reused solver allocates nothing once its buffers have grown") {
   std::uniform_real_distribution<double> u(0.0, 1.0);
   Mat C = Mat::NullaryExpr(12, 9, [&] { return u(rng); });
   Mat Ct = C.transpose();
-  badet::LinearAssignment<double> solver;
+  badet::tracking::LinearAssignment<double> solver;
   std::vector<AssignmentPair> pairs;
   pairs.reserve(16);
   for (auto method : {AssignmentMethod::optimal, AssignmentMethod::greedy}) {

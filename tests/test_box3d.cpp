@@ -31,6 +31,24 @@ Box3D<T> sample_box() {
 
 }  // namespace
 
+TEST_CASE("opposite_heading turns by pi, stays in (-pi, pi] and undoes itself") {
+  using badet::heading_difference;
+  using badet::opposite_heading;
+  constexpr double pi = std::numbers::pi;
+  CHECK(opposite_heading(0.0) == pi);
+  CHECK(opposite_heading(pi) == doctest::Approx(0.0).epsilon(1e-15));
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> U(-20, 20);
+  for (int i = 0; i < 1000; ++i) {
+    const double a = U(rng);
+    const double b = opposite_heading(a);
+    CHECK(b > -pi);
+    CHECK(b <= pi);
+    CHECK(std::abs(std::abs(heading_difference(b, a)) - pi) < 1e-12);
+    CHECK(std::abs(heading_difference(opposite_heading(b), a)) < 1e-12);
+  }
+}
+
 TEST_CASE_TEMPLATE("wrap_angle maps into (-pi, pi]", T, float, double) {
   using badet::wrap_angle;
   constexpr T pi = std::numbers::pi_v<T>;

@@ -100,3 +100,20 @@ TEST_CASE("parse_kitti_projection reads a P2 line and splits off the stereo offs
   CHECK_THROWS_WITH_AS(badet::parse_kitti_projection("P2: 1e-300 0 0 1e10 0 1 0 0 0 0 1 0"),
                        doctest::Contains("overflows"), std::invalid_argument);
 }
+
+TEST_CASE("ray(px) is the unit-depth point at px: projecting it gives px back, and unproject scales it") {
+  for (const Vector2d& px : {Vector2d(0, 0), Vector2d(609.5593, 172.854), Vector2d(1241.5, 374.25), Vector2d(-30, 500)}) {
+    const Vector3d d = kCam.ray(px);
+    CHECK(d.z() == 1.0);
+    const auto back = kCam.project(d);
+    REQUIRE(back.has_value());
+    CHECK((*back - px).norm() < 1e-9);
+    for (const double z : {0.5, 7.0, 80.0}) {
+      const auto p = kCam.unproject(px, z);
+      REQUIRE(p.has_value());
+      CHECK(p->x() == d.x() * z);
+      CHECK(p->y() == d.y() * z);
+      CHECK(p->z() == z);
+    }
+  }
+}

@@ -15,10 +15,10 @@
 #include "badet/eval/kitti_io.hpp"
 
 namespace fs = std::filesystem;
-using badet::ClearMotOptions;
-using badet::KittiLabel;
-using badet::KittiTrackingResult;
-using badet::MotSequence;
+using badet::eval::ClearMotOptions;
+using badet::eval::KittiLabel;
+using badet::eval::KittiTrackingResult;
+using badet::eval::MotSequence;
 
 namespace {
 
@@ -52,9 +52,9 @@ KittiTrackingResult res(int frame, int id, double x, double score = 1.0,
   return {frame, id, type, -10.0, b, box_at(x), score};
 }
 
-badet::ClearMotResult eval(const MotSequence& s, const ClearMotOptions& o = {},
+badet::eval::ClearMotResult eval(const MotSequence& s, const ClearMotOptions& o = {},
                            double recall = 1.0) {
-  return badet::evaluate_clear_mot(std::span<const MotSequence>(&s, 1), o,
+  return badet::eval::evaluate_clear_mot(std::span<const MotSequence>(&s, 1), o,
                                    -std::numeric_limits<double>::infinity(), recall);
 }
 
@@ -177,7 +177,7 @@ TEST_CASE("AB3DMOT's recall-step thresholds, worked by hand") {
   // Scores 0.9 0.8 0.7 0.6 of 4 ground-truth boxes, 4 steps. The rank i point (recall (i+1)/4)
   // is taken for the current step while the next point is not nearer: rank 0 for step 0
   // (dropped), rank 1 for 0.25, rank 2 for 0.5, rank 3 (last) for 0.75.
-  const auto t = badet::recall_step_thresholds({0.6, 0.9, 0.7, 0.8}, 4, 4);
+  const auto t = badet::eval::recall_step_thresholds({0.6, 0.9, 0.7, 0.8}, 4, 4);
   REQUIRE(t.size() == 3);
   CHECK(t[0].first == doctest::Approx(0.25));
   CHECK(t[0].second == 0.8);
@@ -185,8 +185,8 @@ TEST_CASE("AB3DMOT's recall-step thresholds, worked by hand") {
   CHECK(t[1].second == 0.7);
   CHECK(t[2].first == doctest::Approx(0.75));
   CHECK(t[2].second == 0.6);
-  CHECK(badet::recall_step_thresholds({}, 4, 40).empty());
-  CHECK(badet::recall_step_thresholds({1.0}, 0, 40).empty());
+  CHECK(badet::eval::recall_step_thresholds({}, 4, 40).empty());
+  CHECK(badet::eval::recall_step_thresholds({1.0}, 0, 40).empty());
 }
 
 TEST_CASE("sAMOTA, AMOTA and the best-MOTA threshold on a sequence with a low-scored false track") {
@@ -204,7 +204,7 @@ TEST_CASE("sAMOTA, AMOTA and the best-MOTA threshold on a sequence with a low-sc
   s.results.push_back(res(1, 2, 50.0, 1.0));
   ClearMotOptions o;
   o.recall_steps = 4;
-  const auto sum = badet::evaluate_kitti_mot(std::span<const MotSequence>(&s, 1), o);
+  const auto sum = badet::eval::evaluate_kitti_mot(std::span<const MotSequence>(&s, 1), o);
   CHECK(sum.all.mota == doctest::Approx(0.5));
   CHECK(sum.all.fp == 2);
   REQUIRE(sum.thresholds.size() == 3);
@@ -238,7 +238,7 @@ TEST_CASE("detection reader, result writer and reader round trip; malformed file
         << "1,2,298.3125,165.1800,458.2292,293.4391,8.2981,1.9605,1.8137,4.7549,-4.5720,1.8435,13.5308,-2.1125,-1.7867\n"
         << "0,2,10,20,30,40,-0.45,1.5,1.6,3.9,1.0,1.7,20.0,0.1,0.2\n";
   }
-  const auto dets = badet::read_kitti_detections(dir / "det.txt");
+  const auto dets = badet::eval::read_kitti_detections(dir / "det.txt");
   REQUIRE(dets.size() == 2);
   CHECK(dets[0].frame == 0);  // sorted by frame
   CHECK(dets[1].score == doctest::Approx(8.2981));
@@ -249,8 +249,8 @@ TEST_CASE("detection reader, result writer and reader round trip; malformed file
 
   std::vector<KittiTrackingResult> rows{{3, 7, "Car", -1.5, {10, 20, 30, 40}, box_at(1.25), 8.5}};
   rows[0].box3d.yaw = 0.75;
-  badet::write_kitti_tracking_results(dir / "res.txt", rows);
-  const auto back = badet::read_kitti_tracking_results(dir / "res.txt");
+  badet::eval::write_kitti_tracking_results(dir / "res.txt", rows);
+  const auto back = badet::eval::read_kitti_tracking_results(dir / "res.txt");
   REQUIRE(back.size() == 1);
   CHECK(back[0].frame == 3);
   CHECK(back[0].track_id == 7);
@@ -259,26 +259,26 @@ TEST_CASE("detection reader, result writer and reader round trip; malformed file
   CHECK((back[0].box3d.center - rows[0].box3d.center).norm() < 1e-5);
   CHECK(back[0].box3d.yaw == doctest::Approx(0.75));
   // The written file is also a valid label file (its first 17 fields).
-  const auto as_labels = badet::read_kitti_labels(dir / "res.txt");
+  const auto as_labels = badet::eval::read_kitti_labels(dir / "res.txt");
   CHECK(as_labels[0].box3d.l == doctest::Approx(4.0));
 
   { std::ofstream(dir / "short.txt") << "0,2,10,20,30,40,-0.45,1.5,1.6,3.9,1.0,1.7,20.0,0.1,0.2\n0,2,10,20\n"; }
-  CHECK_THROWS_WITH_AS(badet::read_kitti_detections(dir / "short.txt"), doctest::Contains("short.txt:2"),
+  CHECK_THROWS_WITH_AS(badet::eval::read_kitti_detections(dir / "short.txt"), doctest::Contains("short.txt:2"),
                        std::invalid_argument);
   { std::ofstream(dir / "long.txt") << "0,2,10,20,30,40,-0.45,1.5,1.6,3.9,1.0,1.7,20.0,0.1,0.2,9\n"; }
-  CHECK_THROWS_WITH_AS(badet::read_kitti_detections(dir / "long.txt"), doctest::Contains("got more"),
+  CHECK_THROWS_WITH_AS(badet::eval::read_kitti_detections(dir / "long.txt"), doctest::Contains("got more"),
                        std::invalid_argument);
   { std::ofstream(dir / "neg.txt") << "0,2,10,20,30,40,-0.45,1.5,-1.6,3.9,1.0,1.7,20.0,0.1,0.2\n"; }
-  CHECK_THROWS_WITH_AS(badet::read_kitti_detections(dir / "neg.txt"), doctest::Contains("w must be positive"),
+  CHECK_THROWS_WITH_AS(badet::eval::read_kitti_detections(dir / "neg.txt"), doctest::Contains("w must be positive"),
                        std::invalid_argument);
   { std::ofstream(dir / "nan.txt") << "0,2,10,20,30,40,nan,1.5,1.6,3.9,1.0,1.7,20.0,0.1,0.2\n"; }
-  CHECK_THROWS_AS(badet::read_kitti_detections(dir / "nan.txt"), std::invalid_argument);
+  CHECK_THROWS_AS(badet::eval::read_kitti_detections(dir / "nan.txt"), std::invalid_argument);
   { std::ofstream(dir / "bad_res.txt") << "0 1 Car -1 -1 0 10 20 30 40 1.5 1.6 3.9 1 1.7 20 0.1\n"; }
-  CHECK_THROWS_WITH_AS(badet::read_kitti_tracking_results(dir / "bad_res.txt"), doctest::Contains("18 fields"),
+  CHECK_THROWS_WITH_AS(badet::eval::read_kitti_tracking_results(dir / "bad_res.txt"), doctest::Contains("18 fields"),
                        std::invalid_argument);
-  CHECK_THROWS_AS(badet::read_kitti_detections(dir / "missing.txt"), std::invalid_argument);
+  CHECK_THROWS_AS(badet::eval::read_kitti_detections(dir / "missing.txt"), std::invalid_argument);
   rows[0].type = "Big Car";
-  CHECK_THROWS_WITH_AS(badet::write_kitti_tracking_results(dir / "x.txt", rows), doctest::Contains("one word"),
+  CHECK_THROWS_WITH_AS(badet::eval::write_kitti_tracking_results(dir / "x.txt", rows), doctest::Contains("one word"),
                        std::invalid_argument);
   fs::remove_all(dir);
 }

@@ -239,7 +239,7 @@ TEST_CASE("tracklet tracks of a translating object: every cell tracked through a
     feat.row(i).normalize();
   }
   std::vector<bf::FeatureMatrix> feats(3, feat);
-  std::vector<bf::TrackletFrame> frames(3);
+  std::vector<bf::RoiFrame> frames(3);
   auto image_of = [&](double u, double v, int t) {
     const double X = (u - cam.cx) * 10 / cam.fx, Y = (v - cam.cy) * 10 / cam.fy, Z = 10 - 0.5 * t;
     return Eigen::Vector2d(cam.cx + cam.fx * (X + 0.2 * t) / Z, cam.cy + cam.fy * Y / Z);
@@ -277,7 +277,7 @@ TEST_CASE("tracklet tracks of a translating object: every cell tracked through a
     for (int c = 0; c < cols; ++c) valid_a[static_cast<std::size_t>(c)] = valid_b[static_cast<std::size_t>(cols + c)] = 0;
     bf::FeatureMatrix fb = feats[1];
     fb.row(7) = fb.row(13);
-    bf::TrackletFrame b = frames[1];
+    bf::RoiFrame b = frames[1];
     b.features = &fb;
     std::vector<bf::FeatureMatch> accepted;
     builder.match_frames(frames[0], b, cam, accepted, valid_a, valid_b);

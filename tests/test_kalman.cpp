@@ -12,7 +12,7 @@
 #include "test_util.hpp"
 
 TEST_CASE("one-dimensional filter: predict and update worked by hand") {
-  using KF = badet::KalmanFilter<double, 1, 1>;
+  using KF = badet::tracking::KalmanFilter<double, 1, 1>;
   KF kf(KF::StateVector(0.0), KF::StateMatrix(1.0));
   const KF::StateMatrix F(1.0), Q(1.0);
   const KF::ObsMatrix H(1.0);
@@ -29,7 +29,7 @@ TEST_CASE("one-dimensional filter: predict and update worked by hand") {
 
 TEST_CASE("constant-velocity filter: position and velocity worked by hand") {
   // State (p, v), F = [[1, 1], [0, 1]], Q = 0, measure p with R = 1, P0 = I, x0 = 0.
-  using KF = badet::KalmanFilter<double, 2, 1>;
+  using KF = badet::tracking::KalmanFilter<double, 2, 1>;
   KF kf(KF::StateVector::Zero(), KF::StateMatrix::Identity());
   KF::StateMatrix F;
   F << 1, 1, 0, 1;
@@ -50,7 +50,7 @@ TEST_CASE("constant-velocity filter: position and velocity worked by hand") {
 TEST_CASE_TEMPLATE("Joseph update equals the textbook update on random systems", Scalar, float, double) {
   constexpr int NX = 10;
   constexpr int NZ = 7;
-  using KF = badet::KalmanFilter<Scalar, NX, NZ>;
+  using KF = badet::tracking::KalmanFilter<Scalar, NX, NZ>;
   using MatD = Eigen::MatrixXd;
   std::mt19937_64 rng(7);
   std::normal_distribution<double> n;
@@ -92,7 +92,7 @@ TEST_CASE_TEMPLATE("Joseph update equals the textbook update on random systems",
 }
 
 TEST_CASE_TEMPLATE("update_head equals update with H = [I 0]", Scalar, float, double) {
-  using KF = badet::KalmanFilter<Scalar, 10, 7>;
+  using KF = badet::tracking::KalmanFilter<Scalar, 10, 7>;
   std::mt19937_64 rng(9);
   std::normal_distribution<double> n;
   const double tol = std::is_same_v<Scalar, float> ? 1e-3 : 1e-10;
@@ -118,7 +118,7 @@ TEST_CASE_TEMPLATE("update_head equals update with H = [I 0]", Scalar, float, do
 }
 
 TEST_CASE("update refuses an innovation covariance that is not positive definite") {
-  using KF = badet::KalmanFilter<double, 2, 1>;
+  using KF = badet::tracking::KalmanFilter<double, 2, 1>;
   KF kf(KF::StateVector(1.0, 2.0), KF::StateMatrix::Identity());
   const KF::ObsMatrix H(1.0, 0.0);
   const KF::MeasMatrix R(-1.0);  // S = 1 - 1 = 0
@@ -129,7 +129,7 @@ TEST_CASE("update refuses an innovation covariance that is not positive definite
 }
 
 TEST_CASE("predict, gate and update allocate nothing") {
-  using KF = badet::KalmanFilter<double, 10, 7>;
+  using KF = badet::tracking::KalmanFilter<double, 10, 7>;
   KF::StateMatrix F = KF::StateMatrix::Identity();
   F.block<3, 3>(0, 7).setIdentity();
   const KF::StateMatrix Q = KF::StateMatrix::Identity() * 0.1;

@@ -24,12 +24,12 @@ TEST_CASE("KITTI 3D labels projected through P2 match the annotated 2D boxes") {
   int sequences = 0;
   for (const auto& entry : fs::directory_iterator(root / "label_02")) {
     const std::string seq = entry.path().stem().string();
-    const auto P2 = badet::read_kitti_p2(root / "calib" / (seq + ".txt"));
+    const auto P2 = badet::eval::read_kitti_p2(root / "calib" / (seq + ".txt"));
     CHECK(P2.camera.fx > 500.0);
-    for (const auto& label : badet::read_kitti_labels(entry.path())) {
+    for (const auto& label : badet::eval::read_kitti_labels(entry.path())) {
       // Fully visible, untruncated vehicles: their 2D box is the tight box of the projection.
       if (label.type != "Car" || label.truncated != 0 || label.occluded != 0) continue;
-      const auto projected = badet::project_box(P2, label.box3d);
+      const auto projected = badet::eval::project_box(P2, label.box3d);
       REQUIRE(projected.has_value());
       ious.push_back(badet::iou_2d(*projected, label.box2d));
     }
@@ -53,17 +53,17 @@ TEST_CASE("KITTI readers reject malformed files with the file and line in the me
     std::ofstream(dir / "bad.txt") << "0 1 Car 0 0 -1.5 10 20 30 40 1.5 1.6 3.9 1.0 1.7 20.0 0.1\n"
                                    << "1 1 Car 0 0 -1.5 10 20 30\n";
   }
-  CHECK_THROWS_WITH_AS(badet::read_kitti_labels(dir / "bad.txt"), doctest::Contains("bad.txt:2"),
+  CHECK_THROWS_WITH_AS(badet::eval::read_kitti_labels(dir / "bad.txt"), doctest::Contains("bad.txt:2"),
                        std::invalid_argument);
   {
     std::ofstream(dir / "neg.txt") << "0 1 Car 0 0 -1.5 10 20 30 40 1.5 -1.6 3.9 1.0 1.7 20.0 0.1\n";
   }
-  CHECK_THROWS_WITH_AS(badet::read_kitti_labels(dir / "neg.txt"), doctest::Contains("w must be"),
+  CHECK_THROWS_WITH_AS(badet::eval::read_kitti_labels(dir / "neg.txt"), doctest::Contains("w must be"),
                        std::invalid_argument);
   {
     std::ofstream(dir / "calib.txt") << "P0: 1 0 0 0 0 1 0 0 0 0 1 0\n";
   }
-  CHECK_THROWS_WITH_AS(badet::read_kitti_p2(dir / "calib.txt"), doctest::Contains("no P2"), std::invalid_argument);
-  CHECK_THROWS_AS(badet::read_kitti_labels(dir / "missing.txt"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(badet::eval::read_kitti_p2(dir / "calib.txt"), doctest::Contains("no P2"), std::invalid_argument);
+  CHECK_THROWS_AS(badet::eval::read_kitti_labels(dir / "missing.txt"), std::invalid_argument);
   fs::remove_all(dir);
 }

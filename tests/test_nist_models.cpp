@@ -10,7 +10,7 @@
 #include <doctest/doctest.h>
 
 #include "badet/autodiff/jet.hpp"
-#include "badet/eval/nist_strd.hpp"
+#include "nist_strd.hpp"
 #include "test_util.hpp"
 
 namespace fs = std::filesystem;

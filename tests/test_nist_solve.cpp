@@ -13,7 +13,7 @@
 
 #include <doctest/doctest.h>
 
-#include "badet/eval/nist_strd.hpp"
+#include "nist_strd.hpp"
 #include "badet/solver/levenberg_marquardt.hpp"
 #include "test_util.hpp"
 

@@ -3,14 +3,16 @@
 // allocation in the iteration loop, the covariance against a dense inverse Hessian, and the
 // keypoint initialisation measurement reported in docs/oba.md.
 #include <cmath>
+#include <numbers>
 #include <stdexcept>
 #include <utility>
 #include <vector>
 
 #include <doctest/doctest.h>
 
+#include "badet/autodiff/jet.hpp"
 #include "badet/oba/solver.hpp"
-#include "badet/oba/synthetic.hpp"
+#include "oba_synthetic.hpp"
 #include "alloc_counter.hpp"
 #include "test_util.hpp"
 
@@ -727,4 +729,30 @@ TEST_CASE("keypoint initialisation: ray cast against the object origin (docs/oba
   CHECK(stat[1].iterations <= 1.05 * stat[0].iterations);
   CHECK(stat[1].worse <= stat[0].worse + 1);
   CHECK(ObaOptions{}.keypoint_init == KeypointInit::ray_cast);
+}
+
+TEST_CASE("FramePrior's residuals are the whitened differences, on doubles and on Jets alike") {
+  FramePrior p;
+  p.center = Eigen::Vector3d(1, 2, 30);
+  p.w_center = Eigen::Vector3d(2, 4, 0.5);
+  p.yaw = 3.0;
+  p.w_yaw = 10;
+  p.size = Eigen::Vector3d(4, 1.8, 1.5);
+  p.w_size = Eigen::Vector3d(5, 6, 7);
+  const Eigen::Vector3d c(1.5, 1.0, 32);
+  const Eigen::Vector3d rc = p.center_residual(c);
+  CHECK(rc.x() == 2 * 0.5);
+  CHECK(rc.y() == 4 * -1.0);
+  CHECK(rc.z() == 0.5 * 2.0);
+  // Across the +-pi seam the yaw residual is the short way round.
+  CHECK(p.yaw_residual(-3.0) == doctest::Approx(10 * (2 * std::numbers::pi - 6.0)));
+  const Eigen::Vector3d rs = p.size_residual(Eigen::Vector3d(4.5, 1.8, 1.0));
+  CHECK(rs.x() == 5 * 0.5);
+  CHECK(rs.y() == 0.0);
+  CHECK(rs.z() == 7 * -0.5);
+  using J = badet::Jet<double, 1>;
+  const J yaw_jet(-3.0, 0);
+  const J r = p.yaw_residual(yaw_jet);
+  CHECK(r.a == p.yaw_residual(-3.0));
+  CHECK(r.v[0] == doctest::Approx(10.0));  // the wrap's shift is a constant
 }

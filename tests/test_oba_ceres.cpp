@@ -6,7 +6,7 @@
 
 #include "badet/ceres/oba.hpp"
 #include "badet/oba/solver.hpp"
-#include "badet/oba/synthetic.hpp"
+#include "oba_synthetic.hpp"
 #include "test_util.hpp"
 
 using namespace badet::oba;

@@ -12,7 +12,7 @@
 #include <stdexcept>
 #include <vector>
 
-#include "../examples/reference_detector/reference_detector.hpp"
+#include "badet/pipeline/reference_detector.hpp"
 #include "badet/pipeline/pipeline.hpp"
 #include "badet/sim/detector.hpp"
 #include "badet/sim/render.hpp"
@@ -75,7 +75,7 @@ SimRun run_sim(std::uint64_t seed, int frames, bool online, badet::PipelineOptio
     }
     return out;
   };
-  badet::reference::ReferenceDetector detector(source);
+  badet::ReferenceDetector detector(source);
   static_assert(badet::Detector<decltype(detector)>);
   options.online_delay = 4;
   options.online_window = 20;
@@ -178,8 +178,8 @@ TEST_CASE("the pipeline's tracker gate keeps the next car of a queue out of a lo
   const auto box = [](double z) {
     return badet::Box3D<double>{Eigen::Vector3d(1.0, 0.8, z), 4.0, 1.8, 1.5, -std::numbers::pi / 2};
   };
-  const auto track_ids = [&](const badet::TrackerOptions& o) {
-    badet::Tracker<double> tracker(o);
+  const auto track_ids = [&](const badet::tracking::TrackerOptions& o) {
+    badet::tracking::Tracker<double> tracker(o);
     std::set<int> a, b;
     const std::vector<double> scores{0.9};
     for (int t = 0; t < 20; ++t) {

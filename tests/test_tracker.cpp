@@ -21,8 +21,8 @@
 
 namespace fs = std::filesystem;
 using Box = badet::Box3D<double>;
-using badet::Tracker;
-using badet::TrackerOptions;
+using badet::tracking::Tracker;
+using badet::tracking::TrackerOptions;
 
 namespace {
 
@@ -32,7 +32,7 @@ Box car(int k, int t, double vx = 0.1, double vz = 0.5) {
              -std::numbers::pi / 2};
 }
 
-std::vector<badet::TrackedObject<double>> step(Tracker<double>& tr, const std::vector<Box>& boxes) {
+std::vector<badet::tracking::TrackedObject<double>> step(Tracker<double>& tr, const std::vector<Box>& boxes) {
   const std::vector<double> scores(boxes.size(), 1.0);
   const auto out = tr.update(boxes, scores);
   return {out.begin(), out.end()};
@@ -41,7 +41,7 @@ std::vector<badet::TrackedObject<double>> step(Tracker<double>& tr, const std::v
 }  // namespace
 
 TEST_CASE("the constant-velocity prediction equals KalmanFilter::predict with F = I + velocity coupling") {
-  using KF = badet::KalmanFilter<double, 10, 7>;
+  using KF = badet::tracking::KalmanFilter<double, 10, 7>;
   std::mt19937_64 rng(4);
   std::normal_distribution<double> n;
   KF::StateMatrix F = KF::StateMatrix::Identity();
@@ -54,7 +54,7 @@ TEST_CASE("the constant-velocity prediction equals KalmanFilter::predict with F 
   KF b(x0, P0);
   for (int k = 0; k < 3; ++k) {
     a.predict(F, Q);
-    badet::predict_constant_velocity(b, Q);
+    badet::tracking::predict_constant_velocity(b, Q);
   }
   CHECK((a.state() - b.state()).norm() < 1e-12 * (1 + a.state().norm()));
   CHECK((a.covariance() - b.covariance()).norm() < 1e-12 * (1 + a.covariance().norm()));
@@ -162,7 +162,7 @@ TEST_CASE("max_age deletes a track after max_age unmatched frames; immortal trac
   const auto two_missed = run(ab3d, 2);
   CHECK(two_missed.front() != two_missed.back());
   TrackerOptions immortal;
-  immortal.policy = badet::TrackPolicy::immortal;
+  immortal.policy = badet::tracking::TrackPolicy::immortal;
   const auto long_gap = run(immortal, 8);  // predicted on at constant velocity for 8 frames
   CHECK(long_gap.front() == long_gap.back());
 }
@@ -180,15 +180,15 @@ TEST_CASE("GIoU and centre distance associate a car too fast for IoU at its seco
   TrackerOptions iou;
   CHECK(ids(iou).front() != ids(iou).back());
   TrackerOptions giou;
-  giou.metric = badet::AssociationMetric::giou_3d;
+  giou.metric = badet::tracking::AssociationMetric::giou_3d;
   giou.threshold = -0.5;
   CHECK(ids(giou).front() == ids(giou).back());
   TrackerOptions dist;
-  dist.metric = badet::AssociationMetric::center_distance;
+  dist.metric = badet::tracking::AssociationMetric::center_distance;
   dist.threshold = 6.0;
   CHECK(ids(dist).front() == ids(dist).back());
   TrackerOptions greedy = dist;
-  greedy.assignment = badet::AssignmentMethod::greedy;
+  greedy.assignment = badet::tracking::AssignmentMethod::greedy;
   CHECK(ids(greedy) == ids(dist));
 }
 
@@ -222,9 +222,9 @@ TEST_CASE("GIoU association skips only inadmissible pairs: it equals the assignm
       std::shuffle(second.begin(), second.end(), rng);
 
       TrackerOptions o;
-      o.metric = badet::AssociationMetric::giou_3d;
+      o.metric = badet::tracking::AssociationMetric::giou_3d;
       o.threshold = tau;
-      o.policy = badet::TrackPolicy::immortal;
+      o.policy = badet::tracking::TrackPolicy::immortal;
       Tracker<double> tr(o);
       REQUIRE(step(tr, first).size() == first.size());
       const auto out = step(tr, second);
@@ -237,9 +237,9 @@ TEST_CASE("GIoU association skips only inadmissible pairs: it equals the assignm
           if (std::abs(g - tau) < 0.05) ++near_threshold;
         }
       }
-      badet::LinearAssignment<double> la;
+      badet::tracking::LinearAssignment<double> la;
       std::vector<int> expected_id(second.size(), 0);  // 0: a new track
-      for (const auto& p : la.solve(cost, -tau, badet::AssignmentMethod::optimal)) {
+      for (const auto& p : la.solve(cost, -tau, badet::tracking::AssignmentMethod::optimal)) {
         expected_id[static_cast<std::size_t>(p.col)] = p.row + 1;
         ++matched;
       }
@@ -298,11 +298,11 @@ TEST_CASE("bad input and bad options throw std::invalid_argument naming the argu
   o.min_hits = 0;
   CHECK_THROWS_WITH_AS(Tracker<double>{o}, doctest::Contains("min_hits"), std::invalid_argument);
   o = {};
-  o.metric = badet::AssociationMetric::center_distance;
+  o.metric = badet::tracking::AssociationMetric::center_distance;
   o.threshold = -1;
   CHECK_THROWS_WITH_AS(Tracker<double>{o}, doctest::Contains("threshold"), std::invalid_argument);
-  CHECK_FALSE(badet::parse_association_metric("iou3d").has_value());
-  CHECK(badet::parse_track_policy("immortal") == badet::TrackPolicy::immortal);
+  CHECK_FALSE(badet::tracking::parse_association_metric("iou3d").has_value());
+  CHECK(badet::tracking::parse_track_policy("immortal") == badet::tracking::TrackPolicy::immortal);
 }
 
 TEST_CASE("headings of any finite size keep the tracks finite") {
@@ -352,10 +352,10 @@ TEST_CASE("KITTI 0000: the AB3DMOT-default tracker reaches the measured MOTA and
     MESSAGE("skipped: KITTI tracking data not found (set BADET_DATA_DIR to the shared data folder)");
     return;
   }
-  badet::MotSequence seq;
+  badet::eval::MotSequence seq;
   seq.name = "0000";
-  seq.ground_truth = badet::read_kitti_labels(root / "label_02" / "0000.txt");
-  const auto dets = badet::read_kitti_detections(root / "detections" / "pointrcnn_Car" / "0000.txt");
+  seq.ground_truth = badet::eval::read_kitti_labels(root / "label_02" / "0000.txt");
+  const auto dets = badet::eval::read_kitti_detections(root / "detections" / "pointrcnn_Car" / "0000.txt");
   for (const auto& g : seq.ground_truth) seq.num_frames = std::max(seq.num_frames, g.frame + 1);
   for (const auto& d : dets) seq.num_frames = std::max(seq.num_frames, d.frame + 1);
   Tracker<double> tr;
@@ -363,7 +363,7 @@ TEST_CASE("KITTI 0000: the AB3DMOT-default tracker reaches the measured MOTA and
   for (int f = 0; f < seq.num_frames; ++f) {
     std::vector<Box> boxes;
     std::vector<double> scores;
-    std::vector<const badet::KittiDetection*> rows;
+    std::vector<const badet::eval::KittiDetection*> rows;
     for (; k < dets.size() && dets[k].frame == f; ++k) {
       boxes.push_back(dets[k].box3d);
       scores.push_back(dets[k].score);
@@ -374,7 +374,7 @@ TEST_CASE("KITTI 0000: the AB3DMOT-default tracker reaches the measured MOTA and
       seq.results.push_back({f, o.id, "Car", d.alpha, d.box2d, o.box, o.score});
     }
   }
-  const auto s = badet::evaluate_kitti_mot(std::span<const badet::MotSequence>(&seq, 1), badet::ClearMotOptions{});
+  const auto s = badet::eval::evaluate_kitti_mot(std::span<const badet::eval::MotSequence>(&seq, 1), badet::eval::ClearMotOptions{});
   MESSAGE("KITTI 0000: sAMOTA " << s.samota << ", MOTA " << s.best.mota << ", IDS " << s.best.id_switches);
   // Measured with this code (docs/tracking.md): sAMOTA 0.967, MOTA 0.842, IDS 0.
   CHECK(s.samota > 0.90);

@@ -1,6 +1,6 @@
 # badet_demo, the project's main job (README quick start, `cmake --build <dir> --target demo`).
 add_executable(badet_demo badet_demo.cpp)
-target_link_libraries(badet_demo PRIVATE badet::badet badet_reference_detector CLI11::CLI11
+target_link_libraries(badet_demo PRIVATE badet::badet CLI11::CLI11
                                          nlohmann_json::nlohmann_json badet_dev_flags)
 add_custom_target(demo COMMAND badet_demo --json ${CMAKE_BINARY_DIR}/badet_demo.json --out ${CMAKE_BINARY_DIR}/demo
                   USES_TERMINAL COMMENT "badet_demo on the fixed simulated benchmark")

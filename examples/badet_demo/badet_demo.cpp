@@ -1,8 +1,8 @@
 // badet's main job: the BA-Det pipeline on the simulated driving benchmark, with the paper's
-// ablation (Table 5): first stage; + 3D tracking; + OBA; + rescoring; + interpolation.
+// ablation (Table 4): first stage; + 3D tracking; + OBA; + rescoring; + interpolation.
 //
 // Per seed it renders a sequence (include/badet/sim/), runs the reference detector (the
-// SimulatedMonocularDetector's boxes and the default dense descriptor, examples/reference_detector/)
+// SimulatedMonocularDetector's boxes and the default dense descriptor, pipeline/reference_detector.hpp)
 // through badet::Pipeline, and evaluates every stage with 3D AP / APH (KITTI 40-point rule) by
 // distance band and CLEAR-MOT. It prints the ablation table, the pose errors, the mean
 // keypoint-track length and the time of every stage per frame; --json writes every figure, --out
@@ -32,7 +32,7 @@
 #include "badet/pipeline/pipeline.hpp"
 #include "badet/sim/detector.hpp"
 #include "badet/sim/render.hpp"
-#include "reference_detector.hpp"
+#include "badet/pipeline/reference_detector.hpp"
 
 namespace {
 
@@ -99,8 +99,8 @@ void write_bev_svg(const std::filesystem::path& file, const std::vector<PictureT
   out << "</svg>\n";
 }
 
-badet::KittiLabel to_label(const badet::sim::GroundTruthObject& o, int frame, bool ignored) {
-  badet::KittiLabel l;
+badet::eval::KittiLabel to_label(const badet::sim::GroundTruthObject& o, int frame, bool ignored) {
+  badet::eval::KittiLabel l;
   l.frame = frame;
   l.track_id = o.id;
   l.type = "Car";
@@ -205,7 +205,7 @@ std::vector<ObservationError> observation_errors(const badet::TrackletRecord& t,
     if (gt == nullptr) continue;
     const badet::Box3D<double>& box = *gt;
     r.band = static_cast<int>(band_of(truth.band_edges, box.center.norm()));
-    const Eigen::Vector3d d((o->px.x() - cam.cx) / cam.fx, (o->px.y() - cam.cy) / cam.fy, 1.0);
+    const Eigen::Vector3d d = cam.ray(o->px);
     const auto span = badet::ray_box_span(box, Eigen::Vector3d::Zero(), d);
     if (!span || span->t_near <= 0) {
       r.off_box = true;
@@ -424,7 +424,7 @@ int main(int argc, char** argv) {
   int pictures = 4;
   bool quiet = false;
   badet::examples::GroundTruthRule rule;
-  badet::reference::ReferenceDetectorOptions ref_options;
+  badet::ReferenceDetectorOptions ref_options;
   badet::PipelineOptions options;
   app.add_option("--seeds", seeds, "seed range A-B (inclusive) or one seed");
   app.add_option("--frames", frames, "frames per sequence")->check(CLI::Range(2, 100000));
@@ -555,7 +555,7 @@ int main(int argc, char** argv) {
     so.num_frames = frames;
     const badet::sim::SimulatedMonocularDetector sim_detector(reduced_detector_errors(detector_errors));
     std::array<badet::eval::ApEvaluator, kStages> ap;
-    std::array<std::vector<badet::MotSequence>, kStages> mot;
+    std::array<std::vector<badet::eval::MotSequence>, kStages> mot;
     badet::PipelineStats total;
     double render_s = 0, track_length_sum = 0;
     long sequences = 0;
@@ -603,10 +603,10 @@ int main(int argc, char** argv) {
                                              std::span<const badet::oba::Observation> o,
                                              const badet::PinholeCamera<double>& c) { convergence.add(f, o, c); };
       }
-      badet::reference::ReferenceDetector detector(source, ref_options);
+      badet::ReferenceDetector detector(source, ref_options);
       badet::Pipeline pipeline(detector, scene.camera, seq_options);
       std::vector<badet::SE3<double>> poses;
-      badet::MotSequence truth;
+      badet::eval::MotSequence truth;
       truth.name = std::to_string(seed);
       truth.num_frames = frames;
       for (int f = 0; f < frames; ++f) {
@@ -645,7 +645,7 @@ int main(int argc, char** argv) {
         return 1 / (1 + std::exp(-logit));
       };
       for (std::size_t s = 0; s < kStages; ++s) {
-        badet::MotSequence seq = truth;
+        badet::eval::MotSequence seq = truth;
         for (int f = 0; f < frames; ++f) {
           std::vector<badet::Detection> dets;
           for (const auto& b : result.stages[s][static_cast<std::size_t>(f)]) {
@@ -655,7 +655,7 @@ int main(int argc, char** argv) {
             d.box3d = b.box;
             dets.push_back(d);
             if (s > 0) {
-              badet::KittiTrackingResult r;
+              badet::eval::KittiTrackingResult r;
               r.frame = f;
               r.track_id = b.track_id;
               r.box3d = b.box;
@@ -787,13 +787,13 @@ int main(int argc, char** argv) {
     // Results.
     std::array<badet::eval::ApResult, kStages> res;
     for (std::size_t s = 0; s < kStages; ++s) res[s] = ap[s].result();
-    badet::ClearMotOptions mo;
+    badet::eval::ClearMotOptions mo;
     mo.max_truncation = 0.5;  // ignored ground truth carries truncation 1 (to_label)
     mo.max_occlusion = 3;
     mo.min_height = 0;
     mo.neighbour_classes.clear();
-    std::array<badet::ClearMotResult, kStages> mres{};
-    for (std::size_t s = 1; s < kStages; ++s) mres[s] = badet::evaluate_clear_mot(mot[s], mo);
+    std::array<badet::eval::ClearMotResult, kStages> mres{};
+    for (std::size_t s = 1; s < kStages; ++s) mres[s] = badet::eval::evaluate_clear_mot(mot[s], mo);
 
     const double nfr = static_cast<double>(std::max<long>(1, total.frames));
     std::printf("badet_demo: %ld simulated sequences (seeds %llu-%llu), %d frames each, %ld frames, %.1f s\n",

@@ -25,7 +25,7 @@
 #include "badet/sim/render.hpp"
 #include "badet/tracking/tracker.hpp"
 #include "bindings.hpp"
-#include "reference_detector.hpp"
+#include "badet/pipeline/reference_detector.hpp"
 
 namespace py = pybind11;
 
@@ -112,8 +112,8 @@ GroundTruthRule ground_truth_rule(const py::object& obj) {
   return r;
 }
 
-badet::reference::ReferenceDetectorOptions reference_options(const py::object& obj) {
-  badet::reference::ReferenceDetectorOptions o;
+badet::ReferenceDetectorOptions reference_options(const py::object& obj) {
+  badet::ReferenceDetectorOptions o;
   if (!obj.is_none()) {
     if (!py::isinstance<py::dict>(obj)) value_error("reference_options: expected a dict or None");
     for (auto item : py::reinterpret_borrow<py::dict>(obj)) {
@@ -149,7 +149,7 @@ struct SimSetup {
   badet::sim::SequenceOptions sequence;
   badet::sim::DetectorOptions detector;
   std::uint64_t detector_seed{0};
-  badet::reference::ReferenceDetectorOptions reference;
+  badet::ReferenceDetectorOptions reference;
   badet::PipelineOptions pipeline;
   GroundTruthRule rule;
   bool evaluate{true};
@@ -172,7 +172,7 @@ SimRun run_sim_sequence(std::uint64_t seed, const SimSetup& setup) {
     }
     return out;
   };
-  badet::reference::ReferenceDetector detector(source, setup.reference);
+  badet::ReferenceDetector detector(source, setup.reference);
   badet::PipelineOptions options = setup.pipeline;
   options.online = false;  // offline: finish() gives the result, push()'s output is not used
   badet::Pipeline pipeline(detector, scene.camera, options);
@@ -346,7 +346,7 @@ py::list track_sequences(const py::handle& sequences, int num_threads, const py:
   {
     py::gil_scoped_release release;
     run_pool(input.size(), pool_size(num_threads, input.size()), [&](std::size_t k) {
-      badet::Tracker<double> tracker(tracker_options);
+      badet::tracking::Tracker<double> tracker(tracker_options);
       for (const auto& f : input[k]) {
         const auto tracked = tracker.update(f.boxes, std::span<const double>(f.scores),
                                             f.T_world_cam ? &*f.T_world_cam : nullptr);

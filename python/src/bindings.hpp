@@ -17,7 +17,9 @@
 #include "badet/geometry/se3.hpp"
 
 namespace badet {
+namespace tracking {
 struct TrackerOptions;
+}  // namespace tracking
 struct PipelineOptions;
 struct PipelineResult;
 namespace eval {
@@ -179,7 +181,7 @@ inline SE3<double> pose_from(const py::handle& obj, const char* name) {
 }
 
 /// Tracker options from a dict (tracking.cpp); unknown names raise ValueError listing the known ones.
-TrackerOptions tracker_options_from(const py::dict& d);
+tracking::TrackerOptions tracker_options_from(const py::dict& d);
 /// Pipeline options from a dict (pipeline.cpp), the names badet.Pipeline takes.
 PipelineOptions pipeline_options_from(const py::dict& d);
 /// The dict badet.Pipeline.finish() returns (pipeline.cpp).

@@ -218,7 +218,7 @@ void bind_features(py::module_& m) {
   sub.def("match_features", &match, py::arg("a"), py::arg("b"), py::kw_only(), py::arg("k") = 50, py::arg("mutual") = true,
           py::arg("min_similarity") = 0.0f, py::arg("max_ratio") = 1.0f, py::arg("temperature") = 0.1f,
           "Matches the rows of a (Na, C) to the rows of b (Nb, C) by inner product (paper Eq. 5): mutual\n"
-          "nearest neighbours, the k most similar (0: all), softmax probability over b (paper Eq. 6, temperature).\n"
+          "nearest neighbours, the k most similar (0: all), softmax probability over b (paper Eq. 6; the temperature is badet's).\n"
           "Returns a dict of arrays cell_a, cell_b (int64), similarity, probability, most similar first.");
 
   sub.def("build_feature_tracks", &build_tracks, py::arg("num_cells"), py::arg("edges"), py::arg("weights"),

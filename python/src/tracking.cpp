@@ -36,7 +36,7 @@ using badet::python::value_error;
 using badet::python::vec_to_array;
 using IntArray = py::array_t<long long, py::array::c_style>;
 
-badet::TrackerOptions tracker_options(const py::dict& d) {
+badet::tracking::TrackerOptions tracker_options(const py::dict& d) {
   static const std::vector<std::string> names{"metric",           "threshold",
                                               "assignment",       "policy",
                                               "max_age",          "min_hits",
@@ -45,21 +45,21 @@ badet::TrackerOptions tracker_options(const py::dict& d) {
                                               "initial_variance", "initial_velocity_variance",
                                               "process_variance", "process_velocity_variance",
                                               "measurement_variance"};
-  badet::TrackerOptions o;
+  badet::tracking::TrackerOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
     const auto& v = item.second;
     if (name == "metric") {
-      const auto m = badet::parse_association_metric(get_as<std::string>(v, name));
+      const auto m = badet::tracking::parse_association_metric(get_as<std::string>(v, name));
       if (!m) value_error("options['metric']: expected 'iou_3d', 'giou_3d', 'iou_bev' or 'center_distance'");
       o.metric = *m;
     } else if (name == "threshold") {
       o.threshold = get_as<double>(v, name);
     } else if (name == "assignment") {
-      o.assignment = get_choice<badet::AssignmentMethod>(
-          v, name, {{"optimal", badet::AssignmentMethod::optimal}, {"greedy", badet::AssignmentMethod::greedy}});
+      o.assignment = get_choice<badet::tracking::AssignmentMethod>(
+          v, name, {{"optimal", badet::tracking::AssignmentMethod::optimal}, {"greedy", badet::tracking::AssignmentMethod::greedy}});
     } else if (name == "policy") {
-      const auto p = badet::parse_track_policy(get_as<std::string>(v, name));
+      const auto p = badet::tracking::parse_track_policy(get_as<std::string>(v, name));
       if (!p) value_error("options['policy']: expected 'max_age' or 'immortal'");
       o.policy = *p;
     } else if (name == "max_age") {
@@ -91,11 +91,11 @@ badet::TrackerOptions tracker_options(const py::dict& d) {
   return o;
 }
 
-badet::ClearMotOptions mot_options(const py::dict& d) {
+badet::eval::ClearMotOptions mot_options(const py::dict& d) {
   static const std::vector<std::string> names{"object_class", "neighbour_classes", "overlap",
                                               "min_overlap",  "max_truncation",    "max_occlusion",
                                               "min_height",   "dontcare_min_overlap", "recall_steps"};
-  badet::ClearMotOptions o;
+  badet::eval::ClearMotOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
     const auto& v = item.second;
@@ -104,7 +104,7 @@ badet::ClearMotOptions mot_options(const py::dict& d) {
     } else if (name == "neighbour_classes") {
       o.neighbour_classes = get_as<std::vector<std::string>>(v, name);
     } else if (name == "overlap") {
-      const auto m = badet::parse_mot_overlap(get_as<std::string>(v, name));
+      const auto m = badet::eval::parse_mot_overlap(get_as<std::string>(v, name));
       if (!m) value_error("options['overlap']: expected 'iou_3d', 'iou_bev' or 'iou_2d'");
       o.overlap = *m;
     } else if (name == "min_overlap") {
@@ -132,7 +132,7 @@ badet::SE3<double> pose_from(const py::handle& obj) { return badet::python::pose
 
 class PyTracker {
  public:
-  explicit PyTracker(const badet::TrackerOptions& o) : tracker_(o) {}
+  explicit PyTracker(const badet::tracking::TrackerOptions& o) : tracker_(o) {}
 
   IntArray update(const py::handle& boxes_obj, const py::handle& scores_obj, const py::handle& pose_obj) {
     const auto boxes = boxes_from(boxes_obj, "boxes");
@@ -221,11 +221,11 @@ class PyTracker {
   }
 
  private:
-  badet::Tracker<double> tracker_;
-  std::vector<badet::TrackedObject<double>> last_;
+  badet::tracking::Tracker<double> tracker_;
+  std::vector<badet::tracking::TrackedObject<double>> last_;
 };
 
-py::dict labels_to_dict(const std::vector<badet::KittiLabel>& rows) {
+py::dict labels_to_dict(const std::vector<badet::eval::KittiLabel>& rows) {
   std::vector<long long> frame, id, occ;
   std::vector<double> trunc, alpha;
   std::vector<std::string> type;
@@ -253,7 +253,7 @@ py::dict labels_to_dict(const std::vector<badet::KittiLabel>& rows) {
   return d;
 }
 
-py::dict mot_to_dict(const badet::ClearMotResult& r) {
+py::dict mot_to_dict(const badet::eval::ClearMotResult& r) {
   py::dict d;
   d["num_gt"] = r.num_gt;
   d["num_tracker"] = r.num_tracker;
@@ -281,18 +281,18 @@ py::dict mot_to_dict(const badet::ClearMotResult& r) {
   return d;
 }
 
-std::vector<badet::MotSequence> sequences_from(const std::vector<std::string>& labels,
+std::vector<badet::eval::MotSequence> sequences_from(const std::vector<std::string>& labels,
                                                const std::vector<std::string>& results) {
   if (labels.size() != results.size()) {
     value_error("result_files: expected " + std::to_string(labels.size()) + " files (one per label file), got " +
                 std::to_string(results.size()));
   }
-  std::vector<badet::MotSequence> seqs;
+  std::vector<badet::eval::MotSequence> seqs;
   for (std::size_t k = 0; k < labels.size(); ++k) {
-    badet::MotSequence s;
+    badet::eval::MotSequence s;
     s.name = labels[k];
-    s.ground_truth = badet::read_kitti_labels(labels[k]);
-    s.results = badet::read_kitti_tracking_results(results[k]);
+    s.ground_truth = badet::eval::read_kitti_labels(labels[k]);
+    s.results = badet::eval::read_kitti_tracking_results(results[k]);
     seqs.push_back(std::move(s));
   }
   return seqs;
@@ -302,7 +302,7 @@ std::vector<badet::MotSequence> sequences_from(const std::vector<std::string>& l
 
 namespace badet::python {
 
-TrackerOptions tracker_options_from(const py::dict& d) { return tracker_options(d); }
+tracking::TrackerOptions tracker_options_from(const py::dict& d) { return tracker_options(d); }
 
 void bind_tracking(py::module_& m) {
   py::class_<PyTracker>(m, "Tracker",
@@ -336,8 +336,8 @@ void bind_tracking(py::module_& m) {
         if (method != "optimal" && method != "greedy") value_error("method: expected 'optimal' or 'greedy'");
         Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> C(
             c.data(), c.shape(0), c.shape(1));
-        const auto pairs = badet::linear_assignment(
-            C, max_cost, method == "greedy" ? badet::AssignmentMethod::greedy : badet::AssignmentMethod::optimal);
+        const auto pairs = badet::tracking::linear_assignment(
+            C, max_cost, method == "greedy" ? badet::tracking::AssignmentMethod::greedy : badet::tracking::AssignmentMethod::optimal);
         std::vector<long long> rows, cols;
         for (const auto& p : pairs) {
           rows.push_back(p.row);
@@ -350,12 +350,12 @@ void bind_tracking(py::module_& m) {
       "admissible pairs, then the least total cost ('optimal'), or greedy. Returns (rows, cols).");
 
   m.def(
-      "read_kitti_labels", [](const std::string& path) { return labels_to_dict(badet::read_kitti_labels(path)); },
+      "read_kitti_labels", [](const std::string& path) { return labels_to_dict(badet::eval::read_kitti_labels(path)); },
       py::arg("path"), "A KITTI tracking label file as a dict of arrays (box3d with the geometric centre).");
   m.def(
       "read_kitti_detections",
       [](const std::string& path) {
-        const auto rows = badet::read_kitti_detections(path);
+        const auto rows = badet::eval::read_kitti_detections(path);
         std::vector<long long> frame, type;
         std::vector<double> score, alpha;
         std::vector<badet::Box2D<double>> b2;
@@ -381,11 +381,11 @@ void bind_tracking(py::module_& m) {
   m.def(
       "read_kitti_tracking_results",
       [](const std::string& path) {
-        const auto rows = badet::read_kitti_tracking_results(path);
-        std::vector<badet::KittiLabel> as_labels;
+        const auto rows = badet::eval::read_kitti_tracking_results(path);
+        std::vector<badet::eval::KittiLabel> as_labels;
         std::vector<double> score;
         for (const auto& r : rows) {
-          badet::KittiLabel l;
+          badet::eval::KittiLabel l;
           l.frame = r.frame;
           l.track_id = r.track_id;
           l.type = r.type;
@@ -419,9 +419,9 @@ void bind_tracking(py::module_& m) {
         if (b2.shape(0) != n || sc.shape(0) != n || frame.shape(0) != n || ids.shape(0) != n) {
           value_error("frame, track_id, box2d, box3d, score: expected the same length N = " + std::to_string(n));
         }
-        std::vector<badet::KittiTrackingResult> rows;
+        std::vector<badet::eval::KittiTrackingResult> rows;
         for (py::ssize_t i = 0; i < n; ++i) {
-          badet::KittiTrackingResult r;
+          badet::eval::KittiTrackingResult r;
           r.frame = static_cast<int>(frame.at(i));
           r.track_id = static_cast<int>(ids.at(i));
           r.type = type;
@@ -435,7 +435,7 @@ void bind_tracking(py::module_& m) {
           badet::detail::require(r.frame >= 0, where, "frame[" + std::to_string(i) + "] must be >= 0");
           rows.push_back(std::move(r));
         }
-        badet::write_kitti_tracking_results(path, rows);
+        badet::eval::write_kitti_tracking_results(path, rows);
       },
       py::arg("path"), py::arg("frame"), py::arg("track_id"), py::arg("box2d"), py::arg("box3d"), py::arg("score"),
       py::arg("type") = "Car", "Writes KITTI tracking result rows (the devkit's format).");
@@ -446,7 +446,7 @@ void bind_tracking(py::module_& m) {
          double score_threshold, double recall_target) {
         const auto o = mot_options(merged(options, py::kwargs()));
         const auto seqs = sequences_from(labels, results);
-        return mot_to_dict(badet::evaluate_clear_mot(seqs, o, score_threshold, recall_target));
+        return mot_to_dict(badet::eval::evaluate_clear_mot(seqs, o, score_threshold, recall_target));
       },
       py::arg("label_files"), py::arg("result_files"), py::arg("options") = py::none(),
       py::arg("score_threshold") = -std::numeric_limits<double>::infinity(), py::arg("recall_target") = 1.0,
@@ -456,7 +456,7 @@ void bind_tracking(py::module_& m) {
       [](const std::vector<std::string>& labels, const std::vector<std::string>& results, const py::object& options) {
         const auto o = mot_options(merged(options, py::kwargs()));
         const auto seqs = sequences_from(labels, results);
-        const auto s = badet::evaluate_kitti_mot(seqs, o);
+        const auto s = badet::eval::evaluate_kitti_mot(seqs, o);
         py::dict d;
         d["samota"] = s.samota;
         d["amota"] = s.amota;

@@ -7,7 +7,6 @@
 
 #include <cmath>
 #include <memory>
-#include <numbers>
 #include <vector>
 
 #include <ceres/ceres.h>
@@ -19,15 +18,21 @@
 #include "badet/oba/options.hpp"
 #include "badet/oba/problem.hpp"
 
+namespace badet {
+
+/// Ceres's dual numbers as badet scalars, so that badet's templated residuals (the priors of
+/// oba/problem.hpp, heading_difference) take them as they take badet::Jet.
+template <int N>
+struct ScalarTraits<ceres::Jet<double, N>> {
+  using Real = double;
+  static double value(const ceres::Jet<double, N>& x) { return x.a; }
+};
+
+}  // namespace badet
+
 namespace badet::ceres_backend {
 
 namespace oba_detail {
-
-inline double value_of(double x) { return x; }
-template <int N>
-double value_of(const ceres::Jet<double, N>& x) {
-  return x.a;
-}
 
 /// Paper Eq. 7: w (px - project(K, R_y(yaw) P + t)); pose (x, y, z, yaw), point (3).
 struct Reprojection {
@@ -40,39 +45,33 @@ struct Reprojection {
     const T X = c * P[0] + s * P[2] + pose[0];
     const T Y = P[1] + pose[1];
     const T Z = -s * P[0] + c * P[2] + pose[2];
-    if (!(value_of(Z) > min_depth)) return false;
+    if (!(scalar_value(Z) > min_depth)) return false;
     r[0] = T(w) * (T(u) - (T(fx) * X / Z + T(cx)));
     r[1] = T(w) * (T(v) - (T(fy) * Y / Z + T(cy)));
     return true;
   }
 };
 
-/// An angle difference wrapped into [-pi, pi); on Jets the shift is a constant, so the
-/// derivative is that of d.
-template <class T>
-T wrapped(T d) {
-  constexpr double two_pi = 2 * std::numbers::pi;
-  return d - T(two_pi * std::floor((value_of(d) + std::numbers::pi) / two_pi));
-}
-
-/// w_c .* (t - c_det), w_yaw wrap(yaw - yaw_det).
+/// The first-stage pose prior (oba::FramePrior): w_c .* (t - c_det), w_yaw wrap(yaw - yaw_det).
 struct PosePrior {
   oba::FramePrior p;
   template <class T>
   bool operator()(const T* pose, T* r) const {
-    for (int k = 0; k < 3; ++k) r[k] = T(p.w_center[k]) * (pose[k] - T(p.center[k]));
-    r[3] = T(p.w_yaw) * wrapped(pose[3] - T(p.yaw));
+    const Eigen::Matrix<T, 3, 1> rc = p.center_residual(Eigen::Matrix<T, 3, 1>(pose[0], pose[1], pose[2]));
+    for (int k = 0; k < 3; ++k) r[k] = rc[k];
+    r[3] = p.yaw_residual(pose[3]);
     return true;
   }
 };
 
-/// w_s .* (s - s_det).
+/// The first-stage size prior (oba::FramePrior): w_s .* (s - s_det).
 struct SizePrior {
-  Eigen::Vector3d size, w;
+  oba::FramePrior p;
   template <class T>
   bool operator()(const T* s, T* r) const {
-    if (!(value_of(s[0]) > 0 && value_of(s[1]) > 0 && value_of(s[2]) > 0)) return false;
-    for (int k = 0; k < 3; ++k) r[k] = T(w[k]) * (s[k] - T(size[k]));
+    if (!(scalar_value(s[0]) > 0 && scalar_value(s[1]) > 0 && scalar_value(s[2]) > 0)) return false;
+    const Eigen::Matrix<T, 3, 1> rs = p.size_residual(Eigen::Matrix<T, 3, 1>(s[0], s[1], s[2]));
+    for (int k = 0; k < 3; ++k) r[k] = rs[k];
     return true;
   }
 };
@@ -105,8 +104,8 @@ struct YawRate {
   template <class T>
   bool operator()(const T* a, const T* b, const T* c, T* r) const {
     const T psi_b = b[3] + T(world_yaw[1]);
-    r[0] = T(w) * (T(coeff[0]) * wrapped(a[3] + T(world_yaw[0]) - psi_b) +
-                   T(coeff[2]) * wrapped(c[3] + T(world_yaw[2]) - psi_b));
+    r[0] = T(w) * (T(coeff[0]) * heading_difference(T(a[3] + T(world_yaw[0])), psi_b) +
+                   T(coeff[2]) * heading_difference(T(c[3] + T(world_yaw[2])), psi_b));
     return true;
   }
 };
@@ -129,8 +128,8 @@ struct InsideBox {
   bool operator()(const T* P, const T* s, T* r) const {
     constexpr int axis_size[3] = {0, 2, 1};
     for (int k = 0; k < 3; ++k) {
-      const T e = (value_of(P[k]) >= 0 ? P[k] : -P[k]) - T(0.5) * s[axis_size[k]];
-      r[k] = value_of(e) > 0 ? T(w) * e : T(0);
+      const T e = (scalar_value(P[k]) >= 0 ? P[k] : -P[k]) - T(0.5) * s[axis_size[k]];
+      r[k] = scalar_value(e) > 0 ? T(w) * e : T(0);
     }
     return true;
   }
@@ -166,7 +165,7 @@ class CeresOba {
       problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<PosePrior, 4, 4>(new PosePrior{pb.priors[t]}), nullptr,
                                  poses_[t].data());
       problem_->AddResidualBlock(
-          new ceres::AutoDiffCostFunction<SizePrior, 3, 3>(new SizePrior{pb.priors[t].size, pb.priors[t].w_size}), nullptr,
+          new ceres::AutoDiffCostFunction<SizePrior, 3, 3>(new SizePrior{pb.priors[t]}), nullptr,
           size_.data());
     }
     if (pb.velocity_prior) {

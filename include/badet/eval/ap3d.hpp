@@ -1,6 +1,6 @@
 // 3D detection average precision (AP) and heading-weighted AP (APH) at 3D IoU thresholds, by
 // distance band, with per-object pose errors: the first-stage and final tables of BA-Det (paper
-// Table 4 reports AP and APH at IoU 0.7 and 0.5 for [0, 30), [30, 50), [50, inf) m on Waymo).
+// Table 3 reports AP and APH at IoU 0.7 and 0.5 for [0, 30), [30, 50), [50, inf) m on Waymo).
 //
 // Matching, per frame and threshold: detections in decreasing score order (ties: input order)
 // each take the unmatched, non-ignored ground truth of highest 3D IoU (badet::iou_3d) if that IoU is
@@ -36,7 +36,7 @@
 #include "badet/common/error.hpp"
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/iou.hpp"
-#include "badet/pipeline/detection.hpp"
+#include "badet/geometry/detection.hpp"
 
 namespace badet::eval {
 

@@ -30,7 +30,7 @@
 #include "badet/geometry/iou.hpp"
 #include "badet/tracking/assignment.hpp"
 
-namespace badet {
+namespace badet::eval {
 
 /// The overlap that decides whether a tracker box matches a ground-truth box.
 enum class MotOverlap { iou_3d, iou_bev, iou_2d };
@@ -157,8 +157,8 @@ inline void finish_metrics(ClearMotResult& r, double recall_target) {
 
 inline double mot_overlap(const KittiLabel& g, const KittiTrackingResult& t, MotOverlap m) {
   switch (m) {
-    case MotOverlap::iou_3d: return detail::iou_3d_prepared(PreparedBox<double>(g.box3d), PreparedBox<double>(t.box3d));
-    case MotOverlap::iou_bev: return detail::iou_bev_prepared(PreparedBox<double>(g.box3d), PreparedBox<double>(t.box3d));
+    case MotOverlap::iou_3d: return badet::detail::iou_3d_prepared(badet::detail::PreparedBox<double>(g.box3d), badet::detail::PreparedBox<double>(t.box3d));
+    case MotOverlap::iou_bev: return badet::detail::iou_bev_prepared(badet::detail::PreparedBox<double>(g.box3d), badet::detail::PreparedBox<double>(t.box3d));
     case MotOverlap::iou_2d: return iou_2d(g.box2d, t.box2d);
   }
   return 0;
@@ -168,22 +168,22 @@ inline void validate_sequences(std::span<const MotSequence> seqs, const ClearMot
   constexpr std::string_view where = "evaluate_clear_mot";
   std::string why;
   const bool valid = options.is_valid(&why);
-  require(valid, where, "options: " + why);
+  badet::detail::require(valid, where, "options: " + why);
   for (std::size_t s = 0; s < seqs.size(); ++s) {
     const std::string p = "sequences[" + std::to_string(s) + "].";
-    require(seqs[s].num_frames >= 0, where, p + "num_frames must be >= 0");
+    badet::detail::require(seqs[s].num_frames >= 0, where, p + "num_frames must be >= 0");
     for (std::size_t i = 0; i < seqs[s].ground_truth.size(); ++i) {
       const auto& g = seqs[s].ground_truth[i];
       const std::string q = p + "ground_truth[" + std::to_string(i) + "].";
-      require(g.frame >= 0, where, q + "frame must be >= 0");
+      badet::detail::require(g.frame >= 0, where, q + "frame must be >= 0");
       g.box2d.validate(where, q + "box2d.");
       if (!g.is_dont_care()) g.box3d.validate(where, q + "box3d.");
     }
     for (std::size_t i = 0; i < seqs[s].results.size(); ++i) {
       const auto& t = seqs[s].results[i];
       const std::string q = p + "results[" + std::to_string(i) + "].";
-      require(t.frame >= 0, where, q + "frame must be >= 0");
-      require_finite(t.score, where, q + "score");
+      badet::detail::require(t.frame >= 0, where, q + "frame must be >= 0");
+      badet::detail::require_finite(t.score, where, q + "score");
       t.box2d.validate(where, q + "box2d.");
       t.box3d.validate(where, q + "box3d.");
     }
@@ -201,7 +201,7 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
                                          double score_threshold = -std::numeric_limits<double>::infinity(),
                                          double recall_target = 1.0, std::vector<double>* tp_track_scores = nullptr) {
   detail::validate_sequences(sequences, options);
-  detail::require(recall_target > 0 && recall_target <= 1, "evaluate_clear_mot", "recall_target must be in (0, 1]");
+  badet::detail::require(recall_target > 0 && recall_target <= 1, "evaluate_clear_mot", "recall_target must be in (0, 1]");
   const std::string cls = detail::lower(options.object_class);
   std::vector<std::string> neighbours;
   for (const auto& n : options.neighbour_classes) neighbours.push_back(detail::lower(n));
@@ -211,8 +211,8 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
 
   ClearMotResult r;
   r.score_threshold = score_threshold;
-  LinearAssignment<double> solver;
-  std::vector<AssignmentPair> pairs;
+  tracking::LinearAssignment<double> solver;
+  std::vector<tracking::AssignmentPair> pairs;
   Eigen::MatrixXd cost;
   for (const auto& seq : sequences) {
     int frames = seq.num_frames;
@@ -265,7 +265,7 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
               -detail::mot_overlap(seq.ground_truth[g[i]], seq.results[t[j]], options.overlap);
         }
       }
-      solver.solve(cost, -options.min_overlap, AssignmentMethod::optimal, pairs);
+      solver.solve(cost, -options.min_overlap, tracking::AssignmentMethod::optimal, pairs);
       std::vector<int> gt_match(g.size(), -1);
       std::vector<char> trk_matched(t.size(), 0);
       for (const auto& p : pairs) {
@@ -355,7 +355,7 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
 /// (recall target, threshold) for k = 1, 2, ... as far as the scores reach.
 inline std::vector<std::pair<double, double>> recall_step_thresholds(std::vector<double> scores, long num_gt,
                                                                      int steps) {
-  detail::require(steps >= 1, "recall_step_thresholds", "steps must be >= 1");
+  badet::detail::require(steps >= 1, "recall_step_thresholds", "steps must be >= 1");
   std::vector<std::pair<double, double>> out;
   if (num_gt <= 0) return out;
   std::sort(scores.begin(), scores.end(), std::greater<>());
@@ -406,4 +406,4 @@ inline KittiMotSummary evaluate_kitti_mot(std::span<const MotSequence> sequences
   return s;
 }
 
-}  // namespace badet
+}  // namespace badet::eval

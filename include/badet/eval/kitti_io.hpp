@@ -20,7 +20,7 @@
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/camera.hpp"
 
-namespace badet {
+namespace badet::eval {
 
 /// One row of a KITTI tracking label file.
 struct KittiLabel {
@@ -47,7 +47,7 @@ inline std::string where_in(const std::filesystem::path& file, std::size_t line)
 /// h w l x y z ry` per line. DontCare rows are kept (their 3D fields are placeholders).
 inline std::vector<KittiLabel> read_kitti_labels(const std::filesystem::path& file) {
   std::ifstream in(file);
-  detail::require(static_cast<bool>(in), "read_kitti_labels", "cannot open " + file.string());
+  badet::detail::require(static_cast<bool>(in), "read_kitti_labels", "cannot open " + file.string());
   std::vector<KittiLabel> out;
   std::string line;
   for (std::size_t n = 1; std::getline(in, line); ++n) {
@@ -57,7 +57,7 @@ inline std::vector<KittiLabel> read_kitti_labels(const std::filesystem::path& fi
     double x1, y1, x2, y2, h, w, len, x, y, z, ry;
     if (!(is >> l.frame >> l.track_id >> l.type >> l.truncated >> l.occluded >> l.alpha >> x1 >> y1 >> x2 >> y2 >>
           h >> w >> len >> x >> y >> z >> ry)) {
-      detail::require(false, detail::where_in(file, n), "expected 17 fields");
+      badet::detail::require(false, detail::where_in(file, n), "expected 17 fields");
     }
     l.box2d = {x1, y1, x2, y2};
     l.box3d = Box3D<double>::from_kitti(h, w, len, x, y, z, ry);
@@ -70,12 +70,12 @@ inline std::vector<KittiLabel> read_kitti_labels(const std::filesystem::path& fi
 /// Reads the `P2:` line (left colour camera) of a KITTI calibration file.
 inline KittiProjection read_kitti_p2(const std::filesystem::path& file) {
   std::ifstream in(file);
-  detail::require(static_cast<bool>(in), "read_kitti_p2", "cannot open " + file.string());
+  badet::detail::require(static_cast<bool>(in), "read_kitti_p2", "cannot open " + file.string());
   std::string line;
   while (std::getline(in, line)) {
     if (line.rfind("P2:", 0) == 0 || line.rfind("P2 ", 0) == 0) return parse_kitti_projection(line);
   }
-  detail::require(false, "read_kitti_p2", "no P2 line in " + file.string());
+  badet::detail::require(false, "read_kitti_p2", "no P2 line in " + file.string());
   return {};
 }
 
@@ -109,7 +109,7 @@ struct KittiDetection {
 /// z, ry, alpha` per line with (x, y, z) the bottom centre, sorted by frame.
 inline std::vector<KittiDetection> read_kitti_detections(const std::filesystem::path& file) {
   std::ifstream in(file);
-  detail::require(static_cast<bool>(in), "read_kitti_detections", "cannot open " + file.string());
+  badet::detail::require(static_cast<bool>(in), "read_kitti_detections", "cannot open " + file.string());
   std::vector<KittiDetection> out;
   std::string line;
   for (std::size_t n = 1; std::getline(in, line); ++n) {
@@ -120,12 +120,12 @@ inline std::vector<KittiDetection> read_kitti_detections(const std::filesystem::
     double x1, y1, x2, y2, h, w, len, x, y, z, ry;
     if (!(is >> d.frame >> d.type >> x1 >> y1 >> x2 >> y2 >> d.score >> h >> w >> len >> x >> y >> z >> ry >>
           d.alpha)) {
-      detail::require(false, detail::where_in(file, n), "expected 15 comma-separated fields");
+      badet::detail::require(false, detail::where_in(file, n), "expected 15 comma-separated fields");
     }
     std::string rest;
-    detail::require(!(is >> rest), detail::where_in(file, n), "expected 15 fields, got more");
-    detail::require(d.frame >= 0, detail::where_in(file, n), "frame must be >= 0");
-    detail::require_finite(d.score, detail::where_in(file, n), "score");
+    badet::detail::require(!(is >> rest), detail::where_in(file, n), "expected 15 fields, got more");
+    badet::detail::require(d.frame >= 0, detail::where_in(file, n), "frame must be >= 0");
+    badet::detail::require_finite(d.score, detail::where_in(file, n), "score");
     d.box2d = {x1, y1, x2, y2};
     d.box2d.validate(detail::where_in(file, n));
     d.box3d = Box3D<double>::from_kitti(h, w, len, x, y, z, ry);
@@ -153,10 +153,10 @@ struct KittiTrackingResult {
 inline void write_kitti_tracking_results(const std::filesystem::path& file,
                                          std::span<const KittiTrackingResult> rows) {
   std::ofstream out(file);
-  detail::require(static_cast<bool>(out), "write_kitti_tracking_results", "cannot open " + file.string());
+  badet::detail::require(static_cast<bool>(out), "write_kitti_tracking_results", "cannot open " + file.string());
   char buf[512];
   for (const auto& r : rows) {
-    detail::require(r.type.find_first_of(" \t\n") == std::string::npos && !r.type.empty(),
+    badet::detail::require(r.type.find_first_of(" \t\n") == std::string::npos && !r.type.empty(),
                     "write_kitti_tracking_results", "type must be one word, got '" + r.type + "'");
     const auto c = r.box3d.kitti_bottom_center();
     std::snprintf(buf, sizeof(buf), "%d %d %s -1 -1 %.6f %.4f %.4f %.4f %.4f %.6f %.6f %.6f %.6f %.6f %.6f %.6f %.6f\n",
@@ -164,13 +164,13 @@ inline void write_kitti_tracking_results(const std::filesystem::path& file,
                   r.box3d.h, r.box3d.w, r.box3d.l, c.x(), c.y(), c.z(), r.box3d.yaw, r.score);
     out << buf;
   }
-  detail::require(static_cast<bool>(out), "write_kitti_tracking_results", "write failed for " + file.string());
+  badet::detail::require(static_cast<bool>(out), "write_kitti_tracking_results", "write failed for " + file.string());
 }
 
 /// Reads a KITTI tracking result file (18 fields per line, as written above).
 inline std::vector<KittiTrackingResult> read_kitti_tracking_results(const std::filesystem::path& file) {
   std::ifstream in(file);
-  detail::require(static_cast<bool>(in), "read_kitti_tracking_results", "cannot open " + file.string());
+  badet::detail::require(static_cast<bool>(in), "read_kitti_tracking_results", "cannot open " + file.string());
   std::vector<KittiTrackingResult> out;
   std::string line;
   for (std::size_t n = 1; std::getline(in, line); ++n) {
@@ -180,9 +180,9 @@ inline std::vector<KittiTrackingResult> read_kitti_tracking_results(const std::f
     double trunc, occ, x1, y1, x2, y2, h, w, len, x, y, z, ry;
     if (!(is >> r.frame >> r.track_id >> r.type >> trunc >> occ >> r.alpha >> x1 >> y1 >> x2 >> y2 >> h >> w >> len >>
           x >> y >> z >> ry >> r.score)) {
-      detail::require(false, detail::where_in(file, n), "expected 18 fields");
+      badet::detail::require(false, detail::where_in(file, n), "expected 18 fields");
     }
-    detail::require_finite(r.score, detail::where_in(file, n), "score");
+    badet::detail::require_finite(r.score, detail::where_in(file, n), "score");
     r.box2d = {x1, y1, x2, y2};
     r.box2d.validate(detail::where_in(file, n));
     r.box3d = Box3D<double>::from_kitti(h, w, len, x, y, z, ry);
@@ -192,4 +192,4 @@ inline std::vector<KittiTrackingResult> read_kitti_tracking_results(const std::f
   return out;
 }
 
-}  // namespace badet
+}  // namespace badet::eval

@@ -1,4 +1,4 @@
-// Dense matching of two RoI feature matrices (paper Sec. 4.1 and "Inference"): the correspondence
+// Dense matching of two RoI feature matrices (paper Sec. 4.2 and Sec. 4.4 "Dense feature matching"): the correspondence
 // map C = A B^T of inner products of the features (paper Eq. 5, one Eigen matrix product), its
 // softmax over the target cells (paper Eq. 6), mutual nearest neighbours, and the top-k pairs;
 // then RANSAC outlier filtering with the essential matrix (intrinsics known), the fundamental
@@ -45,7 +45,7 @@ struct MatchOptions {
   /// more than max_ratio times the distance to the second best (1: off). For unit features
   /// |a - b|^2 = 2 - 2 C[a, b].
   float max_ratio = 1;
-  float temperature = 0.1f;   ///< T of the softmax (paper Eq. 6 with logits C / T)
+  float temperature = 0.1f;   ///< T of the softmax over C / T (badet's; the paper's Eq. 6 has none)
   /// Set each match's softmax `probability` (paper Eq. 6): a pass over its row of C with an exp
   /// per cell. False leaves it 0, for callers that use the similarity only (the pipeline).
   bool probabilities = true;

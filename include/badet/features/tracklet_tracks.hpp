@@ -22,7 +22,7 @@
 namespace badet::features {
 
 /// One frame of a tracklet: its RoI grid and features (grid.size() x C), not owned.
-struct TrackletFrame {
+struct RoiFrame {
   int frame = 0;                          ///< the caller's frame number (reported back only)
   RoiGrid grid;                           ///< box and H x W
   const FeatureMatrix* features = nullptr;
@@ -109,7 +109,7 @@ class TrackletTrackBuilder {
   /// The tracks of the frames of one tracklet under camera `camera`. Throws std::invalid_argument
   /// on a null feature matrix, one whose row count differs from its grid's size, or differing
   /// channel counts.
-  TrackletTracks run(std::span<const TrackletFrame> frames, const PinholeCamera<double>& camera) {
+  TrackletTracks run(std::span<const RoiFrame> frames, const PinholeCamera<double>& camera) {
     constexpr std::string_view where = "TrackletTrackBuilder::run";
     camera.validate(where);
     const int n = static_cast<int>(frames.size());
@@ -159,12 +159,12 @@ class TrackletTrackBuilder {
   /// similar valid cell. Throws
   /// std::invalid_argument like run() on features that do not fit their grids, or masks of the
   /// wrong length.
-  FramePairStats match_frames(const TrackletFrame& fa, const TrackletFrame& fb, const PinholeCamera<double>& camera,
+  FramePairStats match_frames(const RoiFrame& fa, const RoiFrame& fb, const PinholeCamera<double>& camera,
                               std::vector<FeatureMatch>& accepted, std::span<const std::uint8_t> valid_a = {},
                               std::span<const std::uint8_t> valid_b = {}) {
     constexpr std::string_view where = "TrackletTrackBuilder::match_frames";
     camera.validate(where);
-    const TrackletFrame* f2[2] = {&fa, &fb};
+    const RoiFrame* f2[2] = {&fa, &fb};
     for (int i = 0; i < 2; ++i) {
       const auto& fr = *f2[i];
       const std::string name = i == 0 ? "fa" : "fb";
@@ -195,7 +195,7 @@ class TrackletTrackBuilder {
     return m;
   }
 
-  void match_pair(std::span<const TrackletFrame> frames, int a, int b, const PinholeCamera<double>& camera,
+  void match_pair(std::span<const RoiFrame> frames, int a, int b, const PinholeCamera<double>& camera,
                   TrackletTrackStats& st) {
     FramePairStats ps = match_frames(frames[static_cast<std::size_t>(a)], frames[static_cast<std::size_t>(b)], camera,
                                      accepted_, px_[static_cast<std::size_t>(a)], px_[static_cast<std::size_t>(b)]);
@@ -209,7 +209,7 @@ class TrackletTrackBuilder {
     st.per_pair.push_back(std::move(ps));
   }
 
-  FramePairStats match_frames(const TrackletFrame& fa, const TrackletFrame& fb, const PinholeCamera<double>& camera,
+  FramePairStats match_frames(const RoiFrame& fa, const RoiFrame& fb, const PinholeCamera<double>& camera,
                               std::vector<FeatureMatch>& accepted, std::span<const Eigen::Vector2d> px_a,
                               std::span<const Eigen::Vector2d> px_b, std::span<const std::uint8_t> valid_a = {},
                               std::span<const std::uint8_t> valid_b = {}) {

@@ -52,6 +52,13 @@ Scalar heading_difference(Scalar a, Scalar b) {
   return wrap_angle(Scalar(wrap_angle(a) - wrap_angle(b)));
 }
 
+/// The heading turned by pi (the same box axis, the other direction), wrapped into (-pi, pi]: a
+/// detector's front/back flip undone, or made.
+template <class Scalar>
+Scalar opposite_heading(Scalar a) {
+  return wrap_angle(Scalar(a + std::numbers::pi_v<typename ScalarTraits<Scalar>::Real>));
+}
+
 /// An axis-aligned image box in continuous pixel coordinates, (x1, y1) top left and (x2, y2)
 /// bottom right; a box of width x2 - x1 (no +1 convention).
 template <class Scalar>

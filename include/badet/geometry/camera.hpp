@@ -80,13 +80,18 @@ struct PinholeCamera {
     return px;
   }
 
-  /// The camera-frame point at pixel `px` and depth `depth` (z). Returns nullopt unless the depth
-  /// is finite and positive and the pixel finite.
+  /// The direction of the ray through pixel `px`, scaled to unit depth: ((u - cx) / fx,
+  /// (v - cy) / fy, 1), the point at depth 1. Pixel coordinates are continuous (docs/conventions.md).
+  Vector3 ray(const Vector2& px) const { return Vector3((px.x() - cx) / fx, (px.y() - cy) / fy, Scalar(1)); }
+
+  /// The camera-frame point at pixel `px` and depth `depth` (z): ray(px) * depth. Returns nullopt
+  /// unless the depth is finite and positive and the pixel finite.
   std::optional<Vector3> unproject(const Vector2& px, const Scalar& depth) const {
     if (!(scalar_value(depth) > 0) || !is_finite(depth) || !is_finite(px.x()) || !is_finite(px.y())) {
       return std::nullopt;
     }
-    return Vector3((px.x() - cx) / fx * depth, (px.y() - cy) / fy * depth, depth);
+    const Vector3 d = ray(px);
+    return Vector3(d.x() * depth, d.y() * depth, depth);
   }
 
   template <class NewScalar>

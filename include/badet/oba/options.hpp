@@ -94,7 +94,7 @@ inline const char* to_string(ObaStatus s) {
 /// max_i |g_i| <= gradient_tolerance; |d| <= parameter_tolerance (|x| + parameter_tolerance).
 struct ObaOptions {
   PoseModel pose_model{PoseModel::yaw_only};
-  KeypointInit keypoint_init{KeypointInit::ray_cast};  ///< measured better, docs/oba.md
+  KeypointInit keypoint_init{KeypointInit::ray_cast};  ///< a start on the box surface (docs/oba.md)
   int max_iterations{200};                             ///< the paper's limit
   double pixel_sigma{1.0};                             ///< reprojection std dev, pixels
   solver::Loss loss{};                                 ///< on the whitened reprojection residual
@@ -145,8 +145,8 @@ struct ObaOptions {
   /// frame-diagonal blocks (SCHUR_JACOBI). No other type applies here.
   solver::LinearSolverType linear_solver{solver::LinearSolverType::schur_dense};
   /// schur_pcg still factorises reduced systems of fewer unknowns (D T + 3) than this densely:
-  /// below about 30 frames (yaw_only) the dense path took less time per LM step on the
-  /// simulated benchmark, above it PCG took 1.4-3.7x less (docs/oba.md).
+  /// a small reduced system's Cholesky costs less than the CG steps that replace it (about 30
+  /// frames for yaw_only; docs/benchmarks.md).
   int iterative_min_size{120};
   /// The order of elimination of the exact steps. With few keypoints seen over many frames the
   /// poses' band goes first; automatic then also takes that exact step instead of schur_pcg's

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -15,6 +16,7 @@
 #include "badet/common/error.hpp"
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/camera.hpp"
+#include "badet/geometry/ray_box.hpp"
 #include "badet/geometry/se3.hpp"
 #include "badet/geometry/so3.hpp"
 #include "badet/geometry/yaw_pose.hpp"
@@ -22,7 +24,10 @@
 
 namespace badet::oba {
 
-/// The whitened first-stage prior of one frame: residuals w .* (value - detected).
+/// The whitened first-stage prior of one frame: residuals w .* (value - detected). The paper's
+/// Eq. 7 has no such term; it anchors OBA's gauge and scale to the detections
+/// (../shared/docs/oba-design-notes.md). Its residuals are written here once, templated on the
+/// scalar, for the solver, the Ceres backend and the pipeline's acceptance test.
 struct FramePrior {
   Eigen::Vector3d center{Eigen::Vector3d::Zero()};
   Eigen::Vector3d w_center{Eigen::Vector3d::Ones()};
@@ -30,6 +35,24 @@ struct FramePrior {
   double w_yaw{1};
   Eigen::Vector3d size{Eigen::Vector3d::Ones()};  ///< (l, w, h)
   Eigen::Vector3d w_size{Eigen::Vector3d::Ones()};
+
+  /// w_center .* (c - center) of a box centre c (camera frame).
+  template <class T>
+  Eigen::Matrix<T, 3, 1> center_residual(const Eigen::Matrix<T, 3, 1>& c) const {
+    return Eigen::Matrix<T, 3, 1>(T(w_center[0]) * (c[0] - T(center[0])), T(w_center[1]) * (c[1] - T(center[1])),
+                                  T(w_center[2]) * (c[2] - T(center[2])));
+  }
+  /// w_yaw times the heading difference (a wrapped angle) of `heading` from the detected yaw.
+  template <class T>
+  T yaw_residual(const T& heading) const {
+    return T(w_yaw) * heading_difference(heading, T(yaw));
+  }
+  /// w_size .* (s - size) of a size s = (l, w, h).
+  template <class T>
+  Eigen::Matrix<T, 3, 1> size_residual(const Eigen::Matrix<T, 3, 1>& s) const {
+    return Eigen::Matrix<T, 3, 1>(T(w_size[0]) * (s[0] - T(size[0])), T(w_size[1]) * (s[1] - T(size[1])),
+                                  T(w_size[2]) * (s[2] - T(size[2])));
+  }
 };
 
 /// An observation of point `point` (an index into the problem's points, not the keypoint id).
@@ -253,30 +276,17 @@ struct ObaProblem {
     if (init == KeypointInit::origin) return Eigen::Vector3d::Zero();
     const auto& T = T_cam_obj0[static_cast<std::size_t>(o.frame)];
     const Eigen::Matrix3d Rt = T.rotation_matrix().transpose();
-    const Eigen::Vector3d dir_cam((o.px.x() - camera.cx) / camera.fx, (o.px.y() - camera.cy) / camera.fy, 1.0);
+    const Eigen::Vector3d dir_cam = camera.ray(o.px);
     const Eigen::Vector3d origin = -(Rt * T.translation());
     const Eigen::Vector3d dir = Rt * dir_cam;
     const Eigen::Vector3d half = 0.5 * Eigen::Vector3d(size0[0], size0[2], size0[1]);  // object x, y, z
-    // Slab test against the box [-half, half].
-    double t_near = -std::numeric_limits<double>::infinity();
-    double t_far = std::numeric_limits<double>::infinity();
-    for (int k = 0; k < 3; ++k) {
-      if (std::abs(dir[k]) < 1e-12) {
-        if (std::abs(origin[k]) > half[k]) t_near = std::numeric_limits<double>::infinity();
-        continue;
-      }
-      double a = (-half[k] - origin[k]) / dir[k];
-      double b = (half[k] - origin[k]) / dir[k];
-      if (a > b) std::swap(a, b);
-      t_near = std::max(t_near, a);
-      t_far = std::min(t_far, b);
-    }
-    if (t_near <= 0 && t_far >= 0) {
+    const std::optional<RaySpan> span = ray_box_span(origin, dir, half);
+    if (span && span->t_near <= 0 && span->t_far >= 0) {
       detail::require(false, where,
                       "observations[" + std::to_string(index) + "]: the camera is inside the initial box of frame " +
                           std::to_string(o.frame) + "; the keypoint cannot be initialised");
     }
-    if (t_near <= t_far && t_near > 0) return origin + t_near * dir;
+    if (span && span->t_near > 0) return origin + span->t_near * dir;
     // The ray misses the box: the point of the ray closest to the box centre.
     const double s = -origin.dot(dir) / dir.squaredNorm();
     if (!(s > 0)) {

@@ -337,11 +337,11 @@ class ObaSolver {
       const auto& p = pb.priors[static_cast<std::size_t>(t)];
       const auto ut = static_cast<std::size_t>(t);
       Eigen::Matrix<double, 6, 1> r;
-      r.head<3>() = p.w_center.cwiseProduct(t_[ut] - p.center);
+      r.head<3>() = p.center_residual<double>(t_[ut]);
       Eigen::Matrix<double, 6, D> J = Eigen::Matrix<double, 6, D>::Zero();
       int rows = 4;
       if constexpr (D == 4) {
-        r[3] = p.w_yaw * heading_difference(x.yaw[ut][3], p.yaw);
+        r[3] = p.yaw_residual(x.yaw[ut][3]);
         if constexpr (Jac) {
           J.template block<3, 3>(0, 0) = p.w_center.asDiagonal();
           J(3, 3) = p.w_yaw;
@@ -359,7 +359,7 @@ class ObaSolver {
           J.template block<3, 3>(3, 3) = w_rot.asDiagonal() * SO3<double>::right_jacobian_inverse(phi);
         }
       }
-      const Eigen::Vector3d rs = p.w_size.cwiseProduct(x.size - p.size);
+      const Eigen::Vector3d rs = p.size_residual<double>(x.size);
       if (rout != nullptr) {
         for (int k = 0; k < rows; ++k) rout->push_back(r[k]);
       }
@@ -374,7 +374,7 @@ class ObaSolver {
     if (rout != nullptr) {
       for (int t = 0; t < T; ++t) {
         const auto& p = pb.priors[static_cast<std::size_t>(t)];
-        const Eigen::Vector3d rs = p.w_size.cwiseProduct(x.size - p.size);
+        const Eigen::Vector3d rs = p.size_residual<double>(x.size);
         rout->insert(rout->end(), {rs[0], rs[1], rs[2]});
       }
     }
@@ -662,9 +662,9 @@ class ObaSolver {
   // unknowns); poses: the exact step with the poses eliminated (band Cholesky, the forward
   // substitution of the 3 m keypoint columns, their 3 m x 3 m product and its Cholesky); pcg:
   // schur_pcg's step, 8 reduced products (6 D per observation, and the band) plus the band
-  // preconditioner's pairs and Cholesky, times 4: on the synthetic tracklets of 40-150 frames
-  // its inexact steps took 1-4x (about 2x) the LM iterations of the exact ones, at 2-8 CG steps
-  // each, and its scattered products ran at about half the speed per multiply-add.
+  // preconditioner's pairs and Cholesky, times 4: its inexact steps need more LM iterations than
+  // the exact ones, several CG steps each, and its scattered products run slower per multiply-add
+  // than the dense kernels.
   struct StepCosts {
     double keypoints{0}, poses{0}, pcg{0};
   };

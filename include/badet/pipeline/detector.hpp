@@ -1,6 +1,6 @@
 // The network interface: what the pipeline needs from a first-stage detector, written down as a
 // concept (compile-time; no virtual calls). A trained network, the reference detector
-// (examples/reference_detector/) and a Python callable (badet.Pipeline) all bind it.
+// (pipeline/reference_detector.hpp) and a Python callable (badet.Pipeline) all bind it.
 #pragma once
 
 #include <concepts>
@@ -12,7 +12,7 @@
 #include "badet/features/roi.hpp"
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/se3.hpp"
-#include "badet/pipeline/detection.hpp"
+#include "badet/geometry/detection.hpp"
 
 namespace badet {
 

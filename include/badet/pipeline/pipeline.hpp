@@ -1,4 +1,4 @@
-// The BA-Det inference pipeline (paper Sec. 4.5): first-stage detections, 3D tracking into
+// The BA-Det inference pipeline (paper Sec. 4.4): first-stage detections, 3D tracking into
 // tracklets, dense feature matching between the frames of each tracklet (t, t+1) and (t, t+tau)
 // with RANSAC, feature tracks by graph partitioning, object-centric bundle adjustment per
 // tracklet, then tracklet rescoring and interpolation. A network plugs in through the Detector
@@ -33,7 +33,7 @@
 
 namespace badet {
 
-/// The stages of the paper's ablation (Table 5), each adding to the one before.
+/// The stages of the paper's ablation (Table 4), each adding to the one before.
 enum class PipelineStage { first_stage, tracking, oba, rescoring, interpolation };
 inline constexpr std::size_t kNumPipelineStages = 5;
 
@@ -50,11 +50,11 @@ inline const char* to_string(PipelineStage s) {
 
 /// ImmortalTracker's settings (Wang et al. 2021): tracks never die, association on 3D GIoU with
 /// 1 - GIoU < 1.5, every matched track reported from its first frame.
-inline TrackerOptions immortal_tracker_options() {
-  TrackerOptions o;
-  o.metric = AssociationMetric::giou_3d;
+inline tracking::TrackerOptions immortal_tracker_options() {
+  tracking::TrackerOptions o;
+  o.metric = tracking::AssociationMetric::giou_3d;
   o.threshold = -0.5;
-  o.policy = TrackPolicy::immortal;
+  o.policy = tracking::TrackPolicy::immortal;
   o.min_hits = 1;
   return o;
 }
@@ -75,20 +75,20 @@ inline features::TrackletTrackOptions default_track_options() {
 
 /// OBA as the pipeline runs it: the paper's settings with a Cauchy loss (scale 1 px) on the
 /// reprojection residuals. Classical dense features on a coarse RoI grid give 10-20% outlying
-/// observations (occluders, silhouette edges); on the simulated benchmark the Cauchy loss cut the
-/// mean centre error after OBA from 4.5 m to 1.9 m (docs/pipeline.md).
+/// observations (occluders, silhouette edges), which a squared loss lets pull whole boxes away;
+/// the Cauchy loss bounds each one's influence (docs/benchmarks.md, "OBA variants: loss, priors only").
 inline oba::ObaOptions default_oba_options() {
   oba::ObaOptions o;
   o.loss = solver::Loss::cauchy(1.0);
   // Stop once an accepted step lowers the cost by less than 1e-2 of it (ObaOptions: 1e-6, as
   // Ceres). A Cauchy-weighted solve converges linearly near its end, with the boxes creeping
-  // along directions that only the priors fix. On the simulated benchmark the solves take 6.7
-  // LM steps, against 12.4 at 1e-3 and 68 to converge (1e-9), and stop with the depths within
-  // 0.03 (median) and 0.14 (p90) of the detections' own sigma_z of the converged solutions
-  // (docs/pipeline.md, "OBA's stopping rule").
+  // along directions that only the priors fix: the last steps move the boxes by a small fraction
+  // of the detections' own sigma at many times the cost of the first ones (docs/pipeline.md,
+  // "OBA's stopping rule"; the figures are in docs/benchmarks.md).
   o.function_tolerance = 1e-2;
-  // Long tracklets' reduced systems by conjugate gradients (docs/oba.md, "schur_pcg"): the OBA
-  // stage 1.35x faster on the simulated benchmark, the same AP70 to within 0.02.
+  // Long tracklets' reduced systems by conjugate gradients (docs/oba.md, "schur_pcg"): cheaper per
+  // step than the dense reduced Cholesky once a tracklet has many frames, with the same boxes to
+  // within the stopping rule's accuracy (docs/benchmarks.md).
   o.linear_solver = solver::LinearSolverType::schur_pcg;
   return o;
 }
@@ -102,14 +102,14 @@ struct TrackletRecord;
 /// the prediction. With monocular depth errors of metres the wider gate lets a track pass from
 /// one car to the next, and one tracklet then holds several objects, which OBA (one size, one
 /// smooth path) cannot fit (docs/pipeline.md, "The tracker's gate and mixed tracklets").
-inline TrackerOptions default_tracker_options() {
-  TrackerOptions o = immortal_tracker_options();
+inline tracking::TrackerOptions default_tracker_options() {
+  tracking::TrackerOptions o = immortal_tracker_options();
   o.threshold = 0.0;
   return o;
 }
 
 struct PipelineOptions {
-  TrackerOptions tracker = default_tracker_options();
+  tracking::TrackerOptions tracker = default_tracker_options();
   /// Matching of the entries (k, k + 1) and (k, k + tau) of a tracklet (paper: tau = 5, top
   /// k = 50), the RANSAC filter and the minimum feature-track length.
   features::TrackletTrackOptions tracks = default_track_options();
@@ -284,7 +284,7 @@ inline void cell_box_mask(const PinholeCamera<double>& camera, std::span<const D
   mask.resize(static_cast<std::size_t>(grid.size()));
   for (int c = 0; c < grid.size(); ++c) {
     const Eigen::Vector2d px = grid.cell_center(c);
-    const Eigen::Vector3d d((px.x() - camera.cx) / camera.fx, (px.y() - camera.cy) / camera.fy, 1.0);
+    const Eigen::Vector3d d = camera.ray(px);
     const auto span = box.span(d);
     bool on = span && span->t_far > 0;
     if (on && occlusion) {
@@ -381,7 +381,7 @@ class Pipeline {
       s.recent.push_back({entry, std::move(f), {}});
       if (options_.mask_to_box) box_mask(dets, t.detection, s.recent.back().roi.grid, s.recent.back().on_box);
       const auto& cur = s.recent.back();
-      // Pairs (entry - 1, entry) and (entry - tau, entry) (paper Sec. 4.5 "Dense feature matching").
+      // Pairs (entry - 1, entry) and (entry - tau, entry) (paper Sec. 4.4 "Dense feature matching").
       for (const auto& prev : s.recent) {
         const int gap = entry - prev.entry;
         if (gap == 1 || (gap == options_.tracks.tau && options_.tracks.tau > 1)) match_pair(s, prev, cur);
@@ -504,17 +504,17 @@ class Pipeline {
   /// tracking stage's output, are turned with it, so that a tracklet has one heading side.
   void turn_tracklet(TrackState& s) {
     for (auto& e : s.frames) {
-      e.tracked.yaw = wrap_angle(e.tracked.yaw + std::numbers::pi);
-      e.refined.yaw = wrap_angle(e.refined.yaw + std::numbers::pi);
+      e.tracked.yaw = opposite_heading(e.tracked.yaw);
+      e.refined.yaw = opposite_heading(e.refined.yaw);
       for (auto& o : frames_[static_cast<std::size_t>(e.frame)].tracked) {
-        if (o.track_id == s.id) o.box.yaw = wrap_angle(o.box.yaw + std::numbers::pi);
+        if (o.track_id == s.id) o.box.yaw = opposite_heading(o.box.yaw);
       }
     }
   }
 
   void match_pair(TrackState& s, const RecentFeatures& a, const RecentFeatures& b) {
-    const features::TrackletFrame fa{a.entry, a.roi.grid, &a.roi.features};
-    const features::TrackletFrame fb{b.entry, b.roi.grid, &b.roi.features};
+    const features::RoiFrame fa{a.entry, a.roi.grid, &a.roi.features};
+    const features::RoiFrame fb{b.entry, b.roi.grid, &b.roi.features};
     const features::FramePairStats st = pair_matcher_.match_frames(fa, fb, camera_, accepted_, a.on_box, b.on_box);
     ++stats_.frame_pairs;
     stats_.matches += st.matches;
@@ -538,10 +538,9 @@ class Pipeline {
     double sum = 0;
     for (std::size_t t = 0; t < priors.size(); ++t) {
       const auto& p = priors[t];
-      const Eigen::Vector3d size(boxes[t].l, boxes[t].w, boxes[t].h);
-      sum += p.w_center.cwiseProduct(boxes[t].center - p.center).squaredNorm() +
-             p.w_size.cwiseProduct(size - p.size).squaredNorm() +
-             std::pow(p.w_yaw * wrap_angle(boxes[t].yaw - p.yaw), 2);
+      const double r_yaw = p.yaw_residual(boxes[t].yaw);
+      sum += p.center_residual(boxes[t].center).squaredNorm() +
+             p.size_residual(Eigen::Vector3d(boxes[t].l, boxes[t].w, boxes[t].h)).squaredNorm() + r_yaw * r_yaw;
     }
     return priors.empty() ? 0 : sum / static_cast<double>(priors.size());
   }
@@ -598,7 +597,7 @@ class Pipeline {
       // resolved, so a detection more than 90 degrees off it is turned by pi before OBA.
       Box3D<double> det = f.first_stage.box3d;
       if (std::abs(heading_difference(det.yaw, f.tracked.yaw)) > std::numbers::pi / 2) {
-        det.yaw = wrap_angle(det.yaw + std::numbers::pi);
+        det.yaw = opposite_heading(det.yaw);
       }
       // Frame indices as time stamps: a tracklet with missed frames keeps a correct velocity prior.
       oba_frames_.push_back(
@@ -677,7 +676,7 @@ class Pipeline {
   D* detector_;
   PinholeCamera<double> camera_;
   PipelineOptions options_;
-  Tracker<double> tracker_;
+  tracking::Tracker<double> tracker_;
   oba::ObaSolver oba_;
   features::TrackletTrackBuilder pair_matcher_;
   features::FeatureTrackBuilder builder_;

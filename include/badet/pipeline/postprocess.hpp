@@ -1,4 +1,4 @@
-// Post-processing of tracklets (paper Sec. 4.5 "Post-processing" and appendix "Inference
+// Post-processing of tracklets (paper Sec. 4.4 "Post-processing" and appendix "Inference
 // details"): tracklet rescoring and interpolation of the frames a tracklet missed.
 #pragma once
 

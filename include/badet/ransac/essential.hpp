@@ -255,8 +255,8 @@ class CalibratedCorrespondences {
       f2_.push_back(x2[i].homogeneous());
     }
     // Only too few distinct correspondences count here: points on one image line are left to the
-    // samples, as they were before the data check (the pipeline's matcher meets such RoI pairs, a
-    // row of grid cells, and its figures were measured with them).
+    // samples, which keep or reject each minimal fit on its own (the pipeline's matcher meets such
+    // RoI pairs, a row of grid cells, and its results stay those of the samples).
     degenerate_ = correspondences_degenerate<SampleSize>(
         x1.size(), false, [&](std::size_t i) { return x1[i]; }, [&](std::size_t i) { return x2[i]; });
   }

@@ -102,8 +102,7 @@ bool null_space(Eigen::Matrix<double, R, 9> A, Eigen::Matrix<double, 9, 9 - R>& 
 class NormalMatrix9 {
  public:
   /// A whole 9 x 9 rank-one update, column by column: 81 products that vectorise. The 45 of the
-  /// upper triangle alone ran along the rows of the column-major matrix, and find_fundamental on
-  /// the castle pair took 0.91 ms with them against 0.57 with this.
+  /// upper triangle alone would run along the rows of the column-major matrix, which is slower.
   void add(const Eigen::Matrix<double, 1, 9>& a, double w) { M_.noalias() += (w * a.transpose()).lazyProduct(a); }
   /// M, made exactly symmetric (its lower triangle mirrored).
   const Eigen::Matrix<double, 9, 9>& matrix() {

@@ -45,7 +45,7 @@
 #include <Eigen/Core>
 
 #include "badet/geometry/iou.hpp"
-#include "badet/pipeline/detection.hpp"
+#include "badet/geometry/detection.hpp"
 #include "badet/sim/render.hpp"
 
 namespace badet::sim {

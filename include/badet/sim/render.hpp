@@ -23,12 +23,14 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <vector>
 
 #include <Eigen/Core>
 
 #include "badet/common/image.hpp"
 #include "badet/geometry/box3d.hpp"
+#include "badet/geometry/ray_box.hpp"
 #include "badet/sim/scene.hpp"
 
 namespace badet::sim {
@@ -205,29 +207,6 @@ inline bool projected_rect(const Box3D<double>& box, const PinholeCamera<double>
   return any;
 }
 
-/// Entry parameter of the ray o + t dir into the axis-aligned box [-half, half]; nullopt-like
-/// false when the ray misses it or the box is behind the near plane.
-inline bool slab_entry(const Eigen::Vector3d& o, const Eigen::Vector3d& dir, const Eigen::Vector3d& half,
-                       double& t_enter) {
-  double t0 = -std::numeric_limits<double>::infinity();
-  double t1 = std::numeric_limits<double>::infinity();
-  for (int i = 0; i < 3; ++i) {
-    if (dir[i] == 0) {
-      if (std::abs(o[i]) > half[i]) return false;
-      continue;
-    }
-    const double inv = 1.0 / dir[i];
-    double ta = (-half[i] - o[i]) * inv;
-    double tb = (half[i] - o[i]) * inv;
-    if (ta > tb) std::swap(ta, tb);
-    t0 = std::max(t0, ta);
-    t1 = std::min(t1, tb);
-  }
-  if (t0 > t1 || t0 < near_plane) return false;
-  t_enter = t0;
-  return true;
-}
-
 }  // namespace detail
 
 /// Renders frame `index` of the scene: ego pose, image and depth (when options.render), and the
@@ -276,12 +255,11 @@ inline Frame render_frame(const Scene& sc, int index) {
     const int va = std::max(0, static_cast<int>(std::ceil(cb.v0 - 0.5)));
     const int vb = std::min(H - 1, static_cast<int>(std::floor(cb.v1 - 0.5)));
     for (int v = va; v <= vb; ++v) {
-      const double dy = (v + 0.5 - cam.cy) / cam.fy;
       for (int u = ua; u <= ub; ++u) {
-        const Eigen::Vector3d d_cam((u + 0.5 - cam.cx) / cam.fx, dy, 1.0);
-        const Eigen::Vector3d d_obj = cb.R_obj_cam * d_cam;
-        double t = 0;
-        if (!detail::slab_entry(cb.o_obj, d_obj, cb.half, t)) continue;
+        const Eigen::Vector3d d_cam = cam.ray(Eigen::Vector2d(u + 0.5, v + 0.5));
+        const std::optional<RaySpan> span = ray_box_span(cb.o_obj, cb.R_obj_cam * d_cam, cb.half);
+        if (!span || span->t_near < detail::near_plane) continue;  // missed, or entered behind the near plane
+        const double t = span->t_near;
         ++cb.silhouette;
         const auto k = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
         const auto tf = static_cast<float>(t);
@@ -357,7 +335,7 @@ inline Frame render_frame(const Scene& sc, int index) {
     }
     for (int u = 0; u < W; ++u) {
       const auto k = static_cast<std::size_t>(v) * static_cast<std::size_t>(W) + static_cast<std::size_t>(u);
-      const Eigen::Vector3d d_cam((u + 0.5 - cam.cx) / cam.fx, dy, 1.0);
+      const Eigen::Vector3d d_cam = cam.ray(Eigen::Vector2d(u + 0.5, v + 0.5));
       double grey = 0;
       double depth = std::numeric_limits<double>::infinity();
       Eigen::Vector3d tint(1, 1, 1);

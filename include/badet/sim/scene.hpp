@@ -26,7 +26,7 @@
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/camera.hpp"
 #include "badet/geometry/se3.hpp"
-#include "badet/pipeline/detection.hpp"
+#include "badet/geometry/detection.hpp"
 #include "badet/sim/random.hpp"
 
 namespace badet::sim {

@@ -449,17 +449,16 @@ class LinearSolver {
         const auto cur = static_cast<std::size_t>(f_cblock_[static_cast<std::size_t>(t)]);
         contiguous = c_col_[cur] == c_col_[prev] + c_cols_[prev];
       }
-      // The blocked rank update only pays for itself on wide strips (measured: faster than the
-      // block-by-block path at 80 columns, slower at 36).
+      // The blocked rank update only pays for itself on wide strips: on narrow ones its packing
+      // costs more than the block-by-block products it replaces.
       const bool wide = e_width_[static_cast<std::size_t>(k)] >= kMinRankUpdateWidth;
       contiguous_wide[static_cast<std::size_t>(k)] = contiguous && wide && type_ == LinearSolverType::schur_dense ? 1 : 0;
     }
     // E-blocks on the same strip share one update S -= G G^T with their G^T = F^T L^-T side by
     // side (width x 3 count, column-major). Eigen's matrix kernel pays for itself only on many
-    // e-blocks at once: measured on the benchmark's problems, a strip of 50 points (the
-    // OBA-shaped problem, every point in every frame) is faster this way than block pair by block
-    // pair, while strips of one or two points (Dubrovnik) took 1.6x longer. Strips of fewer than
-    // kMinStripBlocks e-blocks take the block-pair path.
+    // e-blocks at once: a long strip (an OBA-shaped problem, every point in every frame) is
+    // faster this way than block pair by block pair, a strip of one or two points (BAL's
+    // Dubrovnik) slower. Strips of fewer than kMinStripBlocks e-blocks take the block-pair path.
     strips_.clear();
     e_strip_value_.assign(static_cast<std::size_t>(num_e), -1);
     {
@@ -784,8 +783,8 @@ class LinearSolver {
   // reprojection block of fixed width, on the block's two rows held in registers: the same
   // arithmetic as column_pass followed by add_reprojection, term for term, but row by row (a row
   // of each product is a broadcast times a row of J, no horizontal sums) and without loading the
-  // just-scaled values back from the Jacobian buffer (perf annotate put 40 % of the gradient's
-  // samples on one such load, stalled on the stores before it).
+  // just-scaled values back from the Jacobian buffer (such a load stalls on the stores just
+  // before it).
   template <int kC>
   void add_scaled_reprojection(const Reprojection& q, double* J, const double* r, const Eigen::VectorXd& scale,
                                Eigen::VectorXd& D, Eigen::VectorXd& g) {

@@ -24,7 +24,7 @@
 
 #include "badet/common/error.hpp"
 
-namespace badet {
+namespace badet::tracking {
 
 /// A matched (row, column) pair.
 struct AssignmentPair {
@@ -249,4 +249,4 @@ std::vector<AssignmentPair> linear_assignment(const Eigen::MatrixBase<Derived>& 
   return solver.solve(cost, max_cost, method);
 }
 
-}  // namespace badet
+}  // namespace badet::tracking

@@ -14,7 +14,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 
-namespace badet {
+namespace badet::tracking {
 
 template <class Scalar, int NX, int NZ>
 class KalmanFilter {
@@ -113,4 +113,4 @@ class KalmanFilter {
   StateMatrix P_ = StateMatrix::Identity();
 };
 
-}  // namespace badet
+}  // namespace badet::tracking

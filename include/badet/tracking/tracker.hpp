@@ -40,7 +40,7 @@
 #include "badet/tracking/assignment.hpp"
 #include "badet/tracking/kalman.hpp"
 
-namespace badet {
+namespace badet::tracking {
 
 /// How a detection is compared with a track's predicted box.
 enum class AssociationMetric { iou_3d, giou_3d, iou_bev, center_distance };
@@ -359,7 +359,7 @@ class Tracker {
     using std::abs;
     const bool disagrees = abs(dyaw) > pi / Scalar(2);
     if (options_.yaw_flip && disagrees) {
-      dyaw = wrap_angle(Scalar(dyaw + pi));
+      dyaw = opposite_heading(dyaw);
       ++stats_.yaw_flips;
     }
     y[3] = dyaw;
@@ -370,8 +370,8 @@ class Tracker {
     }
     t.heading_votes += disagrees ? -1 : 1;
     if (options_.yaw_flip && options_.heading_vote && t.heading_votes < 0) {
-      t.kf.state()[3] = wrap_angle(Scalar(t.kf.state()[3] + pi));
-      for (auto& e : t.history.entries) e.box.yaw = wrap_angle(Scalar(e.box.yaw + pi));
+      t.kf.state()[3] = opposite_heading(t.kf.state()[3]);
+      for (auto& e : t.history.entries) e.box.yaw = opposite_heading(e.box.yaw);
       t.heading_votes = -t.heading_votes;
       t.turned = !t.turned;
       ++stats_.heading_turns;
@@ -498,4 +498,4 @@ class Tracker {
   LinearAssignment<Scalar> solver_;
 };
 
-}  // namespace badet
+}  // namespace badet::tracking

@@ -1,5 +1,6 @@
 // What a first-stage detector gives per object and frame: the contract between a network (or the
-// simulated detector) and the rest of badet.
+// simulated detector) and the rest of badet. A vocabulary type, on the geometry layer, so that the
+// simulator and the evaluators use it without depending on the pipeline.
 #pragma once
 
 #include <optional>

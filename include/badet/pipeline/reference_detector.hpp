@@ -21,7 +21,7 @@
 #include "badet/features/roi.hpp"
 #include "badet/pipeline/detector.hpp"
 
-namespace badet::reference {
+namespace badet {
 
 /// Anything that gives the first-stage detections of a frame.
 template <class S>
@@ -104,7 +104,7 @@ class ReferenceDetector {
 class KittiDetectionFile {
  public:
   explicit KittiDetectionFile(const std::filesystem::path& file) {
-    for (const auto& d : read_kitti_detections(file)) {
+    for (const auto& d : eval::read_kitti_detections(file)) {
       Detection det;
       det.cls = d.type == 1 ? ObjectClass::pedestrian : d.type == 3 ? ObjectClass::cyclist : ObjectClass::car;
       det.score = d.score;
@@ -123,4 +123,4 @@ class KittiDetectionFile {
   std::map<int, FrameDetections> by_frame_;
 };
 
-}  // namespace badet::reference
+}  // namespace badet

@@ -1,0 +1,2 @@
+// Stands for the pipeline layer in the layering check's negative test.
+#pragma once
