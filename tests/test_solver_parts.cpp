@@ -6,6 +6,7 @@
 #include <doctest/doctest.h>
 
 #include "badet/solver/levenberg_marquardt.hpp"
+#include "badet/solver/trust_region.hpp"
 #include "solver_test_problems.hpp"
 #include "test_util.hpp"
 
@@ -275,4 +276,40 @@ TEST_CASE("DenseCholesky: the same factor and solve as Eigen's LLT on both sides
     B(1, 1) = std::numeric_limits<double>::quiet_NaN();
     CHECK_FALSE(chol.compute(B));
   }
+}
+
+TEST_CASE("the trust region follows Nielsen's rule and counts invalid steps in a row") {
+  badet::solver::TrustRegionSettings settings;
+  settings.initial_radius = 100;
+  settings.max_radius = 1000;
+  settings.min_radius = 1e-3;
+  settings.max_consecutive_invalid_steps = 3;
+  badet::solver::TrustRegion region(settings);
+  CHECK(region.radius() == 100);
+  CHECK(region.accepts(0.5));
+  CHECK_FALSE(region.accepts(settings.min_relative_decrease));
+  region.rejected();  // mu / 2, nu = 4
+  CHECK(region.radius() == 50);
+  region.rejected();  // mu / 4, nu = 8
+  CHECK(region.radius() == 12.5);
+  region.accepted(1.0);  // 1 - (2 - 1)^3 = 0: mu x 3, nu = 2
+  CHECK(region.radius() == doctest::Approx(37.5));
+  region.accepted(0.5);  // factor 1: unchanged
+  CHECK(region.radius() == doctest::Approx(37.5));
+  region.accepted(0.0);  // factor 2: mu / 2
+  CHECK(region.radius() == doctest::Approx(18.75));
+  for (int i = 0; i < 5; ++i) region.accepted(1.0);
+  CHECK(region.radius() == 1000);  // capped at max_radius
+  CHECK_FALSE(region.invalid());
+  CHECK_FALSE(region.invalid());
+  region.evaluated();  // an evaluated step ends the run
+  CHECK_FALSE(region.invalid());
+  CHECK_FALSE(region.invalid());
+  CHECK(region.invalid());
+  while (!region.too_small()) region.rejected();
+  CHECK(region.radius() < settings.min_radius);
+  CHECK(badet::solver::parameter_converged(1e-9, 1.0, 1e-8));
+  CHECK_FALSE(badet::solver::parameter_converged(1e-7, 1.0, 1e-8));
+  CHECK(badet::solver::function_converged(-1e-7, 1.0, 1e-6));
+  CHECK_FALSE(badet::solver::function_converged(2e-6, 1.0, 1e-6));
 }

@@ -47,6 +47,7 @@
 #include "badet/oba/problem.hpp"
 #include "badet/solver/loss.hpp"
 #include "badet/solver/options.hpp"
+#include "badet/solver/trust_region.hpp"
 
 namespace badet::oba {
 
@@ -1000,9 +1001,7 @@ class ObaSolver {
     const Eigen::Map<const Eigen::VectorXd> da(da_.data(), na), dc(dc_.data(), 3 * M);
     Eigen::Map<Eigen::VectorXd> step_a(step_a_.data(), na), step_c(step_c_.data(), 3 * M);
 
-    double mu = options_.initial_trust_region_radius;
-    double nu = 2.0;
-    int invalid_steps = 0;
+    solver::TrustRegion region(solver::trust_region_settings(options_));
     solver::Status status = solver::Status::max_iterations;
     const char* message = "maximum number of iterations reached";
     if (gradient_norm <= options_.gradient_tolerance) {
@@ -1014,7 +1013,7 @@ class ObaSolver {
       solver::IterationSummary it;
       it.iteration = s.iterations;
       const auto t_lin = Clock::now();
-      bool valid = solve_linear<D>(1.0 / mu);
+      bool valid = solve_linear<D>(1.0 / region.radius());
       s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_lin).count();
       it.linear_iterations = cg_iterations_;
       s.linear_iterations += cg_iterations_;
@@ -1024,7 +1023,7 @@ class ObaSolver {
         step_a = da.cwiseProduct(sa);
         step_c = dc.cwiseProduct(sc);
         it.step_norm = std::sqrt(step_a.squaredNorm() + step_c.squaredNorm());
-        if (it.step_norm <= options_.parameter_tolerance * (state_norm(x_, D) + options_.parameter_tolerance)) {
+        if (solver::parameter_converged(it.step_norm, state_norm(x_, D), options_.parameter_tolerance)) {
           status = solver::Status::converged_parameter;
           message = "parameter tolerance reached";
           break;
@@ -1033,7 +1032,7 @@ class ObaSolver {
         // An inexact reduced solve (schur_pcg, residual r = rhs - S da; dc exact given da) adds
         // 1/2 da.r.
         const double gd = ga.dot(da) + gc.dot(dc);
-        const double dDd = (da.cwiseAbs2().dot(Da) + dc.cwiseAbs2().dot(Dc)) / mu;
+        const double dDd = (da.cwiseAbs2().dot(Da) + dc.cwiseAbs2().dot(Dc)) / region.radius();
         model_change = 0.5 * (-gd + dDd + cg_residual_dot_);
         valid = model_change > 0 && std::isfinite(model_change);
       }
@@ -1044,31 +1043,27 @@ class ObaSolver {
         evaluated = eval<D, false>(xt_, new_cost, nullptr, obs_cache_.data());
       }
       if (valid && !evaluated) {
-        invalid_steps = 0;
+        region.evaluated();
         ++s.unsuccessful_steps;
-        mu /= nu;
-        nu *= 2.0;
+        region.rejected();
       } else if (!valid) {
-        ++invalid_steps;
         ++s.unsuccessful_steps;
-        mu /= nu;
-        nu *= 2.0;
-        if (invalid_steps >= options_.max_consecutive_invalid_steps) {
+        if (region.invalid()) {
           status = solver::Status::numerical_failure;
           message = "too many consecutive invalid steps";
         }
       } else {
-        invalid_steps = 0;
+        region.evaluated();
         it.cost_change = cost - new_cost;
         it.model_cost_change = model_change;
         it.relative_decrease = it.cost_change / model_change;
-        if (it.relative_decrease > options_.min_relative_decrease) {
+        if (region.accepts(it.relative_decrease)) {
           it.step_accepted = true;
           ++s.successful_steps;
           const double old_cost = cost;
           std::swap(x_, xt_);
           cost = new_cost;
-          if (std::abs(it.cost_change) <= options_.function_tolerance * old_cost) {
+          if (solver::function_converged(it.cost_change, old_cost, options_.function_tolerance)) {
             status = solver::Status::converged_function;
             message = "function tolerance reached";
           } else {
@@ -1078,9 +1073,7 @@ class ObaSolver {
             eval<D, true>(x_, c2, nullptr, obs_cache_.data());  // x_ is the trial point just evaluated
             s.evaluation_time_s += std::chrono::duration<double>(Clock::now() - t_eval).count();
             gradient_norm = scale_system<D>(false);
-            const double factor = 1.0 - std::pow(2.0 * it.relative_decrease - 1.0, 3);
-            mu = std::min(options_.max_trust_region_radius, mu / std::max(1.0 / 3.0, factor));
-            nu = 2.0;
+            region.accepted(it.relative_decrease);
             if (gradient_norm <= options_.gradient_tolerance) {
               status = solver::Status::converged_gradient;
               message = "gradient tolerance reached";
@@ -1088,17 +1081,16 @@ class ObaSolver {
           }
         } else {
           ++s.unsuccessful_steps;
-          mu /= nu;
-          nu *= 2.0;
+          region.rejected();
         }
       }
-      if (status == solver::Status::max_iterations && mu < options_.min_trust_region_radius) {
+      if (status == solver::Status::max_iterations && region.too_small()) {
         status = solver::Status::trust_region_too_small;
         message = "trust region radius below min_trust_region_radius";
       }
       it.cost = cost;
       it.gradient_max_norm = gradient_norm;
-      it.trust_region_radius = mu;
+      it.trust_region_radius = region.radius();
       if (options_.callback && !options_.callback(it)) {
         status = solver::Status::user_abort;
         message = "stopped by the iteration callback";

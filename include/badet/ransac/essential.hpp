@@ -167,74 +167,63 @@ bool polish_relative_pose(std::span<const Eigen::Vector3d> f1s, std::span<const 
   constexpr int P = NR + 2;
   using MatrixP = Eigen::Matrix<double, P, P>;
   using VectorP = Eigen::Matrix<double, P, 1>;
-  auto cost_of = [&](const RelativePose& m) {
-    double c = 0;
-    for (std::size_t k = 0; k < idx.size(); ++k) {
-      const auto i = static_cast<std::size_t>(idx[k]);
-      c += w[k] * sampson_squared(m.E, f1s[i], f2s[i]);
+  struct Problem {
+    std::span<const Eigen::Vector3d> f1s, f2s;
+    std::span<const int> idx;
+    std::span<const double> w;
+    const Eigen::Matrix<double, 3, NR>& axes;
+    Eigen::Matrix3d B;  ///< (two tangent directions of t, t) at the last linearisation
+
+    double cost(const RelativePose& m) const {
+      double c = 0;
+      for (std::size_t k = 0; k < idx.size(); ++k) {
+        const auto i = static_cast<std::size_t>(idx[k]);
+        c += w[k] * sampson_squared(m.E, f1s[i], f2s[i]);
+      }
+      return c;
     }
-    return c;
-  };
-  RelativePose cur = model;
-  double cost = cost_of(cur);
-  if (!std::isfinite(cost)) return false;
-  double lambda = 1e-4;
-  for (int iter = 0; iter < max_iterations; ++iter) {
-    // Tangent basis of t and dE/dparam.
-    Eigen::Matrix3d B;
-    B.col(2) = cur.t;
-    B.col(0) = cur.t.unitOrthogonal();
-    B.col(1) = cur.t.cross(B.col(0));
-    std::array<Eigen::Matrix3d, P> dE;
-    const Eigen::Matrix3d tx = SO3<double>::hat(cur.t);
-    for (int k = 0; k < NR; ++k) dE[static_cast<std::size_t>(k)] = tx * cur.R * SO3<double>::hat(axes.col(k));
-    for (int k = 0; k < 2; ++k) dE[static_cast<std::size_t>(NR + k)] = SO3<double>::hat(B.col(k)) * cur.R;
-    MatrixP JtJ = MatrixP::Zero();
-    VectorP Jtr = VectorP::Zero();
-    for (std::size_t k = 0; k < idx.size(); ++k) {
-      const auto i = static_cast<std::size_t>(idx[k]);
-      const auto& f1 = f1s[i];
-      const auto& f2 = f2s[i];
-      const Eigen::Vector3d Ef1 = cur.E * f1;
-      const Eigen::Vector3d Etf2 = cur.E.transpose() * f2;
-      const double e = f2.dot(Ef1);
-      const double d = Ef1.template head<2>().squaredNorm() + Etf2.template head<2>().squaredNorm();
-      if (!(d > 0)) continue;
-      const double sd = std::sqrt(d);
-      // r = e / sqrt(d): dr/dE = f2 f1^T / sqrt(d) - e / (2 d^1.5) dd/dE.
-      Eigen::Matrix3d dd = Eigen::Matrix3d::Zero();
-      for (int a = 0; a < 2; ++a) dd.row(a) += 2 * Ef1[a] * f1.transpose();
-      for (int b = 0; b < 2; ++b) dd.col(b) += 2 * Etf2[b] * f2;
-      const Eigen::Matrix3d dr_dE = f2 * f1.transpose() / sd - e / (2 * d * sd) * dd;
-      VectorP J;
-      for (int p = 0; p < P; ++p) J[p] = dr_dE.cwiseProduct(dE[static_cast<std::size_t>(p)]).sum();
-      JtJ.noalias() += w[k] * J * J.transpose();
-      Jtr.noalias() += w[k] * J * (e / sd);
+    void linearize(const RelativePose& cur, MatrixP& JtJ, VectorP& Jtr) {
+      // Tangent basis of t and dE/dparam.
+      B.col(2) = cur.t;
+      B.col(0) = cur.t.unitOrthogonal();
+      B.col(1) = cur.t.cross(B.col(0));
+      std::array<Eigen::Matrix3d, P> dE;
+      const Eigen::Matrix3d tx = SO3<double>::hat(cur.t);
+      for (int k = 0; k < NR; ++k) dE[static_cast<std::size_t>(k)] = tx * cur.R * SO3<double>::hat(axes.col(k));
+      for (int k = 0; k < 2; ++k) dE[static_cast<std::size_t>(NR + k)] = SO3<double>::hat(B.col(k)) * cur.R;
+      for (std::size_t k = 0; k < idx.size(); ++k) {
+        const auto i = static_cast<std::size_t>(idx[k]);
+        const auto& f1 = f1s[i];
+        const auto& f2 = f2s[i];
+        const Eigen::Vector3d Ef1 = cur.E * f1;
+        const Eigen::Vector3d Etf2 = cur.E.transpose() * f2;
+        const double e = f2.dot(Ef1);
+        const double d = Ef1.template head<2>().squaredNorm() + Etf2.template head<2>().squaredNorm();
+        if (!(d > 0)) continue;
+        const double sd = std::sqrt(d);
+        // r = e / sqrt(d): dr/dE = f2 f1^T / sqrt(d) - e / (2 d^1.5) dd/dE.
+        Eigen::Matrix3d dd = Eigen::Matrix3d::Zero();
+        for (int a = 0; a < 2; ++a) dd.row(a) += 2 * Ef1[a] * f1.transpose();
+        for (int b = 0; b < 2; ++b) dd.col(b) += 2 * Etf2[b] * f2;
+        const Eigen::Matrix3d dr_dE = f2 * f1.transpose() / sd - e / (2 * d * sd) * dd;
+        VectorP J;
+        for (int p = 0; p < P; ++p) J[p] = dr_dE.cwiseProduct(dE[static_cast<std::size_t>(p)]).sum();
+        JtJ.noalias() += w[k] * J * J.transpose();
+        Jtr.noalias() += w[k] * J * (e / sd);
+      }
     }
-    bool improved = false;
-    for (int attempt = 0; attempt < 10 && !improved; ++attempt) {
-      MatrixP A = JtJ;
-      A.diagonal() += lambda * (JtJ.diagonal().array() + 1e-12).matrix();
-      const VectorP step = A.ldlt().solve(-Jtr);
+    RelativePose retract(const RelativePose& cur, const VectorP& step) const {
       RelativePose cand;
       cand.R = cur.R * SO3<double>::exp(axes * step.template head<NR>()).matrix();
       cand.t = (cur.t + B.col(0) * step[NR] + B.col(1) * step[NR + 1]).normalized();
       cand.E = SO3<double>::hat(cand.t) * cand.R;
-      const double c = cost_of(cand);
-      if (c < cost) {
-        const double decrease = (cost - c) / cost;
-        cur = cand;
-        cost = c;
-        lambda = std::max(lambda * 0.1, 1e-12);
-        improved = true;
-        if (decrease < relative_decrease) iter = max_iterations;
-      } else {
-        lambda *= 10;
-      }
+      return cand;
     }
-    if (!improved) break;
-  }
-  model = cur;
+  };
+  Problem problem{f1s, f2s, idx, w, axes, Eigen::Matrix3d::Zero()};
+  const double cost = problem.cost(model);
+  if (!std::isfinite(cost)) return false;
+  polish_damped<P>(problem, model, cost, max_iterations, relative_decrease);
   return true;
 }
 

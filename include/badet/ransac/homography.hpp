@@ -176,34 +176,24 @@ class HomographyEstimator {
     }
     if (!std::isfinite(cost)) return false;
     Hn /= Hn.norm();
-    double lambda = 1e-4;
     using Matrix9 = Eigen::Matrix<double, 9, 9>;
     using Vector9 = Eigen::Matrix<double, 9, 1>;
-    for (int iter = 0; iter < max_lm_iterations; ++iter) {
-      Matrix9 JtJ = Matrix9::Zero();
-      Vector9 Jtr = Vector9::Zero();
-      accumulate_normal_equations(Hn, idx, w, JtJ, Jtr);
-      bool improved = false;
-      for (int attempt = 0; attempt < 10 && !improved; ++attempt) {
-        Matrix9 A = JtJ;
-        A.diagonal() += lambda * (JtJ.diagonal().array() + 1e-12).matrix();
-        const Vector9 step = A.ldlt().solve(-Jtr);
-        Eigen::Matrix3d Hc = Hn + from_vector(step);
-        Hc /= Hc.norm();
-        const double c = symmetric_cost(Hc, idx, w);
-        if (c < cost) {
-          const double decrease = (cost - c) / cost;
-          Hn = Hc;
-          cost = c;
-          lambda = std::max(lambda * 0.1, 1e-12);
-          improved = true;
-          if (decrease < lm_relative_decrease) iter = max_lm_iterations;
-        } else {
-          lambda *= 10;
-        }
+    struct Problem {
+      const HomographyEstimator& est;
+      std::span<const int> idx;
+      std::span<const double> w;
+      double cost(const Eigen::Matrix3d& Hs) const { return est.symmetric_cost(Hs, idx, w); }
+      void linearize(const Eigen::Matrix3d& Hs, Matrix9& JtJ, Vector9& Jtr) const {
+        est.accumulate_normal_equations(Hs, idx, w, JtJ, Jtr);
       }
-      if (!improved) break;
-    }
+      Eigen::Matrix3d retract(const Eigen::Matrix3d& Hs, const Vector9& step) const {
+        Eigen::Matrix3d Hc = Hs + from_vector(step);
+        Hc /= Hc.norm();
+        return Hc;
+      }
+    };
+    Problem problem{*this, idx, w};
+    detail::polish_damped<9>(problem, Hn, cost, max_lm_iterations, lm_relative_decrease);
     return denormalise(Hn, H);
   }
 

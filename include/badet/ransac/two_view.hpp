@@ -213,5 +213,46 @@ TwoViewResult<typename E::Model> run_two_view(const E& est, const RansacOptions&
   return out;
 }
 
+/// The Levenberg-Marquardt loop of the estimators' final polish, on P unknowns held on the stack.
+/// The problem gives `linearize(state, JtJ, Jtr)` (the Gauss-Newton normal equations at `state`),
+/// `retract(state, step)` (the state moved by a tangent step) and `cost(state)`. Each iteration
+/// solves (JtJ + lambda (diag(JtJ) + 1e-12)) step = -Jtr, trying up to 10 dampings (lambda x 10
+/// after a rejected step, / 10 after an accepted one, from 1e-4, floor 1e-12); it stops when an
+/// accepted step lowers the cost by less than `relative_decrease` of it, when no damping lowers
+/// it, or after `max_iterations`. Not solver::solve: that driver sizes its buffers at run time
+/// and this polish runs once per RANSAC model inside loops that allocate nothing
+/// (test_ransac_no_alloc). Returns the final cost; `state` holds the best state found.
+template <int P, class Problem, class State>
+double polish_damped(Problem& problem, State& state, double cost, int max_iterations, double relative_decrease) {
+  using MatrixP = Eigen::Matrix<double, P, P>;
+  using VectorP = Eigen::Matrix<double, P, 1>;
+  double lambda = 1e-4;
+  for (int iter = 0; iter < max_iterations; ++iter) {
+    MatrixP JtJ = MatrixP::Zero();
+    VectorP Jtr = VectorP::Zero();
+    problem.linearize(state, JtJ, Jtr);
+    bool improved = false;
+    for (int attempt = 0; attempt < 10 && !improved; ++attempt) {
+      MatrixP A = JtJ;
+      A.diagonal() += lambda * (JtJ.diagonal().array() + 1e-12).matrix();
+      const VectorP step = A.ldlt().solve(-Jtr);
+      State candidate = problem.retract(state, step);
+      const double c = problem.cost(candidate);
+      if (c < cost) {
+        const double decrease = (cost - c) / cost;
+        state = candidate;
+        cost = c;
+        lambda = std::max(lambda * 0.1, 1e-12);
+        improved = true;
+        if (decrease < relative_decrease) iter = max_iterations;
+      } else {
+        lambda *= 10;
+      }
+    }
+    if (!improved) break;
+  }
+  return cost;
+}
+
 }  // namespace detail
 }  // namespace badet::ransac

@@ -5,7 +5,8 @@
 // Each iteration solves (J^T J + diag(D) / mu) d = -J^T r on the scaled Jacobian, with
 // D = clamp(diag(J^T J), min_lm_diagonal, max_lm_diagonal), takes x' = P(x (+) d) (P projects
 // onto the bounds) and accepts it when rho = (F(x) - F(x')) / (L(0) - L(d)) > min_relative_decrease.
-// Then mu <- mu / max(1/3, 1 - (2 rho - 1)^3), nu <- 2; else mu <- mu / nu, nu <- 2 nu.
+// Then mu <- mu / max(1/3, 1 - (2 rho - 1)^3), nu <- 2; else mu <- mu / nu, nu <- 2 nu (the
+// rules of trust_region.hpp, which OBA's solver shares).
 // The function tolerance only ends the solve on a step that is not almost all damping; optional
 // geodesic acceleration (Transtrum & Sethna 2012); a solve that ends with a vanished Jacobian
 // column is repeated from the start with geodesic acceleration (docs/solver.md).
@@ -30,6 +31,7 @@
 #include "badet/solver/linear_solver.hpp"
 #include "badet/solver/options.hpp"
 #include "badet/solver/problem.hpp"
+#include "badet/solver/trust_region.hpp"
 
 namespace badet::solver {
 
@@ -122,9 +124,7 @@ class LevenbergMarquardt {
     prepare_jacobian(true);
     double gradient_norm = projected_gradient_max_norm();
 
-    double mu = options_.initial_trust_region_radius;
-    double nu = 2.0;
-    int invalid_steps = 0;
+    TrustRegion region(trust_region_settings(options_));
     // Options::jacobians_at_trial_points: true while the last step was accepted.
     bool speculate = options_.jacobians_at_trial_points;
     Status status = Status::max_iterations;
@@ -140,7 +140,7 @@ class LevenbergMarquardt {
       it.iteration = s.iterations;
       const Eigen::VectorXd& D = eval_.has_bounds() ? D_active_ : D_;
       const auto t_lin = Clock::now();
-      bool valid = linear_.solve(D, mu, step_scaled_, it.linear_iterations);
+      bool valid = linear_.solve(D, region.radius(), step_scaled_, it.linear_iterations);
       s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_lin).count();
       s.linear_iterations += it.linear_iterations;
 
@@ -184,7 +184,7 @@ class LevenbergMarquardt {
       if (valid && !too_curved) {
         step_ = step_scaled_.cwiseProduct(scale_);
         it.step_norm = step_.norm();
-        if (it.step_norm <= options_.parameter_tolerance * (x_.norm() + options_.parameter_tolerance)) {
+        if (parameter_converged(it.step_norm, x_.norm(), options_.parameter_tolerance)) {
           status = Status::converged_parameter;
           message = "parameter tolerance reached";
           break;
@@ -198,7 +198,7 @@ class LevenbergMarquardt {
         }
         // For an LM step that decrease is 1/2 |J d|^2 + d^T (D / mu) d: the second term is the part
         // the damping bought. (With geodesic acceleration this uses v + a / 2, an estimate.)
-        damping_change = step_scaled_.cwiseProduct(step_scaled_).dot(D) / mu;
+        damping_change = step_scaled_.cwiseProduct(step_scaled_).dot(D) / region.radius();
         // L(0) - L(d) = -r^T J d - 1/2 |J d|^2, of the velocity v alone under geodesic
         // acceleration (as GSL does: the acceleration is not part of the linear model). With
         // J^T r = g and |J d|^2 = -g^T d - d^T (D / mu) d from the normal equations it is
@@ -221,31 +221,26 @@ class LevenbergMarquardt {
       }
       if (too_curved) {
         ++s.unsuccessful_steps;
-        mu /= nu;
-        nu *= 2.0;
+        region.rejected();
       } else if (valid && !evaluated) {
         // A trial point where a functor fails or the cost overflows is an ordinary rejected step
         // (as in Ceres): the radius shrinks and the solve goes on.
-        invalid_steps = 0;
+        region.evaluated();
         ++s.unsuccessful_steps;
-        mu /= nu;
-        nu *= 2.0;
+        region.rejected();
       } else if (!valid) {
-        ++invalid_steps;
         ++s.unsuccessful_steps;
-        mu /= nu;
-        nu *= 2.0;
-        if (invalid_steps >= options_.max_consecutive_invalid_steps) {
+        if (region.invalid()) {
           status = Status::numerical_failure;
           message = "too many consecutive invalid steps (failed linear solves or non-decreasing models)";
         }
       } else {
-        invalid_steps = 0;
+        region.evaluated();
         it.cost_change = cost - new_cost;
         it.model_cost_change = model_change;
         it.relative_decrease = it.cost_change / model_change;
         it.damping_share = damping_change / model_change;
-        if (it.relative_decrease > options_.min_relative_decrease) {
+        if (region.accepts(it.relative_decrease)) {
           it.step_accepted = true;
           speculate = options_.jacobians_at_trial_points;
           ++s.successful_steps;
@@ -257,7 +252,7 @@ class LevenbergMarquardt {
           // below 1e-9) that says nothing about the minimum, so the solve goes on. (The last steps
           // of ladybug-49 have a share of 1.5e-2 and still end the solve, as before.)
           const bool gauss_newton_like = model_change - damping_change >= kMinModelShare * model_change;
-          if (std::abs(it.cost_change) <= options_.function_tolerance * old_cost && gauss_newton_like) {
+          if (function_converged(it.cost_change, old_cost, options_.function_tolerance) && gauss_newton_like) {
             // Converged: keep the better point without paying for its Jacobian.
             cost = new_cost;
             status = Status::converged_function;
@@ -277,9 +272,7 @@ class LevenbergMarquardt {
             }
             prepare_jacobian(false);
             gradient_norm = projected_gradient_max_norm();
-            const double factor = 1.0 - std::pow(2.0 * it.relative_decrease - 1.0, 3);
-            mu = std::min(options_.max_trust_region_radius, mu / std::max(1.0 / 3.0, factor));
-            nu = 2.0;
+            region.accepted(it.relative_decrease);
             if (gradient_norm <= options_.gradient_tolerance) {
               status = Status::converged_gradient;
               message = "gradient tolerance reached";
@@ -287,18 +280,17 @@ class LevenbergMarquardt {
           }
         } else {
           ++s.unsuccessful_steps;
-          mu /= nu;
-          nu *= 2.0;
+          region.rejected();
         }
       }
       if (!it.step_accepted) speculate = false;
-      if (status == Status::max_iterations && mu < options_.min_trust_region_radius) {
+      if (status == Status::max_iterations && region.too_small()) {
         status = Status::trust_region_too_small;
         message = "trust region radius below min_trust_region_radius";
       }
       it.cost = cost;
       it.gradient_max_norm = gradient_norm;
-      it.trust_region_radius = mu;
+      it.trust_region_radius = region.radius();
       if (options_.callback && !options_.callback(it)) {
         status = Status::user_abort;
         message = "stopped by the iteration callback";
