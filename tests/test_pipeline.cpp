@@ -144,8 +144,8 @@ TEST_CASE("pipeline stages are consistent and OBA improves the boxes it refines"
     }
   }
   // OBA against the ground truth, over the frames of the refined tracklets. With the reference
-  // (classical) features OBA improves the centre error only a little on this benchmark (1.10 ->
-  // 1.02 m here; docs/pipeline.md), so this guards against divergence and reports the figures.
+  // (classical) features OBA improves the centre error only a little on this benchmark, so this
+  // guards against divergence and reports the figures.
   double err_first = 0, err_oba = 0;
   int n = 0, refined = 0;
   for (const auto& t : r.tracklets) {

@@ -376,7 +376,7 @@ TEST_CASE("KITTI 0000: the AB3DMOT-default tracker reaches the measured MOTA and
   }
   const auto s = badet::eval::evaluate_kitti_mot(std::span<const badet::eval::MotSequence>(&seq, 1), badet::eval::ClearMotOptions{});
   MESSAGE("KITTI 0000: sAMOTA " << s.samota << ", MOTA " << s.best.mota << ", IDS " << s.best.id_switches);
-  // Measured with this code (docs/tracking.md): sAMOTA 0.967, MOTA 0.842, IDS 0.
+  // Thresholds below the figures of docs/benchmarks.md ("Tracking on KITTI"), with room for noise.
   CHECK(s.samota > 0.90);
   CHECK(s.best.mota > 0.80);
   CHECK(s.best.id_switches <= 2);

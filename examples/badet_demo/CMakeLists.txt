@@ -6,7 +6,8 @@ add_custom_target(demo COMMAND badet_demo --json ${CMAKE_BINARY_DIR}/badet_demo.
                   USES_TERMINAL COMMENT "badet_demo on the fixed simulated benchmark")
 if(BADET_BUILD_TESTS)
   # With the observation check: its near band must have observations, a small off-box share and
-  # a median error below one cell (the table's columns, docs/pipeline.md).
+  # a median error below one cell (the table's columns, docs/benchmarks.md, "OBA's observations
+  # against the ground truth").
   add_test(NAME example_badet_demo COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --check-observations)
   set_tests_properties(example_badet_demo PROPERTIES PASS_REGULAR_EXPRESSION
                        "\\[0, 30\\) +[1-9][0-9]* +0\\.0[0-9]+ +[0-9.]+ +[0-9.]+ +0\\.[0-9]+ "

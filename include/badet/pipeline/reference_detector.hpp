@@ -32,7 +32,7 @@ concept BoxSource = requires(S& s, const PipelineFrame& frame) {
 struct ReferenceDetectorOptions {
   /// RoI grid of the features, rows x cols cells over each 2D box. Smaller than the paper's
   /// 60 x 80 network grid: the descriptor's support grows with the cell, and matching cost grows
-  /// with the square of the cell count (docs/pipeline.md has the measurement).
+  /// with the square of the cell count.
   int rows = 12;
   int cols = 16;
   features::DenseDescriptorOptions descriptor{};
