@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <limits>
 #include <optional>
 #include <span>
 #include <string>
@@ -39,8 +38,7 @@ struct FramePrior {
   /// w_center .* (c - center) of a box centre c (camera frame).
   template <class T>
   Eigen::Matrix<T, 3, 1> center_residual(const Eigen::Matrix<T, 3, 1>& c) const {
-    return Eigen::Matrix<T, 3, 1>(T(w_center[0]) * (c[0] - T(center[0])), T(w_center[1]) * (c[1] - T(center[1])),
-                                  T(w_center[2]) * (c[2] - T(center[2])));
+    return whitened(w_center, c, center);
   }
   /// w_yaw times the heading difference (a wrapped angle) of `heading` from the detected yaw.
   template <class T>
@@ -50,8 +48,17 @@ struct FramePrior {
   /// w_size .* (s - size) of a size s = (l, w, h).
   template <class T>
   Eigen::Matrix<T, 3, 1> size_residual(const Eigen::Matrix<T, 3, 1>& s) const {
-    return Eigen::Matrix<T, 3, 1>(T(w_size[0]) * (s[0] - T(size[0])), T(w_size[1]) * (s[1] - T(size[1])),
-                                  T(w_size[2]) * (s[2] - T(size[2])));
+    return whitened(w_size, s, size);
+  }
+
+ private:
+  // w .* (v - detected), component by component so that Jets of any kind (badet's, Ceres's) mix
+  // with the double weights.
+  template <class T>
+  static Eigen::Matrix<T, 3, 1> whitened(const Eigen::Vector3d& w, const Eigen::Matrix<T, 3, 1>& v,
+                                         const Eigen::Vector3d& detected) {
+    return Eigen::Matrix<T, 3, 1>(T(w[0]) * (v[0] - T(detected[0])), T(w[1]) * (v[1] - T(detected[1])),
+                                  T(w[2]) * (v[2] - T(detected[2])));
   }
 };
 
