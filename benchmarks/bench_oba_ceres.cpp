@@ -136,7 +136,7 @@ void OBA_Compare(benchmark::State& state) { compare(state, ObaOptions{}, ObaOpti
 // DENSE_SCHUR, and against Ceres's ITERATIVE_SCHUR (SCHUR_JACOBI, the same eta).
 ObaOptions with_pcg() {
   ObaOptions o;
-  o.linear_solver = badet::solver::LinearSolverType::schur_pcg;
+  o.solver.linear_solver = badet::solver::LinearSolverType::schur_pcg;
   return o;
 }
 // CG on every step (no exact steps where eliminating the poses first would cost less).

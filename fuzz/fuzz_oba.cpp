@@ -11,7 +11,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   FuzzedDataProvider in(data, size);
   badet::oba::ObaOptions o;
   o.pose_model = in.ConsumeBool() ? badet::oba::PoseModel::yaw_only : badet::oba::PoseModel::se3;
-  o.max_iterations = 20;
+  o.solver.max_iterations = 20;
   const int frames = in.ConsumeIntegralInRange<int>(1, 6);
   std::vector<badet::oba::FrameInput> input(static_cast<std::size_t>(frames));
   const bool times = in.ConsumeBool();

@@ -138,8 +138,8 @@ TEST_CASE("OBA recovers a noise-free tracklet exactly") {
       o.pose_model = model;
       o.keypoint_init = init;
       o.keypoint_prior = false;  // the one residual the truth does not zero
-      o.function_tolerance = 1e-14;
-      o.parameter_tolerance = 1e-14;
+      o.solver.function_tolerance = 1e-14;
+      o.solver.parameter_tolerance = 1e-14;
       ObaSolver solver(o);
       const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
       CAPTURE(static_cast<int>(model));
@@ -191,8 +191,8 @@ TEST_CASE("the keypoint prior centred on the start leaves the box centre unbiase
   for (const auto centre : {KeypointPriorCentre::start, KeypointPriorCentre::box_centre}) {
     ObaOptions o;
     o.keypoint_prior_centre = centre;
-    o.function_tolerance = 1e-14;
-    o.parameter_tolerance = 1e-14;
+    o.solver.function_tolerance = 1e-14;
+    o.solver.parameter_tolerance = 1e-14;
     ObaSolver solver(o);
     const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
     REQUIRE(res.refined);
@@ -223,8 +223,8 @@ TEST_CASE("missed frames: the velocity prior follows the frame times") {
   REQUIRE(tr.frames.size() < 18);  // frames were dropped
   ObaOptions o;
   o.keypoint_prior = false;
-  o.function_tolerance = 1e-14;
-  o.parameter_tolerance = 1e-14;
+  o.solver.function_tolerance = 1e-14;
+  o.solver.parameter_tolerance = 1e-14;
   ObaSolver solver(o);
   auto max_centre_error = [&](const ObaResult& r) {
     double e = 0;
@@ -420,13 +420,21 @@ TEST_CASE("bad input throws std::invalid_argument") {
     CHECK_FALSE(o.is_valid(&why));
     CHECK(why.find("pixel_sigma") != std::string::npos);
     o = ObaOptions{};
-    o.linear_solver = LinearSolverType::dense_qr;
+    o.solver.linear_solver = LinearSolverType::dense_qr;
     CHECK_FALSE(o.is_valid(&why));
     CHECK(why.find("linear_solver") != std::string::npos);
     o = ObaOptions{};
-    o.linear_tolerance = 0;
+    o.solver.linear_model_tolerance = -0.1;
     CHECK_THROWS_AS(ObaSolver{o}, std::invalid_argument);
-    o.linear_tolerance = 1;
+    o.solver.linear_model_tolerance = 1;
+    CHECK_FALSE(o.is_valid(&why));
+    CHECK(why.find("solver.linear_model_tolerance") != std::string::npos);
+    o = ObaOptions{};
+    o.solver.geodesic_acceleration = true;  // the generic solver's, not OBA's
+    CHECK_FALSE(o.is_valid(&why));
+    CHECK(why.find("geodesic_acceleration") != std::string::npos);
+    o = ObaOptions{};
+    o.solver.num_threads = 2;
     CHECK_THROWS_AS(ObaSolver{o}, std::invalid_argument);
     o = ObaOptions{};
     o.iterative_min_size = -1;
@@ -465,7 +473,7 @@ TEST_CASE("points behind the camera during the solve are rejected steps, never N
   const auto tr = make_synthetic_tracklet(so);
   ObaOptions o;
   o.min_depth = 2.0;
-  o.initial_trust_region_radius = 1e8;
+  o.solver.initial_trust_region_radius = 1e8;
   ObaSolver solver(o);
   const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
   CHECK(std::isfinite(res.summary.final_cost));
@@ -483,18 +491,18 @@ TEST_CASE("no allocation inside the OBA iterations") {
       const auto tr = small_tracklet(13, 15, 25);
       ObaOptions o;
       o.pose_model = model;
-      o.linear_solver = linear;
+      o.solver.linear_solver = linear;
       o.iterative_min_size = 0;
       o.elimination = elimination;
       o.loss = badet::solver::Loss::cauchy(2.0);
       o.keypoints_inside_box = true;
-      o.function_tolerance = 1e-15;
-      o.parameter_tolerance = 1e-15;
-      o.gradient_tolerance = 0;
-      o.max_iterations = 12;
+      o.solver.function_tolerance = 1e-15;
+      o.solver.parameter_tolerance = 1e-15;
+      o.solver.gradient_tolerance = 0;
+      o.solver.max_iterations = 12;
       long first = -1, last = -1;
       int calls = 0;
-      o.callback = [&](const badet::solver::IterationSummary&) {
+      o.solver.callback = [&](const badet::solver::IterationSummary&) {
         const long now = badet::test::allocations();
         if (first < 0) first = now;
         last = now;
@@ -524,15 +532,15 @@ TEST_CASE("schur_pcg (implicit Schur complement, CG) reaches the dense solver's 
       o.pose_model = model;
       o.loss = badet::solver::Loss::cauchy(2.0);
       o.keypoints_inside_box = true;
-      o.function_tolerance = 1e-13;
-      o.parameter_tolerance = 1e-13;
+      o.solver.function_tolerance = 1e-13;
+      o.solver.parameter_tolerance = 1e-13;
       const auto dense = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
-      o.linear_solver = LinearSolverType::schur_pcg;
+      o.solver.linear_solver = LinearSolverType::schur_pcg;
       o.iterative_min_size = 0;
       o.elimination = Elimination::keypoints;  // CG on every step
-      o.linear_tolerance = 1e-6;
+      o.solver.linear_model_tolerance = 1e-6;
       const auto tight = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
-      o.linear_tolerance = 0.1;  // the default: inexact steps, the same minimum
+      o.solver.linear_model_tolerance = 0.1;  // the default: inexact steps, the same minimum
       const auto loose = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
       CAPTURE(static_cast<int>(model));
       CAPTURE(seed);
@@ -569,19 +577,19 @@ TEST_CASE("eliminating the poses first takes the keypoints-first steps") {
         o.loss = badet::solver::Loss::cauchy(2.0);
         o.keypoints_inside_box = true;
       }
-      o.function_tolerance = 1e-13;
-      o.parameter_tolerance = 1e-13;
+      o.solver.function_tolerance = 1e-13;
+      o.solver.parameter_tolerance = 1e-13;
       std::vector<double> costs[2];
       ObaResult res[2];
       for (int k = 0; k < 2; ++k) {
         o.elimination = k == 0 ? Elimination::keypoints : Elimination::poses;
-        o.callback = [&costs, k](const badet::solver::IterationSummary& it) {
+        o.solver.callback = [&costs, k](const badet::solver::IterationSummary& it) {
           costs[k].push_back(it.cost);
           return true;
         };
         res[k] = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
       }
-      o.callback = nullptr;
+      o.solver.callback = nullptr;
       o.elimination = Elimination::automatic;
       const auto automatic = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
       CAPTURE(static_cast<int>(model));
@@ -610,7 +618,7 @@ TEST_CASE("eliminating the poses first takes the keypoints-first steps") {
 TEST_CASE("schur_pcg takes exact steps where eliminating the poses first costs less") {
   const auto tr = small_tracklet(90, 40, 8);
   ObaOptions o;
-  o.linear_solver = LinearSolverType::schur_pcg;
+  o.solver.linear_solver = LinearSolverType::schur_pcg;
   o.min_mean_keypoints_per_frame = 1;
   const auto automatic = ObaSolver(o).solve(tr.frames, tr.observations, tr.camera);
   o.elimination = Elimination::keypoints;
@@ -639,14 +647,14 @@ TEST_CASE("schur_pcg on keypoints seen in every other frame reaches the dense so
       }
       ObaOptions o;
       o.pose_model = model;
-      o.function_tolerance = 1e-13;
-      o.parameter_tolerance = 1e-13;
+      o.solver.function_tolerance = 1e-13;
+      o.solver.parameter_tolerance = 1e-13;
       o.min_mean_keypoints_per_frame = 1;
       const auto dense = ObaSolver(o).solve(tr.frames, alternate, tr.camera);
-      o.linear_solver = LinearSolverType::schur_pcg;
+      o.solver.linear_solver = LinearSolverType::schur_pcg;
       o.iterative_min_size = 0;
       o.elimination = Elimination::keypoints;  // CG on every step
-      o.linear_tolerance = 1e-6;
+      o.solver.linear_model_tolerance = 1e-6;
       const auto pcg = ObaSolver(o).solve(tr.frames, alternate, tr.camera);
       CAPTURE(static_cast<int>(model));
       CAPTURE(seed);
@@ -668,7 +676,7 @@ TEST_CASE("the pose covariance is the pose block of the dense inverse Hessian") 
     ObaOptions o;
     o.pose_model = model;
     o.compute_covariance = true;
-    o.function_tolerance = 1e-12;
+    o.solver.function_tolerance = 1e-12;
     ObaSolver solver(o);
     const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
     REQUIRE(res.refined);

@@ -37,9 +37,9 @@ void compare(const ObaOptions& options, const SyntheticOptions& so) {
 
 TEST_CASE("native OBA and Ceres reach the same final cost") {
   ObaOptions o;
-  o.function_tolerance = 1e-12;
-  o.parameter_tolerance = 1e-12;
-  o.gradient_tolerance = 1e-12;
+  o.solver.function_tolerance = 1e-12;
+  o.solver.parameter_tolerance = 1e-12;
+  o.solver.gradient_tolerance = 1e-12;
   const int cases = badet::test::num_cases(4);
   for (int c = 0; c < cases; ++c) {
     SyntheticOptions so;
@@ -68,11 +68,11 @@ TEST_CASE("native OBA and Ceres reach the same final cost") {
 
 TEST_CASE("schur_pcg: Ceres's ITERATIVE_SCHUR with the same eta reaches the native cost") {
   ObaOptions o;
-  o.function_tolerance = 1e-12;
-  o.parameter_tolerance = 1e-12;
-  o.gradient_tolerance = 1e-12;
-  o.linear_solver = badet::solver::LinearSolverType::schur_pcg;
-  o.linear_tolerance = 1e-6;
+  o.solver.function_tolerance = 1e-12;
+  o.solver.parameter_tolerance = 1e-12;
+  o.solver.gradient_tolerance = 1e-12;
+  o.solver.linear_solver = badet::solver::LinearSolverType::schur_pcg;
+  o.solver.linear_model_tolerance = 1e-6;
   o.elimination = badet::oba::Elimination::keypoints;  // CG on every step
   for (int c = 0; c < 2; ++c) {
     SyntheticOptions so;
@@ -87,7 +87,7 @@ TEST_CASE("schur_pcg: Ceres's ITERATIVE_SCHUR with the same eta reaches the nati
     CHECK(res.summary.linear_iterations > 0);
     badet::ceres_backend::CeresOba ceres_oba(native.problem(), o);
     CHECK(ceres_oba.options().linear_solver_type == ceres::ITERATIVE_SCHUR);
-    CHECK(ceres_oba.options().eta == o.linear_tolerance);
+    CHECK(ceres_oba.options().eta == o.solver.linear_model_tolerance);
     const auto summary = ceres_oba.solve();
     REQUIRE(summary.IsSolutionUsable());
     CAPTURE(so.seed);

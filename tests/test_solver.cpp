@@ -62,7 +62,7 @@ bs::Options tight_options(bs::LinearSolverType solver) {
   options.linear_solver = solver;
   options.function_tolerance = 1e-12;
   options.parameter_tolerance = 1e-12;
-  options.linear_tolerance = 1e-12;
+  options.linear_residual_tolerance = 1e-12;
   return options;
 }
 

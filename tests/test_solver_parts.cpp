@@ -313,3 +313,93 @@ TEST_CASE("the trust region follows Nielsen's rule and counts invalid steps in a
   CHECK(badet::solver::function_converged(-1e-7, 1.0, 1e-6));
   CHECK_FALSE(badet::solver::function_converged(2e-6, 1.0, 1e-6));
 }
+
+namespace {
+
+// The smallest model of the trust-region loop: r(x) = x^2 - 2, J = 2 x, undamped diagonal J^2.
+// A model of the generic problem shape, written out so that the loop is tested on its own.
+struct SquareRootModel {
+  double x{3}, x_trial{3}, step{0};
+  int linearizations{0};
+  double jacobian() const { return 2 * x; }
+  double residual(double at) const { return at * at - 2; }
+  bs::StepResult compute_step(double radius, bs::IterationSummary&, bs::Summary&) {
+    const double J = jacobian();
+    step = -J * residual(x) / (J * J + J * J / radius);
+    return std::isfinite(step) ? bs::StepResult::ok : bs::StepResult::failed;
+  }
+  double step_norm() const { return std::abs(step); }
+  double state_norm() const { return std::abs(x); }
+  bs::ModelDecrease model_decrease(double radius) {
+    x_trial = x + step;
+    const double J = jacobian();
+    const double Jd = J * step;
+    bs::ModelDecrease out;
+    out.damping = step * step * J * J / radius;
+    out.total = -residual(x) * Jd - 0.5 * Jd * Jd;
+    return out;
+  }
+  bs::TrialEvaluation evaluate_trial(bool, double& cost, bs::Summary& s) {
+    ++s.residual_evaluations;
+    cost = 0.5 * residual(x_trial) * residual(x_trial);
+    return {std::isfinite(cost), false};
+  }
+  void accept_trial() { std::swap(x, x_trial); }
+  void restore_point() { std::swap(x, x_trial); }
+  bool linearize_accepted(bool, double&, bool&, bs::Summary& s, double& gradient_norm) {
+    ++s.jacobian_evaluations;
+    ++linearizations;
+    gradient_norm = std::abs(jacobian() * residual(x));
+    return true;
+  }
+};
+
+struct NotAModel {
+  double step_norm() const { return 0; }
+};
+
+}  // namespace
+
+TEST_CASE("the trust-region loop runs any TrustRegionModel to its minimum, counting and stopping as documented") {
+  static_assert(bs::TrustRegionModel<SquareRootModel>);
+  static_assert(!bs::TrustRegionModel<NotAModel>);
+  bs::Options options;
+  options.function_tolerance = 1e-14;
+  options.parameter_tolerance = 1e-14;
+  int calls = 0;
+  options.callback = [&](const bs::IterationSummary& it) {
+    ++calls;
+    CHECK(it.iteration == calls);
+    return true;
+  };
+  SquareRootModel model;
+  bs::Summary s;
+  const double start_cost = 0.5 * model.residual(model.x) * model.residual(model.x);
+  const auto out = bs::run_trust_region(model, options, s, 100, start_cost, std::abs(model.jacobian() * model.residual(model.x)));
+  CHECK((out.status == bs::Status::converged_function || out.status == bs::Status::converged_gradient ||
+         out.status == bs::Status::converged_parameter));
+  CHECK(model.x == doctest::Approx(std::sqrt(2.0)).epsilon(1e-10));
+  CHECK(out.cost < 1e-20);
+  // The parameter test ends an iteration before its step is tried or reported.
+  const int untried = out.status == bs::Status::converged_parameter ? 1 : 0;
+  CHECK(s.iterations == s.successful_steps + s.unsuccessful_steps + untried);
+  CHECK(s.residual_evaluations == s.successful_steps + s.unsuccessful_steps);
+  CHECK(s.jacobian_evaluations == model.linearizations);
+  CHECK(calls == s.iterations - untried);
+
+  // The callback stops the loop after its first iteration.
+  SquareRootModel again;
+  bs::Summary s2;
+  options.callback = [](const bs::IterationSummary&) { return false; };
+  const auto stopped = bs::run_trust_region(again, options, s2, 100, start_cost, 1.0);
+  CHECK(stopped.status == bs::Status::user_abort);
+  CHECK(s2.iterations == 1);
+
+  // A gradient already below the tolerance ends the loop before any step.
+  SquareRootModel at_start;
+  bs::Summary s3;
+  options.callback = nullptr;
+  const auto flat = bs::run_trust_region(at_start, options, s3, 100, start_cost, 0.0);
+  CHECK(flat.status == bs::Status::converged_gradient);
+  CHECK(s3.iterations == 0);
+}

@@ -294,7 +294,7 @@ struct ConvergenceCheck {
   std::vector<double> depth_m, depth_sigma;
 
   explicit ConvergenceCheck(const badet::oba::ObaOptions& o) : stopped(o), converged(o) {
-    converged.function_tolerance = 1e-9;
+    converged.solver.function_tolerance = 1e-9;
   }
 
   void add(std::span<const badet::oba::FrameInput> frames, std::span<const badet::oba::Observation> obs,
@@ -335,7 +335,7 @@ struct ConvergenceCheck {
     double mean = 0;
     for (const double x : depth_m) mean += x / n;
     return {{"tracklets", tracklets},
-            {"function_tolerance", stopped.function_tolerance},
+            {"function_tolerance", stopped.solver.function_tolerance},
             {"steps_per_solve", static_cast<double>(steps_stopped) / n},
             {"steps_per_solve_converged", static_cast<double>(steps_converged) / n},
             {"final_cost", cost_stopped},
@@ -456,14 +456,14 @@ int main(int argc, char** argv) {
   app.add_option("--keypoint-prior-scale", options.oba.keypoint_prior_scale,
                  "keypoint prior std dev over the starting box's half diagonal")
       ->check(CLI::PositiveNumber);
-  app.add_option("--function-tolerance", options.oba.function_tolerance,
+  app.add_option("--function-tolerance", options.oba.solver.function_tolerance,
                  "OBA's LM stops when the cost decreases by less than this fraction")
       ->check(CLI::NonNegativeNumber);
-  std::string oba_linear_solver = badet::solver::to_string(options.oba.linear_solver);
+  std::string oba_linear_solver = badet::solver::to_string(options.oba.solver.linear_solver);
   app.add_option("--oba-linear-solver", oba_linear_solver,
                  "OBA's reduced system: dense Cholesky, or conjugate gradients on the implicit Schur complement")
       ->check(CLI::IsMember({"schur_dense", "schur_pcg"}));
-  app.add_option("--oba-linear-tolerance", options.oba.linear_tolerance,
+  app.add_option("--oba-linear-model-tolerance", options.oba.solver.linear_model_tolerance,
                  "schur_pcg: Nash-Sofer stopping tolerance of the conjugate gradients")
       ->check(CLI::Range(1e-12, 0.999));
   app.add_option("--min-frames", options.oba.min_frames, "tracklets shorter than this are not refined")
@@ -530,7 +530,7 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   options.rescore.rule = *badet::parse_rescore_rule(rescore);  // CLI11 checked the name
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
-  options.oba.linear_solver = *badet::solver::parse_linear_solver(oba_linear_solver);
+  options.oba.solver.linear_solver = *badet::solver::parse_linear_solver(oba_linear_solver);
   options.cell_quantisation_weights = !no_cell_weights;
   options.oba_frame_times = !no_frame_times;
   options.mask_occluded = !no_occlusion_mask;
@@ -899,7 +899,7 @@ int main(int argc, char** argv) {
       const auto c = convergence.summary();
       std::printf("\nOBA against its converged solutions (--check-convergence): %ld tracklets, LM steps per solve %.2f "
                   "(function tolerance %g) and %.2f (1e-9), summed final cost %.6g and %.6g\n",
-                  convergence.tracklets, c["steps_per_solve"].get<double>(), options.oba.function_tolerance,
+                  convergence.tracklets, c["steps_per_solve"].get<double>(), options.oba.solver.function_tolerance,
                   c["steps_per_solve_converged"].get<double>(), convergence.cost_stopped, convergence.cost_converged);
       std::printf("depth off the converged solve, per tracklet: mean %.4f, median %.4f, p90 %.4f m; in sigma_z: "
                   "median %.4f, p90 %.4f\n",

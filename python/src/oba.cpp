@@ -38,7 +38,7 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       "'yaw_rate_sigma', 'keypoint_prior', 'keypoint_prior_scale', 'keypoint_prior_centre', "
       "'keypoints_inside_box', 'inside_box_sigma', 'min_depth', 'min_frames', 'min_mean_keypoints_per_frame', "
       "'compute_covariance', 'function_tolerance', 'gradient_tolerance', 'parameter_tolerance', 'linear_solver', "
-      "'iterative_min_size', 'elimination', 'max_linear_iterations', 'linear_tolerance'";
+      "'iterative_min_size', 'elimination', 'max_linear_iterations', 'linear_model_tolerance'";
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
     const auto& v = item.second;
@@ -50,7 +50,7 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
       o.keypoint_init = get_choice<badet::oba::KeypointInit>(
           v, name, {{"origin", badet::oba::KeypointInit::origin}, {"ray_cast", badet::oba::KeypointInit::ray_cast}});
     } else if (name == "max_iterations") {
-      o.max_iterations = get_as<int>(v, name);
+      o.solver.max_iterations = get_as<int>(v, name);
     } else if (name == "min_frames") {
       o.min_frames = get_as<int>(v, name);
     } else if (name == "loss") {
@@ -103,15 +103,15 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
     } else if (name == "compute_covariance") {
       o.compute_covariance = get_as<bool>(v, name);
     } else if (name == "function_tolerance") {
-      dbl(o.function_tolerance);
+      dbl(o.solver.function_tolerance);
     } else if (name == "gradient_tolerance") {
-      dbl(o.gradient_tolerance);
+      dbl(o.solver.gradient_tolerance);
     } else if (name == "parameter_tolerance") {
-      dbl(o.parameter_tolerance);
+      dbl(o.solver.parameter_tolerance);
     } else if (name == "linear_solver") {
       const auto t = badet::solver::parse_linear_solver(get_as<std::string>(v, name));
       if (!t) value_error("options['linear_solver']: expected 'schur_dense' or 'schur_pcg'");
-      o.linear_solver = *t;
+      o.solver.linear_solver = *t;
     } else if (name == "iterative_min_size") {
       o.iterative_min_size = get_as<int>(v, name);
     } else if (name == "elimination") {
@@ -120,9 +120,9 @@ badet::oba::ObaOptions oba_options(const py::object& options, const py::kwargs& 
                                                            {"keypoints", badet::oba::Elimination::keypoints},
                                                            {"poses", badet::oba::Elimination::poses}});
     } else if (name == "max_linear_iterations") {
-      o.max_linear_iterations = get_as<int>(v, name);
-    } else if (name == "linear_tolerance") {
-      dbl(o.linear_tolerance);
+      o.solver.max_linear_iterations = get_as<int>(v, name);
+    } else if (name == "linear_model_tolerance") {
+      dbl(o.solver.linear_model_tolerance);
     } else {
       value_error("options: unknown name '" + name + "'; known: " + known);
     }

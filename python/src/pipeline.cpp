@@ -190,9 +190,9 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
     } else if (name == "oba_min_frames") {
       o.oba.min_frames = get_as<int>(v, name);
     } else if (name == "oba_max_iterations") {
-      o.oba.max_iterations = get_as<int>(v, name);
+      o.oba.solver.max_iterations = get_as<int>(v, name);
     } else if (name == "oba_function_tolerance") {
-      o.oba.function_tolerance = get_as<double>(v, name);
+      o.oba.solver.function_tolerance = get_as<double>(v, name);
     } else if (name == "pixel_sigma") {
       o.oba.pixel_sigma = get_as<double>(v, name);
     } else if (name == "acceptance_chi2") {

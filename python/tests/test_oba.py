@@ -114,7 +114,7 @@ def test_schur_pcg_reaches_the_dense_minimum():
     kw = dict(function_tolerance=1e-13, parameter_tolerance=1e-13, loss="cauchy")
     dense = solve_oba(det, frame, keypoint, px, cam, **kw)
     pcg = solve_oba(det, frame, keypoint, px, cam, linear_solver="schur_pcg", iterative_min_size=0,
-                    elimination="keypoints", linear_tolerance=1e-6, **kw)
+                    elimination="keypoints", linear_model_tolerance=1e-6, **kw)
     assert dense["refined"] and pcg["refined"]
     assert dense["summary"]["linear_iterations"] == 0 and pcg["summary"]["linear_iterations"] > 0
     # Steps whose band preconditioner was indefinite (block Jacobi instead): none for the dense solver.
@@ -173,8 +173,8 @@ def test_bad_input_raises_value_error():
         solve_oba(truth, frame, keypoint, px, cam, linear_solver="cholmod")
     with pytest.raises(ValueError, match="linear_solver must be schur_dense or schur_pcg"):
         solve_oba(truth, frame, keypoint, px, cam, linear_solver="dense_qr")
-    with pytest.raises(ValueError, match="linear_tolerance"):
-        solve_oba(truth, frame, keypoint, px, cam, linear_tolerance=0.0)
+    with pytest.raises(ValueError, match="linear_model_tolerance"):
+        solve_oba(truth, frame, keypoint, px, cam, linear_model_tolerance=1.0)
     with pytest.raises(ValueError, match="keypoint_prior_centre"):
         solve_oba(truth, frame, keypoint, px, cam, keypoint_prior_centre="centroid")
     bad = truth.copy()

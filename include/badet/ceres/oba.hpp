@@ -200,23 +200,7 @@ class CeresOba {
                                    size_.data());
       }
     }
-    solver::Options so;
-    so.max_iterations = options.max_iterations;
-    so.function_tolerance = options.function_tolerance;
-    so.gradient_tolerance = options.gradient_tolerance;
-    so.parameter_tolerance = options.parameter_tolerance;
-    so.initial_trust_region_radius = options.initial_trust_region_radius;
-    so.max_trust_region_radius = options.max_trust_region_radius;
-    so.min_trust_region_radius = options.min_trust_region_radius;
-    so.min_relative_decrease = options.min_relative_decrease;
-    so.min_lm_diagonal = options.min_lm_diagonal;
-    so.max_lm_diagonal = options.max_lm_diagonal;
-    so.jacobi_scaling = options.jacobi_scaling;
-    so.linear_solver = options.linear_solver;
-    so.max_linear_iterations = options.max_linear_iterations;
-    options_ = to_ceres(so);
-    options_.eta = options.linear_tolerance;  // both are Nash and Sofer's test (ObaOptions::linear_tolerance)
-    options_.max_num_consecutive_invalid_steps = options.max_consecutive_invalid_steps;
+    options_ = to_ceres(options.solver);  // schur_pcg: eta is linear_model_tolerance, Nash and Sofer's test in both
     auto ordering = std::make_shared<ceres::ParameterBlockOrdering>();
     for (auto& P : points_) ordering->AddElementToGroup(P.data(), 0);
     for (auto& p : poses_) ordering->AddElementToGroup(p.data(), 1);

@@ -66,6 +66,10 @@ inline ceres::Solver::Options to_ceres(const solver::Options& o) {
   c.jacobi_scaling = o.jacobi_scaling;
   c.num_threads = o.num_threads;
   c.max_linear_solver_iterations = o.max_linear_iterations;
+  c.max_num_consecutive_invalid_steps = o.max_consecutive_invalid_steps;
+  // Ceres's LEVENBERG_MARQUARDT strategy stops its CG by eta alone (Options::linear_model_tolerance);
+  // badet's exact-by-default residual test has no Ceres counterpart.
+  if (o.linear_model_tolerance > 0) c.eta = o.linear_model_tolerance;
   c.logging_type = ceres::SILENT;
   switch (o.linear_solver) {
     case solver::LinearSolverType::dense_normal: c.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY; break;

@@ -3,7 +3,6 @@
 #pragma once
 
 #include <cmath>
-#include <functional>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -84,18 +83,32 @@ inline const char* to_string(ObaStatus s) {
   return "unknown";
 }
 
+/// OBA's defaults of the generic solver options: the paper's 200 iterations, the Schur step
+/// (dense), schur_pcg's CG stopped by Nash and Sofer's test at 0.1 alone, as Ceres's
+/// LEVENBERG_MARQUARDT strategy stops ITERATIVE_SCHUR, and Ceres's plain function test, so that
+/// OBA and its Ceres version (ceres/oba.hpp) stop at the same iterations.
+inline solver::Options oba_solver_defaults() {
+  solver::Options o;
+  o.max_iterations = 200;
+  o.linear_solver = solver::LinearSolverType::schur_dense;
+  o.linear_model_tolerance = 0.1;
+  o.linear_residual_tolerance = 0;
+  o.restart_on_vanished_column = false;
+  o.min_gauss_newton_share = 0;
+  return o;
+}
+
 /// Options of ObaSolver. Default prior standard deviations, used for a detection without sigma,
 /// grow linearly with the detected depth z (metres, radians):
 ///   sigma_x = sigma_y = lateral_sigma_a + lateral_sigma_b z
 ///   sigma_z           = depth_sigma_a + depth_sigma_b z
 ///   sigma_l,w,h       = size_sigma_a + size_sigma_b z
 ///   sigma_yaw         = yaw_sigma_a + yaw_sigma_b z
-/// Termination follows Ceres: |F_old - F_new| <= function_tolerance F_old on an accepted step;
-/// max_i |g_i| <= gradient_tolerance; |d| <= parameter_tolerance (|x| + parameter_tolerance).
+/// The solver's own settings (iterations, tolerances, trust region, linear solver, callback) are
+/// solver::Options in `solver`, with the defaults of oba_solver_defaults().
 struct ObaOptions {
   PoseModel pose_model{PoseModel::yaw_only};
   KeypointInit keypoint_init{KeypointInit::ray_cast};  ///< a start on the box surface (docs/oba.md)
-  int max_iterations{200};                             ///< the paper's limit
   double pixel_sigma{1.0};                             ///< reprojection std dev, pixels
   solver::Loss loss{};                                 ///< on the whitened reprojection residual
   double lateral_sigma_a{0.1}, lateral_sigma_b{0.01};
@@ -128,22 +141,15 @@ struct ObaOptions {
   int min_frames{10};
   double min_mean_keypoints_per_frame{5};
   bool compute_covariance{false};
-  double function_tolerance{1e-6};
-  double gradient_tolerance{1e-10};
-  double parameter_tolerance{1e-8};
-  double initial_trust_region_radius{1e4};
-  double max_trust_region_radius{1e16};
-  double min_trust_region_radius{1e-32};
-  double min_relative_decrease{1e-3};
-  double min_lm_diagonal{1e-6};
-  double max_lm_diagonal{1e32};
-  int max_consecutive_invalid_steps{5};
-  bool jacobi_scaling{true};
-  /// How the reduced (pose and size) system is solved: schur_dense forms it and factorises it
-  /// with a dense Cholesky; schur_pcg never forms it and runs conjugate gradients on its
-  /// products (implicit Schur complement, Ceres's ITERATIVE_SCHUR), preconditioned by its
-  /// frame-diagonal blocks (SCHUR_JACOBI). No other type applies here.
-  solver::LinearSolverType linear_solver{solver::LinearSolverType::schur_dense};
+  /// Iterations, tolerances, trust region, damping and the callback, as the generic solver has
+  /// them. linear_solver is schur_dense (the reduced system formed and factorised by a dense
+  /// Cholesky) or schur_pcg (never formed: conjugate gradients on its products, an implicit
+  /// Schur complement as Ceres's ITERATIVE_SCHUR, preconditioned by its band of frames at most two
+  /// apart); max_linear_iterations, linear_model_tolerance and linear_residual_tolerance are
+  /// schur_pcg's. OBA has no geodesic acceleration, no restart, and one thread per solver (the
+  /// pipeline runs tracklets in parallel); it always keeps a trial point's projections for the
+  /// linearisation that follows, so jacobians_at_trial_points changes nothing.
+  solver::Options solver{oba_solver_defaults()};
   /// schur_pcg still factorises reduced systems of fewer unknowns (D T + 3) than this densely:
   /// a small reduced system's Cholesky costs less than the CG steps that replace it (about 30
   /// frames for yaw_only; docs/benchmarks.md).
@@ -152,12 +158,6 @@ struct ObaOptions {
   /// poses' band goes first; automatic then also takes that exact step instead of schur_pcg's
   /// where it is estimated to cost less (keypoints or poses: CG on every step of schur_pcg).
   Elimination elimination{Elimination::automatic};
-  int max_linear_iterations{500};  ///< schur_pcg's CG iterations per step
-  /// schur_pcg stops when i (Q_i - Q_{i-1}) / Q_i < linear_tolerance, Q_i the reduced quadratic
-  /// model after CG iteration i (Nash and Sofer's test, as Ceres's eta).
-  double linear_tolerance{0.1};
-  /// Called after every iteration; returning false stops the solve (Status::user_abort).
-  std::function<bool(const solver::IterationSummary&)> callback;
 
   /// True when every option is in range; otherwise `why` says which is not.
   bool is_valid(std::string* why = nullptr) const {
@@ -167,7 +167,10 @@ struct ObaOptions {
     };
     auto pos = [](double v) { return std::isfinite(v) && v > 0; };
     auto nonneg = [](double v) { return std::isfinite(v) && v >= 0; };
-    if (max_iterations < 0) return fail("max_iterations must be >= 0");
+    if (std::string solver_why; !solver.is_valid(&solver_why)) {
+      if (why != nullptr) *why = "solver." + solver_why;
+      return false;
+    }
     if (!pos(pixel_sigma)) return fail("pixel_sigma must be positive");
     if (!pos(lateral_sigma_a) || !nonneg(lateral_sigma_b)) return fail("need lateral_sigma_a > 0, lateral_sigma_b >= 0");
     if (!pos(depth_sigma_a) || !nonneg(depth_sigma_b)) return fail("need depth_sigma_a > 0, depth_sigma_b >= 0");
@@ -181,22 +184,15 @@ struct ObaOptions {
     if (!nonneg(min_depth)) return fail("min_depth must be >= 0");
     if (min_frames < 1) return fail("min_frames must be >= 1");
     if (!nonneg(min_mean_keypoints_per_frame)) return fail("min_mean_keypoints_per_frame must be >= 0");
-    if (!nonneg(function_tolerance) || !nonneg(gradient_tolerance) || !nonneg(parameter_tolerance)) {
-      return fail("tolerances must be >= 0");
+    if (solver.linear_solver != solver::LinearSolverType::schur_dense &&
+        solver.linear_solver != solver::LinearSolverType::schur_pcg) {
+      return fail("solver.linear_solver must be schur_dense or schur_pcg");
     }
-    if (!(initial_trust_region_radius > 0) || !(max_trust_region_radius >= initial_trust_region_radius) ||
-        !(min_trust_region_radius > 0) || !(min_trust_region_radius <= initial_trust_region_radius)) {
-      return fail("need 0 < min_trust_region_radius <= initial_trust_region_radius <= max_trust_region_radius");
+    if (solver.geodesic_acceleration || solver.restart_on_vanished_column) {
+      return fail("solver.geodesic_acceleration and solver.restart_on_vanished_column are not available in OBA");
     }
-    if (!(min_relative_decrease > 0) || !(min_relative_decrease < 1)) return fail("min_relative_decrease must be in (0, 1)");
-    if (!(min_lm_diagonal > 0) || !(max_lm_diagonal >= min_lm_diagonal)) return fail("need 0 < min_lm_diagonal <= max_lm_diagonal");
-    if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
-    if (linear_solver != solver::LinearSolverType::schur_dense && linear_solver != solver::LinearSolverType::schur_pcg) {
-      return fail("linear_solver must be schur_dense or schur_pcg");
-    }
+    if (solver.num_threads != 1) return fail("solver.num_threads must be 1 (run tracklets in parallel instead)");
     if (iterative_min_size < 0) return fail("iterative_min_size must be >= 0");
-    if (max_linear_iterations < 1) return fail("max_linear_iterations must be >= 1");
-    if (!(linear_tolerance > 0) || !(linear_tolerance < 1)) return fail("linear_tolerance must be in (0, 1)");
     return true;
   }
 

@@ -85,11 +85,11 @@ inline oba::ObaOptions default_oba_options() {
   // along directions that only the priors fix: the last steps move the boxes by a small fraction
   // of the detections' own sigma at many times the cost of the first ones (docs/pipeline.md,
   // "OBA's stopping rule"; the figures are in docs/benchmarks.md).
-  o.function_tolerance = 1e-2;
+  o.solver.function_tolerance = 1e-2;
   // Long tracklets' reduced systems by conjugate gradients (docs/oba.md, "schur_pcg"): cheaper per
   // step than the dense reduced Cholesky once a tracklet has many frames, with the same boxes to
   // within the stopping rule's accuracy (docs/benchmarks.md).
-  o.linear_solver = solver::LinearSolverType::schur_pcg;
+  o.solver.linear_solver = solver::LinearSolverType::schur_pcg;
   return o;
 }
 

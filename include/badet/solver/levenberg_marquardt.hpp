@@ -5,8 +5,8 @@
 // Each iteration solves (J^T J + diag(D) / mu) d = -J^T r on the scaled Jacobian, with
 // D = clamp(diag(J^T J), min_lm_diagonal, max_lm_diagonal), takes x' = P(x (+) d) (P projects
 // onto the bounds) and accepts it when rho = (F(x) - F(x')) / (L(0) - L(d)) > min_relative_decrease.
-// Then mu <- mu / max(1/3, 1 - (2 rho - 1)^3), nu <- 2; else mu <- mu / nu, nu <- 2 nu (the
-// rules of trust_region.hpp, which OBA's solver shares).
+// Then mu <- mu / max(1/3, 1 - (2 rho - 1)^3), nu <- 2; else mu <- mu / nu, nu <- 2 nu: the loop
+// of trust_region.hpp, which OBA's solver shares; this file gives it the generic problem's steps.
 // The function tolerance only ends the solve on a step that is not almost all damping; optional
 // geodesic acceleration (Transtrum & Sethna 2012); a solve that ends with a vanished Jacobian
 // column is repeated from the start with geodesic acceleration (docs/solver.md).
@@ -104,7 +104,6 @@ class LevenbergMarquardt {
   // The LM iterations from x_start_ into x_ (at most max_iterations of them, counted in s), with or
   // without geodesic acceleration.
   Run iterate(Summary& s, bool geodesic, int max_iterations) {
-    using Clock = std::chrono::steady_clock;
     Run run;
     x_ = x_start_;
     double cost = 0;
@@ -122,185 +121,110 @@ class LevenbergMarquardt {
     if (first_run) s.initial_cost = cost;
     vanished_column_ = false;
     prepare_jacobian(true);
-    double gradient_norm = projected_gradient_max_norm();
-
-    TrustRegion region(trust_region_settings(options_));
-    // Options::jacobians_at_trial_points: true while the last step was accepted.
-    bool speculate = options_.jacobians_at_trial_points;
-    Status status = Status::max_iterations;
-    const char* message = "maximum number of iterations reached";
-    if (gradient_norm <= options_.gradient_tolerance) {
-      status = Status::converged_gradient;
-      message = "gradient tolerance reached at the starting point";
-    }
-
-    for (int iteration = 0; status == Status::max_iterations && iteration < max_iterations; ++iteration) {
-      ++s.iterations;
-      IterationSummary it;
-      it.iteration = s.iterations;
-      const Eigen::VectorXd& D = eval_.has_bounds() ? D_active_ : D_;
-      const auto t_lin = Clock::now();
-      bool valid = linear_.solve(D, region.radius(), step_scaled_, it.linear_iterations);
-      s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_lin).count();
-      s.linear_iterations += it.linear_iterations;
-
-      bool too_curved = false;
-      double model_change = 0;
-      double damping_change = 0;
-      double new_cost = 0;
-      // The Schur solvers factor the damped normal equations (J^T J + D / mu) d = -g exactly (up to
-      // rounding), so the model decrease below follows from g and d without the product J d.
-      const bool model_from_normal_equations =
-          is_schur(options_.linear_solver) && options_.linear_solver != LinearSolverType::schur_pcg && !geodesic &&
-          !eval_.has_bounds();
-      if (valid && !model_from_normal_equations) jacobian_times(step_scaled_, Jd_);
-      if (valid && geodesic) {
-        // Geodesic acceleration (Transtrum & Sethna 2012): the second directional derivative
-        // r_vv = (2 / h) ((r(x (+) h v) - r(x)) / h - J v) by one residual evaluation, the
-        // acceleration a = -(J^T J + D / mu)^-1 J^T r_vv with the same factorisation, and the
-        // step v + a / 2, rejected as too curved when 2 |a|_D / |v|_D > max_acceleration_ratio.
-        const double h = options_.geodesic_step;
-        step_ = (h * step_scaled_).cwiseProduct(scale_);
-        eval_.plus(x_, step_, x_trial_);
-        const auto t_acc = Clock::now();
-        if (evaluate_residuals(x_trial_, accel_residuals_, s)) {
-          accel_residuals_ = (2.0 / h) * ((accel_residuals_ - residuals_) / h - Jd_);
-          eval_.gradient(accel_residuals_, accel_gradient_);
-          int lin = 0;
-          valid = linear_.resolve(accel_residuals_, accel_gradient_, accel_, lin);
-          it.linear_iterations += lin;
-          s.linear_iterations += lin;
-          if (valid) {
-            const double vn = step_scaled_.cwiseProduct(D.cwiseSqrt()).norm();
-            const double an = accel_.cwiseProduct(D.cwiseSqrt()).norm();
-            too_curved = !(2.0 * an <= options_.max_acceleration_ratio * vn);
-            step_scaled_ += 0.5 * accel_;
-          }
-        } else {
-          too_curved = true;  // the probe point itself is not evaluable: the step is far too long
-        }
-        s.linear_solver_time_s += std::chrono::duration<double>(Clock::now() - t_acc).count();
-      }
-      if (valid && !too_curved) {
-        step_ = step_scaled_.cwiseProduct(scale_);
-        it.step_norm = step_.norm();
-        if (parameter_converged(it.step_norm, x_.norm(), options_.parameter_tolerance)) {
-          status = Status::converged_parameter;
-          message = "parameter tolerance reached";
-          break;
-        }
-        eval_.plus(x_, step_, x_trial_);
-        if (eval_.has_bounds()) {
-          eval_.project(x_trial_);
-          eval_.minus(x_trial_, x_, step_);
-          step_scaled_ = step_.cwiseQuotient(scale_);
-          jacobian_times(step_scaled_, Jd_);
-        }
-        // For an LM step that decrease is 1/2 |J d|^2 + d^T (D / mu) d: the second term is the part
-        // the damping bought. (With geodesic acceleration this uses v + a / 2, an estimate.)
-        damping_change = step_scaled_.cwiseProduct(step_scaled_).dot(D) / region.radius();
-        // L(0) - L(d) = -r^T J d - 1/2 |J d|^2, of the velocity v alone under geodesic
-        // acceleration (as GSL does: the acceleration is not part of the linear model). With
-        // J^T r = g and |J d|^2 = -g^T d - d^T (D / mu) d from the normal equations it is
-        // 1/2 (d^T (D / mu) d - g^T d), a sum of two positive terms.
-        model_change = model_from_normal_equations ? 0.5 * (damping_change - g_.dot(step_scaled_))
-                                                   : -residuals_.dot(Jd_) - 0.5 * Jd_.squaredNorm();
-        valid = model_change > 0 && std::isfinite(model_change);
-      }
-      bool evaluated = false;
-      bool trial_jacobians = false;
-      if (valid && !too_curved) {
-        // A trial point whose Jacobians cannot be evaluated may still have finite residuals; that
-        // is decided by a residual-only evaluation, as without speculation.
-        // A step whose predicted decrease is already below the function tolerance will most
-        // likely end the solve, which then does not need the trial point's Jacobians: evaluate it
-        // residual-only (if it does not end the solve, the accepted point's Jacobians follow).
-        const bool likely_last = model_change <= options_.function_tolerance * cost;
-        if (speculate && !likely_last) trial_jacobians = evaluate(x_trial_, true, new_cost, user_ok, s, true);
-        evaluated = trial_jacobians || evaluate(x_trial_, false, new_cost, user_ok, s);
-      }
-      if (too_curved) {
-        ++s.unsuccessful_steps;
-        region.rejected();
-      } else if (valid && !evaluated) {
-        // A trial point where a functor fails or the cost overflows is an ordinary rejected step
-        // (as in Ceres): the radius shrinks and the solve goes on.
-        region.evaluated();
-        ++s.unsuccessful_steps;
-        region.rejected();
-      } else if (!valid) {
-        ++s.unsuccessful_steps;
-        if (region.invalid()) {
-          status = Status::numerical_failure;
-          message = "too many consecutive invalid steps (failed linear solves or non-decreasing models)";
-        }
-      } else {
-        region.evaluated();
-        it.cost_change = cost - new_cost;
-        it.model_cost_change = model_change;
-        it.relative_decrease = it.cost_change / model_change;
-        it.damping_share = damping_change / model_change;
-        if (region.accepts(it.relative_decrease)) {
-          it.step_accepted = true;
-          speculate = options_.jacobians_at_trial_points;
-          ++s.successful_steps;
-          const double old_cost = cost;
-          x_.swap(x_trial_);
-          // A small decrease proves convergence only when the damping did not make the step small:
-          // a step whose own (Gauss-Newton) model decrease 1/2 |J d|^2 is below kMinModelShare of
-          // the predicted decrease is a short gradient-like step (on a plateau, MGH10 from start 1:
-          // below 1e-9) that says nothing about the minimum, so the solve goes on. (The last steps
-          // of ladybug-49 have a share of 1.5e-2 and still end the solve, as before.)
-          const bool gauss_newton_like = model_change - damping_change >= kMinModelShare * model_change;
-          if (function_converged(it.cost_change, old_cost, options_.function_tolerance) && gauss_newton_like) {
-            // Converged: keep the better point without paying for its Jacobian.
-            cost = new_cost;
-            status = Status::converged_function;
-            message = "function tolerance reached";
-          } else {
-            bool ok = true;
-            if (trial_jacobians) {
-              residuals_.swap(trial_residuals_);
-              eval_.swap_jacobians();
-              cost = new_cost;
-            } else if (!evaluate(x_, true, cost, ok, s)) {
-              status = ok ? Status::numerical_failure : Status::user_failure;
-              message = "Jacobian evaluation failed at an accepted point";
-              x_.swap(x_trial_);
-              cost = old_cost;
-              break;
-            }
-            prepare_jacobian(false);
-            gradient_norm = projected_gradient_max_norm();
-            region.accepted(it.relative_decrease);
-            if (gradient_norm <= options_.gradient_tolerance) {
-              status = Status::converged_gradient;
-              message = "gradient tolerance reached";
-            }
-          }
-        } else {
-          ++s.unsuccessful_steps;
-          region.rejected();
-        }
-      }
-      if (!it.step_accepted) speculate = false;
-      if (status == Status::max_iterations && region.too_small()) {
-        status = Status::trust_region_too_small;
-        message = "trust region radius below min_trust_region_radius";
-      }
-      it.cost = cost;
-      it.gradient_max_norm = gradient_norm;
-      it.trust_region_radius = region.radius();
-      if (options_.callback && !options_.callback(it)) {
-        status = Status::user_abort;
-        message = "stopped by the iteration callback";
-      }
-    }
-    run.status = status;
-    run.message = message;
-    run.cost = cost;
+    Steps steps{*this, geodesic};
+    const LoopResult loop = run_trust_region(steps, options_, s, max_iterations, cost, projected_gradient_max_norm());
+    run.status = loop.status;
+    run.message = loop.message;
+    run.cost = loop.cost;
     return run;
   }
+
+  // The generic least-squares problem as a TrustRegionModel (trust_region.hpp): Jacobi-scaled
+  // steps from linear_, optional geodesic acceleration, bounds by projection, and trial points
+  // evaluated with their Jacobians when the loop asks (Options::jacobians_at_trial_points).
+  struct Steps {
+    LevenbergMarquardt& lm;
+    bool geodesic;
+    bool model_from_normal_equations{false};
+    const Eigen::VectorXd* D{nullptr};
+
+    StepResult compute_step(double radius, IterationSummary& it, Summary& s) {
+      D = lm.eval_.has_bounds() ? &lm.D_active_ : &lm.D_;
+      bool valid = lm.linear_.solve(*D, radius, lm.step_scaled_, it.linear_iterations);
+      // The Schur solvers factor the damped normal equations (J^T J + D / mu) d = -g exactly (up
+      // to rounding), so the model decrease follows from g and d without the product J d.
+      model_from_normal_equations = is_schur(lm.options_.linear_solver) &&
+                                    lm.options_.linear_solver != LinearSolverType::schur_pcg && !geodesic &&
+                                    !lm.eval_.has_bounds();
+      if (valid && !model_from_normal_equations) lm.jacobian_times(lm.step_scaled_, lm.Jd_);
+      if (!valid) return StepResult::failed;
+      if (!geodesic) return StepResult::ok;
+      // Geodesic acceleration (Transtrum & Sethna 2012): the second directional derivative
+      // r_vv = (2 / h) ((r(x (+) h v) - r(x)) / h - J v) by one residual evaluation, the
+      // acceleration a = -(J^T J + D / mu)^-1 J^T r_vv with the same factorisation, and the step
+      // v + a / 2, rejected as too curved when 2 |a|_D / |v|_D > max_acceleration_ratio.
+      const double h = lm.options_.geodesic_step;
+      lm.step_ = (h * lm.step_scaled_).cwiseProduct(lm.scale_);
+      lm.eval_.plus(lm.x_, lm.step_, lm.x_trial_);
+      if (!lm.evaluate_residuals(lm.x_trial_, lm.accel_residuals_, s)) {
+        return StepResult::too_curved;  // the probe point itself is not evaluable: the step is far too long
+      }
+      lm.accel_residuals_ = (2.0 / h) * ((lm.accel_residuals_ - lm.residuals_) / h - lm.Jd_);
+      lm.eval_.gradient(lm.accel_residuals_, lm.accel_gradient_);
+      int accel_iterations = 0;
+      valid = lm.linear_.resolve(lm.accel_residuals_, lm.accel_gradient_, lm.accel_, accel_iterations);
+      it.linear_iterations += accel_iterations;
+      if (!valid) return StepResult::failed;
+      const double vn = lm.step_scaled_.cwiseProduct(D->cwiseSqrt()).norm();
+      const double an = lm.accel_.cwiseProduct(D->cwiseSqrt()).norm();
+      const bool too_curved = !(2.0 * an <= lm.options_.max_acceleration_ratio * vn);
+      lm.step_scaled_ += 0.5 * lm.accel_;
+      return too_curved ? StepResult::too_curved : StepResult::ok;
+    }
+
+    double step_norm() {
+      lm.step_ = lm.step_scaled_.cwiseProduct(lm.scale_);
+      return lm.step_.norm();
+    }
+
+    double state_norm() const { return lm.x_.norm(); }
+
+    ModelDecrease model_decrease(double radius) {
+      lm.eval_.plus(lm.x_, lm.step_, lm.x_trial_);
+      if (lm.eval_.has_bounds()) {
+        lm.eval_.project(lm.x_trial_);
+        lm.eval_.minus(lm.x_trial_, lm.x_, lm.step_);
+        lm.step_scaled_ = lm.step_.cwiseQuotient(lm.scale_);
+        lm.jacobian_times(lm.step_scaled_, lm.Jd_);
+      }
+      // For an LM step that decrease is 1/2 |J d|^2 + d^T (D / mu) d: the second term is the part
+      // the damping bought. (With geodesic acceleration this uses v + a / 2, an estimate.)
+      ModelDecrease out;
+      out.damping = lm.step_scaled_.cwiseProduct(lm.step_scaled_).dot(*D) / radius;
+      // L(0) - L(d) = -r^T J d - 1/2 |J d|^2, of the velocity v alone under geodesic acceleration
+      // (as GSL does: the acceleration is not part of the linear model). With J^T r = g and
+      // |J d|^2 = -g^T d - d^T (D / mu) d from the normal equations it is
+      // 1/2 (d^T (D / mu) d - g^T d), a sum of two positive terms.
+      out.total = model_from_normal_equations ? 0.5 * (out.damping - lm.g_.dot(lm.step_scaled_))
+                                              : -lm.residuals_.dot(lm.Jd_) - 0.5 * lm.Jd_.squaredNorm();
+      return out;
+    }
+
+    // A trial point whose Jacobians cannot be evaluated may still have finite residuals; that is
+    // decided by a residual-only evaluation, as without speculation.
+    TrialEvaluation evaluate_trial(bool with_jacobians, double& new_cost, Summary& s) {
+      TrialEvaluation out;
+      bool user_ok = true;
+      if (with_jacobians) out.with_jacobians = lm.evaluate(lm.x_trial_, true, new_cost, user_ok, s, true);
+      out.evaluated = out.with_jacobians || lm.evaluate(lm.x_trial_, false, new_cost, user_ok, s);
+      return out;
+    }
+
+    void accept_trial() { lm.x_.swap(lm.x_trial_); }
+    void restore_point() { lm.x_.swap(lm.x_trial_); }
+
+    bool linearize_accepted(bool trial_jacobians, double& cost, bool& user_ok, Summary& s, double& gradient_norm) {
+      if (trial_jacobians) {
+        lm.residuals_.swap(lm.trial_residuals_);
+        lm.eval_.swap_jacobians();
+      } else if (!lm.evaluate(lm.x_, true, cost, user_ok, s)) {
+        return false;
+      }
+      lm.prepare_jacobian(false);
+      gradient_norm = lm.projected_gradient_max_norm();
+      return true;
+    }
+  };
 
   std::string setup() {
     if (std::string err = eval_.setup(problem_, is_schur(options_.linear_solver), options_.num_threads); !err.empty()) {
@@ -452,7 +376,6 @@ class LevenbergMarquardt {
 
   static constexpr int kMaxDenseColumns = 5000;
   static constexpr double kVanishedColumn = 1e-8;
-  static constexpr double kMinModelShare = 1e-3;
 
   Problem& problem_;
   Options options_;

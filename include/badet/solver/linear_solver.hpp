@@ -23,6 +23,7 @@
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 
+#include "badet/solver/conjugate_gradients.hpp"
 #include "badet/solver/options.hpp"
 #include "badet/solver/problem.hpp"
 
@@ -1026,30 +1027,11 @@ class LinearSolver {
       Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(Lc);
       if (llt.info() != Eigen::Success) return false;
     }
-    dc_.setZero();
-    cg_r_ = rhs_;
-    const double rhs_norm = rhs_.norm();
-    if (rhs_norm == 0.0) return true;
-    apply_preconditioner(cg_r_, cg_z_);
-    cg_p_ = cg_z_;
-    double rz = cg_r_.dot(cg_z_);
-    for (iterations = 0; iterations < options_->max_linear_iterations; ++iterations) {
-      symmetric_product(cg_p_, cg_q_);
-      const double pq = cg_p_.dot(cg_q_);
-      if (!(pq > 0)) return iterations > 0 && dc_.allFinite();
-      const double alpha = rz / pq;
-      dc_ += alpha * cg_p_;
-      cg_r_ -= alpha * cg_q_;
-      if (cg_r_.norm() <= options_->linear_tolerance * rhs_norm) {
-        ++iterations;
-        break;
-      }
-      apply_preconditioner(cg_r_, cg_z_);
-      const double rz_new = cg_r_.dot(cg_z_);
-      cg_p_ = cg_z_ + (rz_new / rz) * cg_p_;
-      rz = rz_new;
-    }
-    return dc_.allFinite();
+    const CgSettings settings{options_->max_linear_iterations, options_->linear_residual_tolerance,
+                              options_->linear_model_tolerance};
+    return solver::conjugate_gradients([this](const Eigen::VectorXd& p, Eigen::VectorXd& q) { symmetric_product(p, q); },
+                                       [this](const Eigen::VectorXd& r, Eigen::VectorXd& z) { apply_preconditioner(r, z); },
+                                       rhs_, dc_, cg_r_, cg_z_, cg_p_, cg_q_, settings, iterations);
   }
 
   static constexpr int kMinRankUpdateWidth = 64;

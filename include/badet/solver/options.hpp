@@ -117,6 +117,10 @@ struct Options {
   /// iterations left, and keep the result of lower cost (Summary::restarted).
   bool restart_on_vanished_column{true};
   int max_consecutive_invalid_steps{5};         ///< failed linear solves / evaluations in a row
+  /// The function tolerance ends a solve only on a step whose own (Gauss-Newton) model decrease
+  /// 1/2 |J d|^2 is at least this share of the predicted decrease: a short, damping-dominated
+  /// step across a plateau is no evidence of a minimum (docs/solver.md). 0: Ceres's plain test.
+  double min_gauss_newton_share{1e-3};
   /// After an accepted step, evaluate the next trial point with its Jacobians into a second
   /// buffer: when it is accepted too (the common case) the residual-only evaluation at the trial
   /// point and the Jacobian evaluation at the accepted one become one evaluation. After a rejected
@@ -126,7 +130,12 @@ struct Options {
   bool jacobi_scaling{true};                    ///< scale columns by 1 / (1 + |J_col|)
   LinearSolverType linear_solver{LinearSolverType::dense_normal};
   int max_linear_iterations{500};               ///< conjugate gradients (schur_pcg)
-  double linear_tolerance{1e-9};                ///< CG stops at |residual| <= tol |rhs|
+  /// schur_pcg's CG stops at |r| <= linear_residual_tolerance |rhs| (0: test off).
+  double linear_residual_tolerance{1e-9};
+  /// schur_pcg's CG stops when i (Q_i - Q_{i-1}) / Q_i < linear_model_tolerance, Q_i its quadratic
+  /// model after iteration i (Nash and Sofer's test, Ceres's eta; 0: test off). The step is then
+  /// inexact; its model decrease is computed from J d.
+  double linear_model_tolerance{0};
   int num_threads{1};                           ///< > 1: residuals and Jacobians evaluated in parallel
   /// Called after every iteration; returning false stops the solve with Status::user_abort.
   std::function<bool(const IterationSummary&)> callback;
@@ -150,7 +159,12 @@ struct Options {
       return fail("need 0 < min_lm_diagonal <= max_lm_diagonal");
     }
     if (max_consecutive_invalid_steps < 1) return fail("max_consecutive_invalid_steps must be >= 1");
-    if (max_linear_iterations < 1 || !(linear_tolerance > 0)) return fail("need max_linear_iterations >= 1, linear_tolerance > 0");
+    if (!(min_gauss_newton_share >= 0) || !(min_gauss_newton_share < 1)) return fail("min_gauss_newton_share must be in [0, 1)");
+    if (max_linear_iterations < 1) return fail("max_linear_iterations must be >= 1");
+    if (!(linear_residual_tolerance >= 0) || !(linear_residual_tolerance < 1)) {
+      return fail("linear_residual_tolerance must be in [0, 1)");
+    }
+    if (!(linear_model_tolerance >= 0) || !(linear_model_tolerance < 1)) return fail("linear_model_tolerance must be in [0, 1)");
     if (num_threads < 1) return fail("num_threads must be >= 1");
     if (!(geodesic_step > 0) || !(max_acceleration_ratio > 0)) return fail("need geodesic_step > 0, max_acceleration_ratio > 0");
     return true;
