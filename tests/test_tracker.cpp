@@ -86,6 +86,32 @@ TEST_CASE("three constant-velocity cars keep their ids, are reported after min_h
   CHECK(tracklets[0].entries.size() == 30);
 }
 
+TEST_CASE("without record_history the tracker reports the same tracks and keeps no entries") {
+  TrackerOptions o;
+  o.record_history = false;
+  Tracker<double> with;
+  Tracker<double> without(o);
+  for (int t = 0; t < 30; ++t) {
+    const std::vector<Box> cars = t < 20 ? std::vector{car(0, t), car(1, t)} : std::vector{car(0, t)};
+    const auto a = step(with, cars);
+    const auto b = step(without, cars);
+    REQUIRE(a.size() == b.size());
+    for (std::size_t k = 0; k < a.size(); ++k) {
+      CHECK(a[k].id == b[k].id);
+      CHECK(a[k].box.center == b[k].box.center);
+      CHECK(a[k].box.yaw == b[k].box.yaw);
+    }
+  }
+  const auto kept = with.tracklets();
+  const auto bare = without.tracklets();
+  REQUIRE(kept.size() == bare.size());
+  for (std::size_t k = 0; k < kept.size(); ++k) {
+    CHECK(kept[k].id == bare[k].id);
+    CHECK_FALSE(kept[k].entries.empty());
+    CHECK(bare[k].entries.empty());
+  }
+}
+
 TEST_CASE("new tracks are reported only after min_hits consecutive matches") {
   TrackerOptions o;
   o.min_hits = 3;

@@ -95,6 +95,15 @@ inline oba::ObaOptions default_oba_options() {
 
 struct TrackletRecord;
 
+namespace detail {
+/// The pipeline keeps each tracklet's frames itself (with the first-stage detection, the RoI grid
+/// and the refined box), so its tracker records none.
+inline tracking::TrackerOptions without_history(tracking::TrackerOptions o) {
+  o.record_history = false;
+  return o;
+}
+}  // namespace detail
+
 /// The pipeline's tracker: ImmortalTracker's settings with the association gate at GIoU > 0
 /// instead of its -0.5. For two equal boxes d apart along their length, GIoU = -(d - l) / (d + l)
 /// once they are disjoint, so GIoU > -0.5 admits a detection up to 3 box lengths from a track's
@@ -306,7 +315,7 @@ template <Detector D>
 class Pipeline {
  public:
   Pipeline(D& detector, const PinholeCamera<double>& camera, const PipelineOptions& options = {})
-      : detector_(&detector), camera_(camera), options_(options), tracker_(options.tracker), oba_(options.oba),
+      : detector_(&detector), camera_(camera), options_(options), tracker_(detail::without_history(options.tracker)), oba_(options.oba),
         pair_matcher_(options.tracks) {
     std::string why;
     const bool valid = options.is_valid(&why);

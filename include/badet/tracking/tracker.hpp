@@ -79,6 +79,10 @@ struct TrackerOptions {
   /// detection votes for the side it agrees with (within 90 degrees) and the track is turned by pi,
   /// its recorded history with it, as soon as more of them disagree than agree (first included).
   bool heading_vote = true;
+  /// Keep every track's entries for tracklets(). A caller that keeps its own per-frame record of
+  /// each track (the pipeline) turns it off, so that a tracklet's history is kept once; tracklets()
+  /// then lists the tracks with no entries.
+  bool record_history = true;
   // Kalman noise (AB3DMOT): P0 = 10 I with 10^4 for the velocities, Q = I with 0.01 for the
   // velocities, R = I.
   double initial_variance = 10.0;            ///< P0 for the 7 box parameters
@@ -260,7 +264,7 @@ class Tracker {
         output_.push_back({t.id, b, t.score, t.detection, t.turned});
         t.turned = false;
       }
-      t.history.entries.push_back({frame_ - 1, b, t.score, t.detection, report});
+      if (options_.record_history) t.history.entries.push_back({frame_ - 1, b, t.score, t.detection, report});
     }
     if (options_.policy == TrackPolicy::max_age) {
       std::size_t kept = 0;
