@@ -1,12 +1,16 @@
 // Pieces shared by the simulated-benchmark examples (sim_eval, badet_demo): the seed range
-// option, the ground-truth rule of the benchmark, and the JSON form of AP results.
+// option, the progress display, the ground-truth rule of the benchmark, and the JSON form of AP
+// results.
 #pragma once
 
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <iostream>
 #include <string>
 #include <vector>
+
+#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -14,6 +18,39 @@
 #include "badet/sim/render.hpp"
 
 namespace badet::examples {
+
+/// Progress over the frames of a seed range on stderr: on a terminal the frame counter is redrawn
+/// in place; in a log (stderr not a terminal) each finished sequence is one line.
+class SeedProgress {
+ public:
+  SeedProgress(std::uint64_t first, std::uint64_t last, int frames, bool quiet)
+      : first_(first), last_(last), frames_(frames), quiet_(quiet), terminal_(isatty(STDERR_FILENO) != 0) {}
+
+  void frame(std::uint64_t seed, int f) const {
+    if (quiet_ || !terminal_) return;
+    std::cerr << "\rseed " << seed << " (" << position(seed) << ") frame " << f + 1 << "/" << frames_ << "   "
+              << std::flush;
+  }
+
+  void sequence_done(std::uint64_t seed) const {
+    if (quiet_ || terminal_) return;
+    std::cerr << "seed " << seed << " (" << position(seed) << "): " << frames_ << " frames" << std::endl;
+  }
+
+  /// Ends the redrawn line.
+  void done() const {
+    if (!quiet_ && terminal_) std::cerr << "\n";
+  }
+
+ private:
+  std::string position(std::uint64_t seed) const {
+    return std::to_string(seed - first_ + 1) + "/" + std::to_string(last_ - first_ + 1);
+  }
+
+  std::uint64_t first_, last_;
+  int frames_;
+  bool quiet_, terminal_;
+};
 
 /// Parses "A-B" (inclusive) or "A"; false unless A <= B.
 inline bool parse_range(const std::string& text, std::uint64_t& a, std::uint64_t& b) {

@@ -58,14 +58,12 @@ int main(int argc, char** argv) {
     double render_seconds = 0;
     long rendered = 0;
     int city = 0, highway = 0;
+    const badet::examples::SeedProgress progress(first, last, frames, quiet);
     for (std::uint64_t seed = first; seed <= last; ++seed) {
       const auto scene = badet::sim::make_scene(seed, so);
       (scene.highway ? highway : city) += 1;
       for (int k = 0; k < frames; ++k) {
-        if (!quiet) {
-          std::cerr << "\rseed " << seed << " (" << (seed - first + 1) << "/" << (last - first + 1) << ") frame "
-                    << k + 1 << "/" << frames << "   " << std::flush;
-        }
+        progress.frame(seed, k);
         const auto t0 = std::chrono::steady_clock::now();
         const auto frame = badet::sim::render_frame(scene, k);
         render_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -77,9 +75,10 @@ int main(int argc, char** argv) {
         const auto g = rule.boxes(frame);
         evaluator.add_frame(d, g);
       }
+      progress.sequence_done(seed);
       if (seed == last) break;
     }
-    if (!quiet) std::cerr << "\n";
+    progress.done();
     const auto r = evaluator.result();
     const double ms = 1e3 * render_seconds / static_cast<double>(rendered);
     std::printf("simulated benchmark: seeds %llu-%llu (%d city, %d highway), %d frames each, %ld frames\n",

@@ -573,6 +573,7 @@ int main(int argc, char** argv) {
     nlohmann::json tracklet_depths = nlohmann::json::array();
     ConvergenceCheck convergence(options.oba);
     const auto wall0 = Clock::now();
+    const badet::examples::SeedProgress progress(first_seed, last_seed, frames, quiet);
 
     for (std::uint64_t seed = first_seed; seed <= last_seed; ++seed) {
       const auto scene = badet::sim::make_scene(seed, so);
@@ -610,10 +611,7 @@ int main(int argc, char** argv) {
       truth.name = std::to_string(seed);
       truth.num_frames = frames;
       for (int f = 0; f < frames; ++f) {
-        if (!quiet) {
-          std::cerr << "\rseed " << seed << " (" << (seed - first_seed + 1) << "/" << (last_seed - first_seed + 1)
-                    << ") frame " << f + 1 << "/" << frames << "   " << std::flush;
-        }
+        progress.frame(seed, f);
         auto t0 = Clock::now();
         const auto frame = badet::sim::render_frame(scene, f);
         render_s += seconds_since(t0);
@@ -628,6 +626,7 @@ int main(int argc, char** argv) {
         pipeline.push({f, &frame.image, frame.T_world_cam});
       }
       const badet::PipelineResult result = pipeline.finish();
+      progress.sequence_done(seed);
 
       // `--oracle-scores`: the score a box would get from the simulated detector's IoU-aware score
       // model, given the same noise and visibility as its detection.
@@ -780,7 +779,7 @@ int main(int argc, char** argv) {
       ++sequences;
       if (seed == last_seed) break;
     }
-    if (!quiet) std::cerr << "\n";
+    progress.done();
     total.mean_keypoint_track_length =
         total.keypoint_tracks > 0 ? track_length_sum / static_cast<double>(total.keypoint_tracks) : 0;
 
