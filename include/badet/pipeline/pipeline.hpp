@@ -315,7 +315,11 @@ template <Detector D>
 class Pipeline {
  public:
   Pipeline(D& detector, const PinholeCamera<double>& camera, const PipelineOptions& options = {})
-      : detector_(&detector), camera_(camera), options_(options), tracker_(detail::without_history(options.tracker)), oba_(options.oba),
+      : detector_(&detector),
+        camera_(camera),
+        options_(options),
+        tracker_(detail::without_history(options.tracker)),
+        oba_(options.oba),
         pair_matcher_(options.tracks) {
     std::string why;
     const bool valid = options.is_valid(&why);

@@ -121,7 +121,7 @@ class LevenbergMarquardt {
     if (first_run) s.initial_cost = cost;
     vanished_column_ = false;
     prepare_jacobian(true);
-    Steps steps{*this, geodesic};
+    Steps steps(*this, geodesic);
     const LoopResult loop = run_trust_region(steps, options_, s, max_iterations, cost, projected_gradient_max_norm());
     run.status = loop.status;
     run.message = loop.message;
@@ -135,19 +135,22 @@ class LevenbergMarquardt {
   struct Steps {
     LevenbergMarquardt& lm;
     bool geodesic;
-    bool model_from_normal_equations{false};
-    const Eigen::VectorXd* D{nullptr};
+    // The Schur solvers factor the damped normal equations (J^T J + D / mu) d = -g exactly (up to
+    // rounding), so the model decrease follows from g and d without the product J d.
+    bool model_from_normal_equations;
+    const Eigen::VectorXd* D;  ///< the LM diagonal: with bounds, the one holding the active set
+
+    Steps(LevenbergMarquardt& solver, bool with_geodesic)
+        : lm(solver),
+          geodesic(with_geodesic),
+          model_from_normal_equations(is_schur(solver.options_.linear_solver) &&
+                                      solver.options_.linear_solver != LinearSolverType::schur_pcg && !with_geodesic &&
+                                      !solver.eval_.has_bounds()),
+          D(solver.eval_.has_bounds() ? &solver.D_active_ : &solver.D_) {}
 
     StepResult compute_step(double radius, IterationSummary& it, Summary& s) {
-      D = lm.eval_.has_bounds() ? &lm.D_active_ : &lm.D_;
-      bool valid = lm.linear_.solve(*D, radius, lm.step_scaled_, it.linear_iterations);
-      // The Schur solvers factor the damped normal equations (J^T J + D / mu) d = -g exactly (up
-      // to rounding), so the model decrease follows from g and d without the product J d.
-      model_from_normal_equations = is_schur(lm.options_.linear_solver) &&
-                                    lm.options_.linear_solver != LinearSolverType::schur_pcg && !geodesic &&
-                                    !lm.eval_.has_bounds();
-      if (valid && !model_from_normal_equations) lm.jacobian_times(lm.step_scaled_, lm.Jd_);
-      if (!valid) return StepResult::failed;
+      if (!lm.linear_.solve(*D, radius, lm.step_scaled_, it.linear_iterations)) return StepResult::failed;
+      if (!model_from_normal_equations) lm.jacobian_times(lm.step_scaled_, lm.Jd_);
       if (!geodesic) return StepResult::ok;
       // Geodesic acceleration (Transtrum & Sethna 2012): the second directional derivative
       // r_vv = (2 / h) ((r(x (+) h v) - r(x)) / h - J v) by one residual evaluation, the
@@ -162,9 +165,9 @@ class LevenbergMarquardt {
       lm.accel_residuals_ = (2.0 / h) * ((lm.accel_residuals_ - lm.residuals_) / h - lm.Jd_);
       lm.eval_.gradient(lm.accel_residuals_, lm.accel_gradient_);
       int accel_iterations = 0;
-      valid = lm.linear_.resolve(lm.accel_residuals_, lm.accel_gradient_, lm.accel_, accel_iterations);
+      const bool solved = lm.linear_.resolve(lm.accel_residuals_, lm.accel_gradient_, lm.accel_, accel_iterations);
       it.linear_iterations += accel_iterations;
-      if (!valid) return StepResult::failed;
+      if (!solved) return StepResult::failed;
       const double vn = lm.step_scaled_.cwiseProduct(D->cwiseSqrt()).norm();
       const double an = lm.accel_.cwiseProduct(D->cwiseSqrt()).norm();
       const bool too_curved = !(2.0 * an <= lm.options_.max_acceleration_ratio * vn);
