@@ -123,9 +123,9 @@ const KittiFrames* kitti_frames() {
   return &data;
 }
 
-// Every KITTI sequence in the data folder; one iteration tracks them all. Arg 0: AB3DMOT's
-// defaults; 1: the same with the immortal policy; 2: ImmortalTracker's settings (3D GIoU >= -0.5,
-// immortal), which the pipeline uses.
+// Every KITTI sequence in the data folder; one iteration tracks them all. Arg 0: badet's default;
+// 1: AB3DMOT v1 (ab3dmot_v1_options); 2: the default with the immortal policy; 3: ImmortalTracker's
+// settings (3D GIoU >= -0.5, immortal, min_hits 1).
 void BM_TrackerKitti(benchmark::State& state) {
   const auto* d = kitti_frames();
   if (d->frames == 0) {
@@ -133,10 +133,19 @@ void BM_TrackerKitti(benchmark::State& state) {
     return;
   }
   badet::tracking::TrackerOptions o;
-  if (state.range(0) >= 1) o.policy = badet::tracking::TrackPolicy::immortal;
-  if (state.range(0) == 2) {
+  const char* label = "default";
+  if (state.range(0) == 1) {
+    o = badet::tracking::ab3dmot_v1_options();
+    label = "ab3dmot (AB3DMOT v1)";
+  }
+  if (state.range(0) >= 2) {
+    o.policy = badet::tracking::TrackPolicy::immortal;
+    label = "default, immortal";
+  }
+  if (state.range(0) == 3) {
     o.metric = badet::tracking::AssociationMetric::giou_3d;
     o.threshold = -0.5;
+    label = "giou immortal (ImmortalTracker)";
   }
   for (auto _ : state) {
     for (std::size_t s = 0; s < d->boxes.size(); ++s) {
@@ -148,9 +157,9 @@ void BM_TrackerKitti(benchmark::State& state) {
   }
   state.counters["frames_per_second"] =
       benchmark::Counter(static_cast<double>(state.iterations() * d->frames), benchmark::Counter::kIsRate);
-  state.SetLabel(state.range(0) == 2 ? "giou immortal (ImmortalTracker)" : state.range(0) == 1 ? "immortal" : "max_age (AB3DMOT)");
+  state.SetLabel(label);
 }
-BENCHMARK(BM_TrackerKitti)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_TrackerKitti)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -1,5 +1,6 @@
 // Tracker::update over frames of arbitrary boxes and scores: reported tracks with valid boxes
 // and unique ids per frame, or std::invalid_argument for a bad box or score.
+#include <algorithm>
 #include <set>
 #include <stdexcept>
 #include <vector>
@@ -9,11 +10,15 @@
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   FuzzedDataProvider in(data, size);
-  badet::tracking::TrackerOptions o;
+  // badet's default or AB3DMOT v1's rules (gate after the assignment, reports of unmatched tracks).
+  badet::tracking::TrackerOptions o =
+      in.ConsumeBool() ? badet::tracking::ab3dmot_v1_options() : badet::tracking::TrackerOptions{};
   o.min_hits = in.ConsumeIntegralInRange<int>(1, 3);
   o.max_age = in.ConsumeIntegralInRange<int>(1, 5);
+  o.report_unmatched_frames = std::min(o.report_unmatched_frames, o.max_age - 1);
   o.metric = in.ConsumeBool() ? badet::tracking::AssociationMetric::giou_3d : badet::tracking::AssociationMetric::iou_3d;
   o.threshold = o.metric == badet::tracking::AssociationMetric::giou_3d ? -0.5 : 0.01;
+  o.gate_after_assignment = o.gate_after_assignment && o.metric == badet::tracking::AssociationMetric::iou_3d;
   badet::tracking::Tracker<double> tracker(o);
   using badet::fuzz::expect;
   const int frames = in.ConsumeIntegralInRange<int>(1, 12);

@@ -51,6 +51,13 @@ if ! "$PYTHON" -c 'import numpy, pytest, scikit_build_core, pybind11' 2>/dev/nul
 else
   say "Python packages already installed"
 fi
+# TrackEval (the HOTA authors' code) and scipy: the peer of python/tests/test_hota.py. Installed
+# without its dependencies, of which its HOTA needs only numpy and scipy.
+if ! "$PYTHON" -c 'import scipy, trackeval.metrics' >/dev/null 2>&1; then
+  say "installing Python packages: scipy trackeval"
+  "$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore scipy
+  "$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore --no-deps trackeval==1.3.0
+fi
 # dask.distributed: the test of python/examples/distributed_dask.py (skipped where it is missing).
 if ! "$PYTHON" -c 'import dask.distributed' 2>/dev/null; then
   say "installing Python packages: dask[distributed]"

@@ -353,6 +353,10 @@ TEST_CASE("the pipeline rejects bad input with messages naming it") {
   badet::PipelineOptions o;
   o.tracks.min_track_length = 1;
   CHECK_THROWS_WITH_AS(badet::Pipeline(det, kCamera, o), doctest::Contains("min_track_length"), std::invalid_argument);
+  badet::PipelineOptions coasting;
+  coasting.tracker.report_unmatched_frames = 1;  // a tracklet frame without a detection
+  CHECK_THROWS_WITH_AS(badet::Pipeline(det, kCamera, coasting), doctest::Contains("report_unmatched_frames"),
+                       std::invalid_argument);
 }
 
 TEST_CASE("the observation filter sees every tracklet before OBA and its changes reach OBA") {

@@ -61,7 +61,7 @@ TEST_CASE("the constant-velocity prediction equals KalmanFilter::predict with F 
 }
 
 TEST_CASE("three constant-velocity cars keep their ids, are reported after min_hits, and are filtered") {
-  Tracker<double> tr;  // AB3DMOT defaults: max_age 2, min_hits 3
+  Tracker<double> tr(badet::tracking::ab3dmot_v1_options());  // max_age 2, min_hits 3
   std::map<int, int> id_of_car;
   for (int t = 0; t < 30; ++t) {
     const auto out = step(tr, {car(0, t), car(1, t), car(2, t)});
@@ -182,7 +182,8 @@ TEST_CASE("max_age deletes a track after max_age unmatched frames; immortal trac
     }
     return ids;
   };
-  TrackerOptions ab3d;  // max_age 2
+  TrackerOptions ab3d;
+  ab3d.max_age = 2;
   const auto one_missed = run(ab3d, 1);
   CHECK(one_missed.front() == one_missed.back());
   const auto two_missed = run(ab3d, 2);
@@ -371,7 +372,7 @@ TEST_CASE("score gating drops low detections and the tracker is deterministic") 
   CHECK(!a.empty());
 }
 
-TEST_CASE("KITTI 0000: the AB3DMOT-default tracker reaches the measured MOTA and sAMOTA") {
+TEST_CASE("KITTI 0000: the default tracker reaches the measured MOTA and sAMOTA") {
   const auto data = badet::test::data_dir();
   const fs::path root = data ? *data / "kitti-tracking" : fs::path();
   if (!data || !fs::is_regular_file(root / "detections" / "pointrcnn_Car" / "0000.txt")) {
@@ -406,4 +407,144 @@ TEST_CASE("KITTI 0000: the AB3DMOT-default tracker reaches the measured MOTA and
   CHECK(s.samota > 0.90);
   CHECK(s.best.mota > 0.80);
   CHECK(s.best.id_switches <= 2);
+}
+
+namespace {
+
+// A box at x along the camera x axis (z = 20), 4 m long: boxes at the same y, z and size overlap
+// as intervals, 3D IoU = overlap / (8 - overlap).
+Box at_x(double x) { return Box{Eigen::Vector3d(x, 0.8, 20.0), 4.0, 1.8, 1.5, 0.0}; }
+
+}  // namespace
+
+TEST_CASE("gating after the assignment (AB3DMOT) takes the largest total overlap, then undoes the pairs below the gate") {
+  // Tracks T1 at x = 0 and T2 at 5.5; detections D1 at 2.0 (IoU 1/3 with T1, 1/15 with T2), D2 at
+  // -2.2 (0.29 with T1), D3 far away. The largest total is T1-D2 + T2-D1 (0.357 > 1/3), and T2-D1
+  // falls under the gate 0.1; the admissible pairs first give T1-D1.
+  REQUIRE(badet::iou_3d(at_x(0), at_x(2.0)) == doctest::Approx(1.0 / 3.0));
+  REQUIRE(badet::iou_3d(at_x(0), at_x(-2.2)) == doctest::Approx(1.8 / 6.2));
+  REQUIRE(badet::iou_3d(at_x(5.5), at_x(2.0)) == doctest::Approx(0.5 / 7.5));
+  auto run = [](bool after) {
+    TrackerOptions o;
+    o.threshold = 0.1;
+    o.gate_after_assignment = after;
+    Tracker<double> tr(o);
+    step(tr, {at_x(0), at_x(5.5)});
+    return step(tr, {at_x(2.0), at_x(-2.2), at_x(60.0)});
+  };
+  const auto detection_of = [](const auto& out, int id) {
+    for (const auto& o : out) {
+      if (o.id == id) return o.detection;
+    }
+    return -2;
+  };
+  const auto before = run(false);
+  CHECK(detection_of(before, 1) == 0);  // T1 takes D1
+  CHECK(detection_of(before, 3) == 1);  // D2 starts track 3, D3 track 4
+  CHECK(detection_of(before, 4) == 2);
+  const auto after = run(true);
+  CHECK(detection_of(after, 1) == 1);  // T1 takes D2
+  CHECK(detection_of(after, 2) == -2);  // T2-D1 undone: T2 unmatched, not reported
+  // AB3DMOT's start order: the detections left unassigned (D3) before the undone ones (D1).
+  CHECK(detection_of(after, 3) == 2);
+  CHECK(detection_of(after, 4) == 0);
+}
+
+TEST_CASE("AB3DMOT v1's reporting: every match counts towards min_hits, one predicted frame after a miss") {
+  Tracker<double> tr(badet::tracking::ab3dmot_v1_options());
+  for (int t = 0; t < 6; ++t) REQUIRE(step(tr, {car(0, t)}).size() == 1);
+  // Missed once: reported with the prediction (moved by the velocity), no detection, the last score.
+  const auto coast = step(tr, {});
+  REQUIRE(coast.size() == 1);
+  CHECK(coast[0].detection == -1);
+  CHECK(coast[0].score == 1.0);
+  CHECK((coast[0].box.center - car(0, 6).center).norm() < 0.05);
+  // Matched again: reported at once, since the 7 matches count, not the run of 1 since the miss.
+  CHECK(step(tr, {car(0, 7)}).size() == 1);
+  TrackerOptions streak = badet::tracking::ab3dmot_v1_options();
+  streak.count_all_hits = false;
+  Tracker<double> tr2(streak);
+  for (int t = 0; t < 6; ++t) step(tr2, {car(0, t)});
+  step(tr2, {});
+  CHECK(step(tr2, {car(0, 7)}).empty());  // run of 1 < min_hits 3
+  // Missed twice: deleted (max_age 2); the new track is reported from its third match on.
+  step(tr, {});
+  step(tr, {});
+  CHECK(step(tr, {car(0, 10)}).empty());
+  CHECK(step(tr, {car(0, 11)}).empty());
+  const auto reborn = step(tr, {car(0, 12)});
+  REQUIRE(reborn.size() == 1);
+  CHECK(reborn[0].id == 2);
+}
+
+TEST_CASE("flip_track turns the track's heading to the detection's side instead of the detection") {
+  auto last_yaw = [](bool flip_track) {
+    TrackerOptions o;
+    o.flip_track = flip_track;
+    o.heading_vote = false;
+    Tracker<double> tr(o);
+    double yaw = 0;
+    for (int t = 0; t < 6; ++t) {
+      Box b = car(0, t);
+      if (t >= 3) b.yaw = badet::opposite_heading(b.yaw);
+      const auto out = step(tr, {b});
+      REQUIRE(out.size() == 1);
+      yaw = out[0].box.yaw;
+    }
+    return yaw;
+  };
+  const double side = -std::numbers::pi / 2;
+  CHECK(std::abs(badet::heading_difference(last_yaw(false), side)) < 1e-9);
+  CHECK(std::abs(badet::heading_difference(last_yaw(true), badet::opposite_heading(side))) < 1e-9);
+}
+
+TEST_CASE("bottom_center_state filters KITTI's bottom centre: a car on the road keeps its bottom while h changes") {
+  // Detections with the bottom at y = 1.6 and the height alternating 1.4 / 1.8.
+  auto bottoms = [](bool bottom_state) {
+    TrackerOptions o;
+    o.bottom_center_state = bottom_state;
+    Tracker<double> tr(o);
+    std::vector<double> out;
+    for (int t = 0; t < 8; ++t) {
+      const double h = t % 2 == 0 ? 1.4 : 1.8;
+      const Box b{Eigen::Vector3d(0.0, 1.6 - h / 2, 20.0), 4.0, 1.8, h, 0.0};
+      const auto r = step(tr, {b});
+      REQUIRE(r.size() == 1);
+      out.push_back(r[0].box.kitti_bottom_center().y());
+    }
+    return out;
+  };
+  double spread_bottom = 0, spread_centre = 0;
+  for (double y : bottoms(true)) spread_bottom = std::max(spread_bottom, std::abs(y - 1.6));
+  for (double y : bottoms(false)) spread_centre = std::max(spread_centre, std::abs(y - 1.6));
+  CHECK(spread_bottom < 1e-9);
+  CHECK(spread_centre > 0.01);
+}
+
+TEST_CASE("birth_score_threshold: a low-scored detection continues a track but starts none") {
+  TrackerOptions o;
+  o.birth_score_threshold = 0.5;
+  Tracker<double> tr(o);
+  const std::vector<Box> two{car(0, 0), car(1, 0)};
+  const std::vector<double> scores{0.9, 0.1};
+  CHECK(tr.update(two, scores).size() == 1);  // car 1 is too weak to start a track
+  CHECK(tr.num_tracks() == 1);
+  const std::vector<Box> one{car(0, 1)};
+  const std::vector<double> weak{0.1};
+  const auto out = tr.update(one, weak);
+  REQUIRE(out.size() == 1);
+  CHECK(out[0].id == 1);
+}
+
+TEST_CASE("option checks of the AB3DMOT rules") {
+  TrackerOptions o;
+  o.gate_after_assignment = true;
+  o.metric = badet::tracking::AssociationMetric::giou_3d;
+  CHECK_THROWS_WITH_AS(Tracker<double>{o}, doctest::Contains("gate_after_assignment"), std::invalid_argument);
+  TrackerOptions r;
+  r.report_unmatched_frames = -1;
+  CHECK_THROWS_WITH_AS(Tracker<double>{r}, doctest::Contains("report_unmatched_frames"), std::invalid_argument);
+  TrackerOptions b;
+  b.birth_score_threshold = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_WITH_AS(Tracker<double>{b}, doctest::Contains("birth_score_threshold"), std::invalid_argument);
 }

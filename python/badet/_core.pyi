@@ -19,6 +19,7 @@ from .sim import generate_sequence as generate_sequence
 from .sim import simulate_detections as simulate_detections
 from .tracking import Tracker as Tracker
 from .tracking import evaluate_clear_mot as evaluate_clear_mot
+from .tracking import evaluate_hota as evaluate_hota
 from .tracking import evaluate_kitti_mot as evaluate_kitti_mot
 from .tracking import linear_assignment as linear_assignment
 from .tracking import read_kitti_detections as read_kitti_detections

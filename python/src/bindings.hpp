@@ -48,6 +48,8 @@ inline std::string shape_of(const py::array& a) {
 // Converts `obj` to a C-contiguous float64 array. Lists and tuples are converted; an existing
 // numpy array must already be float64 (no silent precision change), but may have any layout.
 inline Array as_float64(const py::handle& obj, const char* name) {
+  // Already a C-contiguous float64 array (the common case, per frame in tracking loops): no copy.
+  if (Array::check_(obj)) return py::reinterpret_borrow<Array>(obj);
   if (py::isinstance<py::array>(obj)) {
     const auto a = py::reinterpret_borrow<py::array>(obj);
     // Equality, not identity: an unpickled array (multiprocessing, Dask) has its own dtype object.
@@ -115,11 +117,12 @@ E get_choice(const py::handle& v, const std::string& name, std::initializer_list
   value_error("options['" + name + "']: expected " + expected);
 }
 
-/// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted.
-inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* name) {
+/// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted into `out`
+/// (cleared first; a caller's buffer, reused across calls).
+inline void boxes_from(const py::handle& obj, const char* name, std::vector<Box3D<double>>& out) {
   const Array a = as_float64(obj, name);
   check_shape(a, name, {7}, 1, "(N, 7)");
-  std::vector<Box3D<double>> out;
+  out.clear();
   out.reserve(static_cast<std::size_t>(a.shape(0)));
   for (py::ssize_t i = 0; i < a.shape(0); ++i) {
     const double* r = a.data() + 7 * i;
@@ -128,6 +131,12 @@ inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* 
     }
     out.push_back(Box3D<double>{Eigen::Vector3d(r[0], r[1], r[2]), r[3], r[4], r[5], r[6]});
   }
+}
+
+/// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted.
+inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* name) {
+  std::vector<Box3D<double>> out;
+  boxes_from(obj, name, out);
   return out;
 }
 

@@ -2,6 +2,7 @@
 // tracking readers and writer, and the CLEAR-MOT / sAMOTA evaluator. Options are passed as a dict
 // (or keyword arguments); an unknown name raises ValueError listing the known ones.
 #include <cmath>
+#include <utility>
 #include <limits>
 #include <span>
 #include <string>
@@ -41,15 +42,29 @@ badet::tracking::TrackerOptions tracker_options(const py::dict& d) {
                                               "assignment",       "policy",
                                               "max_age",          "min_hits",
                                               "score_threshold",  "yaw_flip",
-                                              "heading_vote",
+                                              "heading_vote",     "flip_track",
+                                              "gate_after_assignment", "count_all_hits",
+                                              "report_unmatched_frames", "bottom_center_state",
+                                              "birth_score_threshold", "preset",
                                               "initial_variance", "initial_velocity_variance",
                                               "process_variance", "process_velocity_variance",
                                               "measurement_variance"};
   badet::tracking::TrackerOptions o;
+  // A preset first, so that the other names change it whatever their order.
+  if (d.contains("preset")) {
+    const auto preset = get_as<std::string>(d["preset"], "preset");
+    if (preset == "ab3dmot") {
+      o = badet::tracking::ab3dmot_v1_options();
+    } else if (preset != "default") {
+      value_error("options['preset']: expected 'default' or 'ab3dmot', got '" + preset + "'");
+    }
+  }
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
     const auto& v = item.second;
-    if (name == "metric") {
+    if (name == "preset") {
+      continue;
+    } else if (name == "metric") {
       const auto m = badet::tracking::parse_association_metric(get_as<std::string>(v, name));
       if (!m) value_error("options['metric']: expected 'iou_3d', 'giou_3d', 'iou_bev' or 'center_distance'");
       o.metric = *m;
@@ -72,6 +87,18 @@ badet::tracking::TrackerOptions tracker_options(const py::dict& d) {
       o.yaw_flip = get_as<bool>(v, name);
     } else if (name == "heading_vote") {
       o.heading_vote = get_as<bool>(v, name);
+    } else if (name == "flip_track") {
+      o.flip_track = get_as<bool>(v, name);
+    } else if (name == "gate_after_assignment") {
+      o.gate_after_assignment = get_as<bool>(v, name);
+    } else if (name == "count_all_hits") {
+      o.count_all_hits = get_as<bool>(v, name);
+    } else if (name == "report_unmatched_frames") {
+      o.report_unmatched_frames = get_as<int>(v, name);
+    } else if (name == "bottom_center_state") {
+      o.bottom_center_state = get_as<bool>(v, name);
+    } else if (name == "birth_score_threshold") {
+      o.birth_score_threshold = get_as<double>(v, name);
     } else if (name == "initial_variance") {
       o.initial_variance = get_as<double>(v, name);
     } else if (name == "initial_velocity_variance") {
@@ -94,7 +121,8 @@ badet::tracking::TrackerOptions tracker_options(const py::dict& d) {
 badet::eval::ClearMotOptions mot_options(const py::dict& d) {
   static const std::vector<std::string> names{"object_class", "neighbour_classes", "overlap",
                                               "min_overlap",  "max_truncation",    "max_occlusion",
-                                              "min_height",   "dontcare_min_overlap", "recall_steps"};
+                                              "min_height",   "dontcare_min_overlap", "recall_steps",
+                                              "hota"};
   badet::eval::ClearMotOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -119,6 +147,8 @@ badet::eval::ClearMotOptions mot_options(const py::dict& d) {
       o.dontcare_min_overlap = get_as<double>(v, name);
     } else if (name == "recall_steps") {
       o.recall_steps = get_as<int>(v, name);
+    } else if (name == "hota") {
+      o.hota = get_as<bool>(v, name);
     } else {
       value_error("options: unknown name '" + name + "', expected one of " + joined(names));
     }
@@ -135,7 +165,8 @@ class PyTracker {
   explicit PyTracker(const badet::tracking::TrackerOptions& o) : tracker_(o) {}
 
   IntArray update(const py::handle& boxes_obj, const py::handle& scores_obj, const py::handle& pose_obj) {
-    const auto boxes = boxes_from(boxes_obj, "boxes");
+    boxes_from(boxes_obj, "boxes", boxes_);
+    const auto& boxes = boxes_;
     const Array s = as_float64(scores_obj, "scores");
     check_shape(s, "scores", {}, 1, "(N,)");
     if (s.shape(0) != static_cast<py::ssize_t>(boxes.size())) {
@@ -150,7 +181,9 @@ class PyTracker {
     IntArray ids(static_cast<py::ssize_t>(boxes.size()));
     auto* p = ids.mutable_data();
     std::fill(p, p + boxes.size(), -1);
-    for (const auto& o : last_) p[o.detection] = o.id;
+    for (const auto& o : last_) {
+      if (o.detection >= 0) p[o.detection] = o.id;  // reports without a match this frame have none
+    }
     return ids;
   }
 
@@ -221,6 +254,7 @@ class PyTracker {
   }
 
  private:
+  std::vector<Box> boxes_;  ///< this frame's boxes, reused
   badet::tracking::Tracker<double> tracker_;
   std::vector<badet::tracking::TrackedObject<double>> last_;
 };
@@ -253,6 +287,11 @@ py::dict labels_to_dict(const std::vector<badet::eval::KittiLabel>& rows) {
   return d;
 }
 
+std::vector<std::pair<const char*, double>> hota_fields(const badet::eval::HotaResult& h) {
+  return {{"hota", h.hota},   {"deta", h.deta},   {"assa", h.assa},   {"detre", h.detre},
+          {"detpr", h.detpr}, {"assre", h.assre}, {"asspr", h.asspr}, {"loca", h.loca}};
+}
+
 py::dict mot_to_dict(const badet::eval::ClearMotResult& r) {
   py::dict d;
   d["num_gt"] = r.num_gt;
@@ -278,7 +317,48 @@ py::dict mot_to_dict(const badet::eval::ClearMotResult& r) {
   d["smota"] = r.smota;
   d["recall_target"] = r.recall_target;
   d["score_threshold"] = r.score_threshold;
+  if (r.hota) {
+    for (const auto& [key, value] : hota_fields(*r.hota)) d[py::str(key)] = value;
+  }
   return d;
+}
+
+badet::eval::HotaSequence hota_sequence(const py::handle& obj, std::size_t k) {
+  const std::string p = "sequences[" + std::to_string(k) + "]";
+  if (!py::isinstance<py::dict>(obj)) value_error(p + ": expected a dict");
+  const auto d = py::reinterpret_borrow<py::dict>(obj);
+  for (const char* key : {"num_gt_ids", "num_tracker_ids", "gt_ids", "tracker_ids", "similarity_scores"}) {
+    if (!d.contains(key)) value_error(p + ": missing '" + key + "'");
+  }
+  badet::eval::HotaSequence s;
+  s.num_gt_ids = get_as<int>(d["num_gt_ids"], "num_gt_ids");
+  s.num_tracker_ids = get_as<int>(d["num_tracker_ids"], "num_tracker_ids");
+  const auto gt = get_as<std::vector<std::vector<int>>>(d["gt_ids"], "gt_ids");
+  const auto tr = get_as<std::vector<std::vector<int>>>(d["tracker_ids"], "tracker_ids");
+  const auto sims = py::reinterpret_borrow<py::sequence>(d["similarity_scores"]);
+  if (gt.size() != tr.size() || gt.size() != static_cast<std::size_t>(py::len(sims))) {
+    value_error(p + ": gt_ids, tracker_ids and similarity_scores must have one entry per frame");
+  }
+  for (std::size_t f = 0; f < gt.size(); ++f) {
+    badet::eval::HotaFrame hf;
+    hf.gt_ids = gt[f];
+    hf.tracker_ids = tr[f];
+    const std::string name = p + ".similarity_scores[" + std::to_string(f) + "]";
+    const auto a = as_float64(sims[f], name.c_str());
+    const auto rows = static_cast<py::ssize_t>(gt[f].size());
+    const auto cols = static_cast<py::ssize_t>(tr[f].size());
+    if (a.size() != rows * cols || (a.ndim() != 2 && rows * cols != 0)) {
+      value_error(p + ".similarity_scores[" + std::to_string(f) + "]: expected shape (" + std::to_string(rows) + ", " +
+                  std::to_string(cols) + ")");
+    }
+    hf.similarity.resize(rows, cols);
+    const double* data = a.data();
+    for (py::ssize_t i = 0; i < rows; ++i) {
+      for (py::ssize_t j = 0; j < cols; ++j) hf.similarity(i, j) = data[i * cols + j];
+    }
+    s.frames.push_back(std::move(hf));
+  }
+  return s;
 }
 
 std::vector<badet::eval::MotSequence> sequences_from(const std::vector<std::string>& labels,
@@ -311,8 +391,11 @@ void bind_tracking(py::module_& m) {
              return PyTracker(tracker_options(merged(options, kwargs)));
            }),
            py::arg("options") = py::none(),
-           "Options as a dict and/or keyword arguments: metric, threshold, assignment, policy, max_age, "
-           "min_hits, score_threshold, yaw_flip, heading_vote and the Kalman variances. Unknown names raise ValueError.")
+           "Options as a dict and/or keyword arguments: preset ('default' or 'ab3dmot', AB3DMOT v1's released "
+           "code; the other names change it), metric, threshold, assignment, policy, max_age, min_hits, "
+           "score_threshold, birth_score_threshold, yaw_flip, heading_vote, flip_track, gate_after_assignment, "
+           "count_all_hits, report_unmatched_frames, bottom_center_state and the Kalman variances. Unknown names raise "
+           "ValueError.")
       .def(
           "update",
           [](PyTracker& t, const py::handle& boxes, const py::handle& scores, const py::handle& pose) {
@@ -451,6 +534,26 @@ void bind_tracking(py::module_& m) {
       py::arg("label_files"), py::arg("result_files"), py::arg("options") = py::none(),
       py::arg("score_threshold") = -std::numeric_limits<double>::infinity(), py::arg("recall_target") = 1.0,
       "CLEAR-MOT with KITTI's rules over pairs of label and result files; returns a dict of counts and metrics.");
+  m.def(
+      "evaluate_hota",
+      [](const py::sequence& sequences) {
+        badet::eval::HotaAccumulator acc;
+        for (std::size_t k = 0; k < static_cast<std::size_t>(py::len(sequences)); ++k) {
+          acc.add(hota_sequence(sequences[k], k));
+        }
+        const auto h = acc.result();
+        py::dict d;
+        for (const auto& [key, value] : hota_fields(h)) d[py::str(key)] = value;
+        d["hota_alpha"] = std::vector<double>(h.hota_alpha.begin(), h.hota_alpha.end());
+        d["deta_alpha"] = std::vector<double>(h.deta_alpha.begin(), h.deta_alpha.end());
+        d["assa_alpha"] = std::vector<double>(h.assa_alpha.begin(), h.assa_alpha.end());
+        return d;
+      },
+      py::arg("sequences"),
+      "HOTA (Luiten et al. 2021) over sequences, each a dict as TrackEval's HOTA takes it: num_gt_ids, "
+      "num_tracker_ids, and per frame gt_ids, tracker_ids (dense ids) and similarity_scores (gt x tracker, in [0, 1]). "
+      "Returns hota, deta, assa, detre, detpr, assre, asspr, loca (means over alpha = 0.05 ... 0.95) and the per-alpha "
+      "hota, deta, assa.");
   m.def(
       "evaluate_kitti_mot",
       [](const std::vector<std::string>& labels, const std::vector<std::string>& results, const py::object& options) {

@@ -215,3 +215,40 @@ def test_kitti_sequence_0000_end_to_end(tmp_path):
     s = tracking.evaluate_kitti_mot([str(root / "label_02" / "0000.txt")], [str(res)])
     assert s["samota"] > 0.9
     assert s["best"]["mota"] > 0.8
+
+
+def test_ab3dmot_preset_reproduces_ab3dmot_v1_rows_on_kitti_0000():
+    """preset='ab3dmot' against AB3DMOT v1's own output for the same detections, row for row: the
+    boxes (bottom centre, as the files hold them), the ids (same start order) and the scores."""
+    root = data_root()
+    det_file = root / "detections" / "pointrcnn_Car" / "0000.txt"
+    ref_file = root / "ab3dmot_v1_results" / "0000.txt"
+    if not det_file.is_file() or not ref_file.is_file():
+        pytest.skip("KITTI tracking data or AB3DMOT v1 results not found (set BADET_DATA_DIR)")
+    dets = tracking.read_kitti_detections(str(det_file))
+    ref = tracking.read_kitti_tracking_results(str(ref_file))
+    tr = badet.Tracker(preset="ab3dmot")
+    ours = {}
+    for f in range(int(dets["frame"].max()) + 1):
+        sel = np.flatnonzero(dets["frame"] == f)
+        tr.update(dets["box3d"][sel], dets["score"][sel])
+        out = tr.tracks()
+        for tid, box, score in zip(out["ids"], out["boxes"], out["scores"]):
+            ours[(f, int(tid))] = np.r_[box, score]
+    theirs = {(int(f), int(i)): np.r_[b, s] for f, i, b, s in zip(ref["frame"], ref["track_id"], ref["box3d"], ref["score"])}
+    # The reference's ids start at 1 in this sequence; its values have 6 decimals.
+    assert len(ours) == len(theirs)
+    equal = sum(1 for key, v in theirs.items() if key in ours and np.allclose(ours[key], v, rtol=0, atol=2e-6))
+    assert equal >= 0.99 * len(theirs)
+
+
+def test_reports_without_a_match_have_no_detection():
+    tr = badet.Tracker(preset="ab3dmot")
+    for t in range(4):
+        tr.update(np.array([car(0, t)]), np.ones(1))
+    ids = tr.update(np.zeros((0, 7)), np.zeros(0))
+    assert ids.shape == (0,)
+    out = tr.tracks()
+    assert out["ids"].tolist() == [1] and out["detections"].tolist() == [-1]
+    with pytest.raises(ValueError, match="preset"):
+        badet.Tracker(preset="ab3dmot_v2")

@@ -26,6 +26,7 @@
 #include <Eigen/Core>
 
 #include "badet/common/error.hpp"
+#include "badet/eval/hota.hpp"
 #include "badet/eval/kitti_io.hpp"
 #include "badet/geometry/iou.hpp"
 #include "badet/tracking/assignment.hpp"
@@ -53,6 +54,9 @@ struct ClearMotOptions {
   double min_height = 25;             ///< unmatched tracker boxes this high (px) or less are ignored
   double dontcare_min_overlap = 0.5;  ///< unmatched tracker boxes more than this inside DontCare are ignored
   int recall_steps = 40;              ///< sAMOTA / AMOTA recall steps 1/L, 2/L, ..., 1
+  /// Also compute HOTA (eval/hota.hpp) on the boxes CLEAR MOT evaluates, with the overlap as the
+  /// similarity. evaluate_kitti_mot computes it for `all` and `best` only.
+  bool hota = true;
 
   bool is_valid(std::string* why = nullptr) const {
     auto fail = [&](const char* msg) {
@@ -104,6 +108,7 @@ struct ClearMotResult {
   double smota{0};           ///< at the recall target r: clamp(1 - (fn + fp + ids - (1 - r) num_gt) / (r num_gt), 0, 1)
   double recall_target{1};
   double score_threshold{-std::numeric_limits<double>::infinity()};
+  std::optional<HotaResult> hota;  ///< with ClearMotOptions::hota
 };
 
 /// The full KITTI / AB3DMOT protocol: all boxes, then one evaluation per recall step.
@@ -211,6 +216,9 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
 
   ClearMotResult r;
   r.score_threshold = score_threshold;
+  std::optional<HotaAccumulator> hota_acc;
+  if (options.hota) hota_acc.emplace();
+  HotaAccumulator* hota = hota_acc ? &*hota_acc : nullptr;
   tracking::LinearAssignment<double> solver;
   std::vector<tracking::AssignmentPair> pairs;
   Eigen::MatrixXd cost;
@@ -254,6 +262,12 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
     // and whether it is ignored there.
     std::map<int, std::vector<int>> traj;
     std::map<int, std::vector<char>> traj_ignored;
+    // HOTA on what CLEAR MOT evaluates: ignored ground truth, the tracker boxes matched to it and
+    // the ignored unmatched tracker boxes are left out; ids made dense per sequence.
+    HotaSequence hota_seq;
+    std::map<int, int> hota_gt_id, hota_tracker_id;
+    auto dense = [](std::map<int, int>& ids, int id) { return ids.emplace(id, static_cast<int>(ids.size())).first->second; };
+    std::vector<int> hota_rows, hota_cols;
     for (std::size_t f = 0; f < nf; ++f) {
       const auto& g = gt[f];
       const auto& t = trk[f];
@@ -272,11 +286,15 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
         gt_match[static_cast<std::size_t>(p.row)] = p.col;
         trk_matched[static_cast<std::size_t>(p.col)] = 1;
       }
+      std::vector<char> trk_kept(t.size(), 1);
+      hota_rows.clear();
       for (std::size_t i = 0; i < g.size(); ++i) {
         const auto& gg = seq.ground_truth[g[i]];
         const bool ignored = gt_neighbour[g[i]] || gg.truncated > options.max_truncation ||
                              gg.occluded > options.max_occlusion;
         const int j = gt_match[i];
+        if (ignored && j >= 0) trk_kept[static_cast<std::size_t>(j)] = 0;
+        if (!ignored) hota_rows.push_back(static_cast<int>(i));
         if (j >= 0 && tp_track_scores != nullptr) {
           tp_track_scores->push_back(track_score[seq.results[t[static_cast<std::size_t>(j)]].track_id]);
         }
@@ -304,10 +322,34 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
         }
         if (ignored) {
           ++r.ignored_tracker;
+          trk_kept[j] = 0;
         } else {
           ++r.fp;
         }
       }
+      if (hota != nullptr) {
+        hota_cols.clear();
+        for (std::size_t j = 0; j < t.size(); ++j) {
+          if (trk_kept[j]) hota_cols.push_back(static_cast<int>(j));
+        }
+        HotaFrame hf;
+        hf.similarity.resize(static_cast<Eigen::Index>(hota_rows.size()), static_cast<Eigen::Index>(hota_cols.size()));
+        for (std::size_t a = 0; a < hota_rows.size(); ++a) {
+          hf.gt_ids.push_back(dense(hota_gt_id, seq.ground_truth[g[static_cast<std::size_t>(hota_rows[a])]].track_id));
+          for (std::size_t b = 0; b < hota_cols.size(); ++b) {
+            hf.similarity(static_cast<Eigen::Index>(a), static_cast<Eigen::Index>(b)) =
+                std::clamp(-cost(hota_rows[a], hota_cols[b]), 0.0, 1.0);
+          }
+        }
+        for (const int b : hota_cols) hf.tracker_ids.push_back(dense(hota_tracker_id, seq.results[t[static_cast<std::size_t>(b)]].track_id));
+        hota_seq.frames.push_back(std::move(hf));
+      }
+    }
+
+    if (hota != nullptr) {
+      hota_seq.num_gt_ids = static_cast<int>(hota_gt_id.size());
+      hota_seq.num_tracker_ids = static_cast<int>(hota_tracker_id.size());
+      hota->add(hota_seq);
     }
 
     // The devkit's trajectory pass: ID switches, fragmentations, MT / PT / ML.
@@ -347,6 +389,7 @@ inline ClearMotResult evaluate_clear_mot(std::span<const MotSequence> sequences,
     }
   }
   detail::finish_metrics(r, recall_target);
+  if (hota != nullptr) r.hota = hota->result();
   return r;
 }
 
@@ -382,12 +425,15 @@ inline KittiMotSummary evaluate_kitti_mot(std::span<const MotSequence> sequences
   std::vector<double> scores;
   s.all = evaluate_clear_mot(sequences, options, -std::numeric_limits<double>::infinity(), 1.0, &scores);
   s.best = s.all;
+  ClearMotOptions step_options = options;
+  step_options.hota = false;
+  double best_threshold = -std::numeric_limits<double>::infinity();
   // AB3DMOT's recall base: every matched box plus the misses (tp + ignored_tp + fn).
   const auto steps = recall_step_thresholds(scores, s.all.tp + s.all.ignored_tp + s.all.fn, options.recall_steps);
   double best_mota = -std::numeric_limits<double>::infinity();
   for (const auto& [recall, threshold] : steps) {
     if (recall > 1.0 + 1e-9) break;
-    const auto r = evaluate_clear_mot(sequences, options, threshold, std::min(recall, 1.0));
+    const auto r = evaluate_clear_mot(sequences, step_options, threshold, std::min(recall, 1.0));
     s.recalls.push_back(recall);
     s.thresholds.push_back(threshold);
     s.motas.push_back(r.mota);
@@ -397,8 +443,12 @@ inline KittiMotSummary evaluate_kitti_mot(std::span<const MotSequence> sequences
     s.amotp += r.motp;
     if (r.mota > best_mota) {
       best_mota = r.mota;
+      best_threshold = threshold;
       s.best = r;
     }
+  }
+  if (options.hota && !s.thresholds.empty()) {
+    s.best.hota = evaluate_clear_mot(sequences, options, best_threshold, s.best.recall_target).hota;
   }
   s.samota /= options.recall_steps;
   s.amota /= options.recall_steps;

@@ -168,6 +168,11 @@ struct PipelineOptions {
     };
     std::string inner;
     if (!tracker.is_valid(&inner)) return fail("tracker: " + inner);
+    // Each tracklet frame is a detection (its RoI features, its box for OBA); missed frames are
+    // the interpolation's.
+    if (tracker.report_unmatched_frames != 0) {
+      return fail("tracker.report_unmatched_frames must be 0 (the pipeline interpolates missed frames)");
+    }
     if (!tracks.is_valid(&inner)) return fail("tracks: " + inner);
     if (!oba.is_valid(&inner)) return fail("oba: " + inner);
     if (!interpolation.is_valid(&inner)) return fail("interpolation: " + inner);

@@ -93,9 +93,11 @@ class KalmanFilter {
     if (!positive_definite(ldlt)) return false;
     const GainMatrix K = ldlt.solve(PHt.transpose()).transpose();
     x_ += K * y;
-    StateMatrix I_KH = StateMatrix::Identity();
-    I_KH.template leftCols<NZ>() -= K;
-    P_ = I_KH * P_ * I_KH.transpose() + K * R * K.transpose();
+    // (I - K H) P (I - K H)^T with H = [I 0]: A = P - K (H P), then A - (A H^T) K^T, as
+    // coefficient-wise fixed-size products (Eigen's blocked product kernel costs more at this size).
+    const StateMatrix A = P_ - K.lazyProduct(P_.template topRows<NZ>());
+    const GainMatrix KR = K.lazyProduct(R);
+    P_ = A - A.template leftCols<NZ>().lazyProduct(K.transpose()) + KR.lazyProduct(K.transpose());
     return true;
   }
 

@@ -9,8 +9,12 @@
 // tracks by the policy:
 //   - max_age (AB3DMOT): a track unmatched for max_age consecutive frames is deleted;
 //   - immortal (ImmortalTracker): tracks are never deleted and are predicted on while unmatched.
-// A track is reported in a frame only when it was matched in that frame and has been matched in
-// min_hits consecutive frames (or the sequence is in its first min_hits frames).
+// A track is reported in a frame when it was matched in that frame (or, with
+// report_unmatched_frames, a few frames before) and has min_hits matches (or the sequence is in its
+// first min_hits frames). AB3DMOT v1's own rules (the gate after the assignment, the heading
+// turned towards the detection, the bottom centre filtered, every match counted, one predicted
+// frame reported) are options, set together by ab3dmot_v1_options(), which reproduces its
+// released code's output row for row on KITTI (docs/tracking.md).
 // Deterministic: tracks are kept in creation order, ids count up from 1.
 //
 // Cost: an unmatched track's covariance is predicted lazily (the pending predictions are applied
@@ -62,7 +66,21 @@ inline std::optional<TrackPolicy> parse_track_policy(std::string_view name) {
   return std::nullopt;
 }
 
-/// Tracker settings. The defaults are AB3DMOT's first version on KITTI.
+inline const char* to_string(AssociationMetric m) {
+  switch (m) {
+    case AssociationMetric::iou_3d: return "iou_3d";
+    case AssociationMetric::giou_3d: return "giou_3d";
+    case AssociationMetric::iou_bev: return "iou_bev";
+    case AssociationMetric::center_distance: return "center_distance";
+  }
+  return "?";
+}
+
+inline const char* to_string(TrackPolicy p) { return p == TrackPolicy::immortal ? "immortal" : "max_age"; }
+
+/// Tracker settings. The defaults are badet's (docs/tracking.md, "The default"): AB3DMOT's
+/// association, filter and noise, with every track reported from its first match and kept 4
+/// frames unmatched; ab3dmot_v1_options() gives AB3DMOT v1 itself.
 struct TrackerOptions {
   AssociationMetric metric = AssociationMetric::iou_3d;
   /// Overlap metrics: a pair is admissible when overlap >= threshold. center_distance: when the
@@ -70,15 +88,36 @@ struct TrackerOptions {
   double threshold = 0.01;
   AssignmentMethod assignment = AssignmentMethod::optimal;
   TrackPolicy policy = TrackPolicy::max_age;
-  int max_age = 2;   ///< max_age policy: frames unmatched before deletion (>= 1)
-  int min_hits = 3;  ///< consecutive matches before a track is reported (>= 1)
+  int max_age = 4;   ///< max_age policy: frames unmatched before deletion (>= 1)
+  int min_hits = 1;  ///< matches (consecutive unless count_all_hits) before a track is reported (>= 1)
   double score_threshold = -std::numeric_limits<double>::infinity();  ///< lower-scored detections are dropped
+  /// Detections scored below this continue tracks but start none (score-aware track birth).
+  double birth_score_threshold = -std::numeric_limits<double>::infinity();
   bool yaw_flip = true;  ///< turn a detection by pi when its heading is 90-270 degrees off the prediction
   /// With yaw_flip, the heading is only known up to pi, and a track keeps the side of its first
   /// detection, which a monocular detector may have turned. With heading_vote, each matched
   /// detection votes for the side it agrees with (within 90 degrees) and the track is turned by pi,
   /// its recorded history with it, as soon as more of them disagree than agree (first included).
   bool heading_vote = true;
+  /// With yaw_flip, turn the track's heading by pi towards the detection instead of the
+  /// detection's towards the track (AB3DMOT v1): the track then takes the side of its latest
+  /// detection, and heading_vote has nothing to do.
+  bool flip_track = false;
+  /// Assign on every pair (the largest total overlap), then unmatch the assigned
+  /// pairs whose overlap is below `threshold` (AB3DMOT), instead of assigning among the admissible
+  /// pairs only (most pairs, then the largest total overlap). Metrics iou_3d and iou_bev.
+  bool gate_after_assignment = false;
+  /// min_hits counts every match of the track, not only the current run of consecutive ones
+  /// (AB3DMOT v1's `hits`).
+  bool count_all_hits = false;
+  /// Also report a track unmatched in this frame for up to this many frames, with its predicted
+  /// box and the score of its last match (AB3DMOT v1 reports tracks with time_since_update <
+  /// max_age, so max_age - 1 = 1 frame). 0: only matched tracks are reported.
+  int report_unmatched_frames = 0;
+  /// Filter the bottom centre (the centre moved by h / 2 along y, KITTI's location) instead of the
+  /// geometric centre, as AB3DMOT does. With the noise models (independent per parameter) the two
+  /// are different filters: the bottom y and h are then the independent pair.
+  bool bottom_center_state = false;
   /// Keep every track's entries for tracklets(). A caller that keeps its own per-frame record of
   /// each track (the pipeline) turns it off, so that a tracklet's history is kept once; tracklets()
   /// then lists the tracks with no entries.
@@ -103,7 +142,12 @@ struct TrackerOptions {
     }
     if (max_age < 1) return fail("max_age must be >= 1");
     if (min_hits < 1) return fail("min_hits must be >= 1");
+    if (report_unmatched_frames < 0) return fail("report_unmatched_frames must be >= 0");
+    if (gate_after_assignment && metric != AssociationMetric::iou_3d && metric != AssociationMetric::iou_bev) {
+      return fail("gate_after_assignment needs metric iou_3d or iou_bev");
+    }
     if (std::isnan(score_threshold)) return fail("score_threshold must not be NaN");
+    if (std::isnan(birth_score_threshold)) return fail("birth_score_threshold must not be NaN");
     for (double v : {initial_variance, initial_velocity_variance, process_variance, measurement_variance}) {
       if (!(v > 0) || !std::isfinite(v)) return fail("variances must be finite and positive");
     }
@@ -114,13 +158,37 @@ struct TrackerOptions {
   }
 };
 
+/// AB3DMOT v1's tracker as its released code runs it on KITTI (github xinshuoweng/AB3DMOT at
+/// 5aa5304, main.py and AB3DMOT_libs/model.py): 3D IoU assigned by the Hungarian method on every
+/// pair and then gated at 0.01; the track's heading turned towards the detection's side; a track
+/// reported once it has 3 matches in all (or in the first 3 frames), also in the frame after a
+/// miss with its prediction and the last match's score; deleted after 2 frames unmatched.
+inline TrackerOptions ab3dmot_v1_options() {
+  TrackerOptions o;
+  o.metric = AssociationMetric::iou_3d;
+  o.threshold = 0.01;
+  o.assignment = AssignmentMethod::optimal;
+  o.policy = TrackPolicy::max_age;
+  o.max_age = 2;
+  o.min_hits = 3;
+  o.yaw_flip = true;
+  o.flip_track = true;
+  o.heading_vote = false;
+  o.gate_after_assignment = true;
+  o.count_all_hits = true;
+  o.report_unmatched_frames = o.max_age - 1;
+  o.bottom_center_state = true;
+  return o;
+}
+
 /// A track reported in one frame.
 template <class Scalar>
 struct TrackedObject {
   int id{-1};
   Box3D<Scalar> box{};    ///< filtered box (camera frame)
-  Scalar score{0};        ///< score of the matched detection
-  int detection{-1};      ///< index of the matched detection in this frame's input
+  Scalar score{0};        ///< score of the matched detection (of the last match, when unmatched)
+  int detection{-1};      ///< index of the matched detection in this frame's input; -1 when unmatched
+                          ///< (TrackerOptions::report_unmatched_frames)
   /// The heading vote turned the track by pi since it was last reported: boxes reported
   /// before have the other side (TrackerOptions::heading_vote).
   bool turned{false};
@@ -234,7 +302,17 @@ class Tracker {
       ++t.time_since_update;
     }
 
-    associate();
+    if (options_.gate_after_assignment) {
+      associate_then_gate();
+    } else {
+      associate();
+      det_used_.assign(det_boxes_.size(), 0);
+      for (const auto& p : pairs_) det_used_[static_cast<std::size_t>(p.col)] = 1;
+      births_.clear();
+      for (std::size_t k = 0; k < det_boxes_.size(); ++k) {
+        if (!det_used_[k]) births_.push_back(static_cast<int>(k));
+      }
+    }
 
     // Update matched tracks.
     for (const auto& p : pairs_) {
@@ -245,26 +323,29 @@ class Tracker {
       ++stats_.matches;
     }
     // Start tracks for unmatched detections.
-    det_used_.assign(det_boxes_.size(), 0);
-    for (const auto& p : pairs_) det_used_[static_cast<std::size_t>(p.col)] = 1;
-    for (std::size_t k = 0; k < det_boxes_.size(); ++k) {
-      if (det_used_[k]) continue;
-      start_track(det_boxes_[k], scores[static_cast<std::size_t>(det_index_[k])], det_index_[k]);
+    for (const int k : births_) {
+      const auto d = static_cast<std::size_t>(k);
+      if (static_cast<double>(scores[static_cast<std::size_t>(det_index_[d])]) < options_.birth_score_threshold) continue;
+      start_track(det_boxes_[d], scores[static_cast<std::size_t>(det_index_[d])], det_index_[d]);
     }
 
     // Report, record, retire.
     const SE3<Scalar> T_cam_world = T_world_cam != nullptr ? T_world_cam->inverse() : SE3<Scalar>();
     output_.clear();
     for (auto& t : tracks_) {
-      if (t.time_since_update != 0) continue;
-      Box b = state_box(t.kf);
+      const bool matched = t.time_since_update == 0;
+      if (!matched && t.time_since_update > options_.report_unmatched_frames) continue;
+      Box b = matched ? state_box(t.kf) : predicted_box(t);
       if (T_world_cam != nullptr) b = transform_box(T_cam_world, b);
-      const bool report = t.hit_streak >= options_.min_hits || frame_ <= options_.min_hits;
+      const int hits = options_.count_all_hits ? t.hits : t.hit_streak;
+      const bool report = hits >= options_.min_hits || frame_ <= options_.min_hits;
       if (report) {
-        output_.push_back({t.id, b, t.score, t.detection, t.turned});
+        output_.push_back({t.id, b, t.score, matched ? t.detection : -1, t.turned});
         t.turned = false;
       }
-      if (options_.record_history) t.history.entries.push_back({frame_ - 1, b, t.score, t.detection, report});
+      if (matched && options_.record_history) {
+        t.history.entries.push_back({frame_ - 1, b, t.score, t.detection, report});
+      }
     }
     if (options_.policy == TrackPolicy::max_age) {
       std::size_t kept = 0;
@@ -323,17 +404,19 @@ class Tracker {
   static void wrap_yaw(Filter& kf) { kf.state()[3] = wrap_angle(kf.state()[3]); }
 
   /// The box of a state; sizes are kept positive (a filter can in principle drive them below 0).
-  static Box state_box(const Filter& kf) {
+  Box state_box(const Filter& kf) const {
     const auto& x = kf.state();
     constexpr Scalar min_size = Scalar(1e-3);
     using std::max;
-    return Box{typename Box::Vector3(x[0], x[1], x[2]), max(x[4], min_size), max(x[5], min_size),
-               max(x[6], min_size), x[3]};
+    Box b{typename Box::Vector3(x[0], x[1], x[2]), max(x[4], min_size), max(x[5], min_size), max(x[6], min_size), x[3]};
+    if (options_.bottom_center_state) b.center.y() -= b.h / Scalar(2);
+    return b;
   }
 
-  static typename Filter::MeasVector measurement(const Box& b) {
+  typename Filter::MeasVector measurement(const Box& b) const {
     typename Filter::MeasVector z;
-    z << b.center.x(), b.center.y(), b.center.z(), b.yaw, b.l, b.w, b.h;
+    const Scalar y = options_.bottom_center_state ? b.center.y() + b.h / Scalar(2) : b.center.y();
+    z << b.center.x(), y, b.center.z(), b.yaw, b.l, b.w, b.h;
     return z;
   }
 
@@ -364,6 +447,7 @@ class Tracker {
     const bool disagrees = abs(dyaw) > pi / Scalar(2);
     if (options_.yaw_flip && disagrees) {
       dyaw = opposite_heading(dyaw);
+      if (options_.flip_track) t.kf.state()[3] = opposite_heading(t.kf.state()[3]);
       ++stats_.yaw_flips;
     }
     y[3] = dyaw;
@@ -373,7 +457,7 @@ class Tracker {
       ++stats_.filter_failures;
     }
     t.heading_votes += disagrees ? -1 : 1;
-    if (options_.yaw_flip && options_.heading_vote && t.heading_votes < 0) {
+    if (options_.yaw_flip && options_.heading_vote && !options_.flip_track && t.heading_votes < 0) {
       t.kf.state()[3] = opposite_heading(t.kf.state()[3]);
       for (auto& e : t.history.entries) e.box.yaw = opposite_heading(e.box.yaw);
       t.heading_votes = -t.heading_votes;
@@ -386,10 +470,11 @@ class Tracker {
     ++t.hit_streak;
   }
 
-  /// The predicted centre of a track: the filter mean moved by its pending predictions.
-  static typename Box::Vector3 predicted_center(const Track& t) {
-    const auto& x = t.kf.state();
-    return x.template head<3>() + Scalar(t.pending) * x.template tail<3>();
+  /// The predicted box of a track: its state box moved by the pending predictions.
+  Box predicted_box(const Track& t) const {
+    Box b = state_box(t.kf);
+    b.center += Scalar(t.pending) * t.kf.state().template tail<3>();
+    return b;
   }
 
   Scalar pair_cost(const Track& t, std::size_t j) const {
@@ -398,7 +483,7 @@ class Tracker {
       case AssociationMetric::iou_3d: return -detail::iou_prepared(*t.prepared, det, IouMetric::iou_3d);
       case AssociationMetric::giou_3d: return -detail::iou_prepared(*t.prepared, det, IouMetric::giou_3d);
       case AssociationMetric::iou_bev: return -detail::iou_prepared(*t.prepared, det, IouMetric::bev);
-      case AssociationMetric::center_distance: return (predicted_center(t) - det_boxes_[j].center).norm();
+      case AssociationMetric::center_distance: return (predicted_box(t).center - det_boxes_[j].center).norm();
     }
     return Scalar(0);
   }
@@ -482,6 +567,52 @@ class Tracker {
     for (auto& p : pairs_) p.row = cand_rows_[static_cast<std::size_t>(p.row)];
   }
 
+  /// AB3DMOT's association: the optimal assignment of the detections (rows) to every track
+  /// (columns) on -overlap, the Hungarian step taken on the whole matrix, then the assigned pairs
+  /// below the threshold undone. New tracks start, as AB3DMOT starts them, for the detections left
+  /// unassigned in index order and then for the undone ones: which detections the assignment
+  /// pairs with tracks they do not overlap is decided by the solver's tie-breaking, which
+  /// LinearAssignment shares with scipy's linear_sum_assignment, so every pair stays in the
+  /// matrix; pairs whose footprints are too far apart to overlap get 0 without an overlap test.
+  void associate_then_gate() {
+    pairs_.clear();
+    births_.clear();
+    const std::size_t nd = det_boxes_.size();
+    const std::size_t nt = tracks_.size();
+    if (nt == 0) {
+      for (std::size_t k = 0; k < nd; ++k) births_.push_back(static_cast<int>(k));
+      return;
+    }
+    if (nd == 0) return;
+    det_prepared_.clear();
+    for (const auto& b : det_boxes_) det_prepared_.emplace_back(b);
+    cost_.assign(nd * nt, Scalar(0));
+    for (std::size_t j = 0; j < nd; ++j) {
+      const auto& d = det_prepared_[j];
+      for (std::size_t i = 0; i < nt; ++i) {
+        const auto& tp = *tracks_[i].prepared;
+        const Scalar reach = tp.radius + d.radius;
+        if ((tp.center - d.center).squaredNorm() < reach * reach) cost_[j * nt + i] = pair_cost(tracks_[i], j);
+      }
+    }
+    const Eigen::Map<const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> C(
+        cost_.data(), static_cast<Eigen::Index>(nd), static_cast<Eigen::Index>(nt));
+    solver_.solve(C, Scalar(0), options_.assignment, assigned_);
+    det_used_.assign(nd, 0);
+    for (const auto& p : assigned_) det_used_[static_cast<std::size_t>(p.row)] = 1;
+    for (std::size_t k = 0; k < nd; ++k) {
+      if (!det_used_[k]) births_.push_back(static_cast<int>(k));
+    }
+    const Scalar gate = -Scalar(options_.threshold);
+    for (const auto& p : assigned_) {  // sorted by detection
+      if (C(p.row, p.col) <= gate) {
+        pairs_.push_back({p.col, p.row});
+      } else {
+        births_.push_back(p.row);
+      }
+    }
+  }
+
   TrackerOptions options_;
   TrackerStats stats_;
   typename Filter::StateMatrix Q_, P0_;
@@ -497,7 +628,9 @@ class Tracker {
   std::vector<Scalar> cost_;
   std::vector<int> cand_rows_;
   std::vector<char> det_used_;
-  std::vector<AssignmentPair> pairs_;
+  std::vector<AssignmentPair> pairs_;     ///< (track, detection) matches
+  std::vector<AssignmentPair> assigned_;  ///< associate_then_gate: (detection, track) before the gate
+  std::vector<int> births_;               ///< detections that start a track, in start order
   std::vector<TrackedObject<Scalar>> output_;
   LinearAssignment<Scalar> solver_;
 };
