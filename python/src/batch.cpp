@@ -350,11 +350,7 @@ py::list track_sequences(const py::handle& sequences, int num_threads, const py:
       for (const auto& f : input[k]) {
         const auto tracked = tracker.update(f.boxes, std::span<const double>(f.scores),
                                             f.T_world_cam ? &*f.T_world_cam : nullptr);
-        std::vector<long long> frame_ids(f.boxes.size(), -1);
-        for (const auto& o : tracked) {
-          if (o.detection >= 0) frame_ids[static_cast<std::size_t>(o.detection)] = o.id;  // -1: reported unmatched
-        }
-        ids[k].push_back(std::move(frame_ids));
+        ids[k].push_back(badet::python::ids_per_detection(tracked, f.boxes.size()));
       }
     });
   }

@@ -48,8 +48,6 @@ inline std::string shape_of(const py::array& a) {
 // Converts `obj` to a C-contiguous float64 array. Lists and tuples are converted; an existing
 // numpy array must already be float64 (no silent precision change), but may have any layout.
 inline Array as_float64(const py::handle& obj, const char* name) {
-  // Already a C-contiguous float64 array (the common case, per frame in tracking loops): no copy.
-  if (Array::check_(obj)) return py::reinterpret_borrow<Array>(obj);
   if (py::isinstance<py::array>(obj)) {
     const auto a = py::reinterpret_borrow<py::array>(obj);
     // Equality, not identity: an unpickled array (multiprocessing, Dask) has its own dtype object.
@@ -117,12 +115,11 @@ E get_choice(const py::handle& v, const std::string& name, std::initializer_list
   value_error("options['" + name + "']: expected " + expected);
 }
 
-/// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted into `out`
-/// (cleared first; a caller's buffer, reused across calls).
-inline void boxes_from(const py::handle& obj, const char* name, std::vector<Box3D<double>>& out) {
+/// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted.
+inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* name) {
   const Array a = as_float64(obj, name);
   check_shape(a, name, {7}, 1, "(N, 7)");
-  out.clear();
+  std::vector<Box3D<double>> out;
   out.reserve(static_cast<std::size_t>(a.shape(0)));
   for (py::ssize_t i = 0; i < a.shape(0); ++i) {
     const double* r = a.data() + 7 * i;
@@ -131,13 +128,18 @@ inline void boxes_from(const py::handle& obj, const char* name, std::vector<Box3
     }
     out.push_back(Box3D<double>{Eigen::Vector3d(r[0], r[1], r[2]), r[3], r[4], r[5], r[6]});
   }
+  return out;
 }
 
-/// An (N, 7) array of finite boxes (x, y, z, l, w, h, yaw), checked and converted.
-inline std::vector<Box3D<double>> boxes_from(const py::handle& obj, const char* name) {
-  std::vector<Box3D<double>> out;
-  boxes_from(obj, name, out);
-  return out;
+/// The track id reported for each of a frame's `n` detections, -1 where none is: what
+/// Tracker.update returns. Reports without a match this frame (detection -1) have no entry.
+template <class Reports>
+std::vector<long long> ids_per_detection(const Reports& reports, std::size_t n) {
+  std::vector<long long> ids(n, -1);
+  for (const auto& o : reports) {
+    if (o.detection >= 0) ids[static_cast<std::size_t>(o.detection)] = o.id;
+  }
+  return ids;
 }
 
 /// A vector as a new one-dimensional numpy array of the same element type.

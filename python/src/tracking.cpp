@@ -164,9 +164,8 @@ class PyTracker {
  public:
   explicit PyTracker(const badet::tracking::TrackerOptions& o) : tracker_(o) {}
 
-  IntArray update(const py::handle& boxes_obj, const py::handle& scores_obj, const py::handle& pose_obj) {
-    boxes_from(boxes_obj, "boxes", boxes_);
-    const auto& boxes = boxes_;
+  py::array_t<long long> update(const py::handle& boxes_obj, const py::handle& scores_obj, const py::handle& pose_obj) {
+    const auto boxes = boxes_from(boxes_obj, "boxes");
     const Array s = as_float64(scores_obj, "scores");
     check_shape(s, "scores", {}, 1, "(N,)");
     if (s.shape(0) != static_cast<py::ssize_t>(boxes.size())) {
@@ -178,13 +177,7 @@ class PyTracker {
     const std::span<const double> scores(s.data(), static_cast<std::size_t>(s.shape(0)));
     const auto out = tracker_.update(boxes, scores, pose ? &*pose : nullptr);
     last_.assign(out.begin(), out.end());
-    IntArray ids(static_cast<py::ssize_t>(boxes.size()));
-    auto* p = ids.mutable_data();
-    std::fill(p, p + boxes.size(), -1);
-    for (const auto& o : last_) {
-      if (o.detection >= 0) p[o.detection] = o.id;  // reports without a match this frame have none
-    }
-    return ids;
+    return vec_to_array(badet::python::ids_per_detection(last_, boxes.size()));
   }
 
   py::dict tracks() const {
@@ -254,7 +247,6 @@ class PyTracker {
   }
 
  private:
-  std::vector<Box> boxes_;  ///< this frame's boxes, reused
   badet::tracking::Tracker<double> tracker_;
   std::vector<badet::tracking::TrackedObject<double>> last_;
 };
