@@ -104,8 +104,9 @@ RowAgreement compare_rows(const std::vector<badet::eval::KittiTrackingResult>& o
     const auto& ba = a.box3d;
     const auto& bb = b.box3d;
     return near(ca.x(), cb.x()) && near(ca.y(), cb.y()) && near(ca.z(), cb.z()) && near(ba.l, bb.l) &&
-           near(ba.w, bb.w) && near(ba.h, bb.h) && near(ba.yaw, bb.yaw) && near(a.score, b.score) && near(a.box2d.x1, b.box2d.x1) && near(a.box2d.y1, b.box2d.y1) &&
-           near(a.box2d.x2, b.box2d.x2) && near(a.box2d.y2, b.box2d.y2);
+           near(ba.w, bb.w) && near(ba.h, bb.h) && near(ba.yaw, bb.yaw) && near(a.score, b.score) &&
+           near(a.box2d.x1, b.box2d.x1) && near(a.box2d.y1, b.box2d.y1) && near(a.box2d.x2, b.box2d.x2) &&
+           near(a.box2d.y2, b.box2d.y2);
   };
   std::map<int, std::vector<const badet::eval::KittiTrackingResult*>> ref_by_frame;
   for (const auto& r : ref) ref_by_frame[r.frame].push_back(&r);
@@ -139,7 +140,7 @@ RowAgreement compare_rows(const std::vector<badet::eval::KittiTrackingResult>& o
 }
 
 nlohmann::json to_json(const badet::eval::ClearMotResult& r) {
-  nlohmann::json j = {{"mota", r.mota},         {"motp", r.motp},         {"moda", r.moda},         {"precision", r.precision},
+  nlohmann::json j = {{"mota", r.mota},           {"motp", r.motp},     {"moda", r.moda}, {"precision", r.precision},
           {"recall", r.recall},     {"f1", r.f1},             {"tp", r.tp},             {"fp", r.fp},
           {"fn", r.fn},             {"id_switches", r.id_switches}, {"fragments", r.fragments},
           {"num_gt", r.num_gt},     {"trajectories", r.trajectories}, {"mostly_tracked", r.mostly_tracked},
@@ -300,7 +301,9 @@ int main(int argc, char** argv) {
                        {"report_unmatched_frames", options.report_unmatched_frames},
                        {"flip_track", options.flip_track},
                        {"heading_vote", options.heading_vote},
-                       {"score_threshold", options.score_threshold}};
+                       {"bottom_center_state", options.bottom_center_state},
+                       {"score_threshold", options.score_threshold},
+                       {"birth_score_threshold", options.birth_score_threshold}};
     jout["dontcare_overlap"] = dontcare;
     double total_seconds = 0;
     for (double s : seconds) total_seconds += s;

@@ -136,21 +136,17 @@ class HotaAccumulator {
           pr += c * c / std::max(1.0, tracker_count[t]);
         }
       }
-      // Each sequence's AssA etc. weighted by its TP count, as TrackEval combines sequences:
-      // sum_seq (ass / max(1, TP)) TP.
-      const double tp = static_cast<double>(s.tp[a]);
-      const double w = tp / std::max(1.0, tp);
+      // TrackEval combines sequences by weighting each one's AssA = ass / max(1, TP) (and AssRe,
+      // AssPr, LocA = loc / TP) with its TP: the weighted sum is the sum of `ass` (a sequence
+      // without TP has none), so the sums carry over as they are.
       total_.tp[a] += s.tp[a];
       total_.fn[a] += s.fn[a];
       total_.fp[a] += s.fp[a];
-      total_.ass[a] += ass * w;
-      total_.re[a] += re * w;
-      total_.pr[a] += pr * w;
-      // LocA per sequence is max(1e-10, sum) / max(1e-10, TP); weighted by TP it is the sum (or
-      // 1e-10 when the sequence has no TP).
-      total_.loc[a] += std::max(1e-10, s.loc[a]) / std::max(1e-10, tp) * tp;
+      total_.ass[a] += ass;
+      total_.re[a] += re;
+      total_.pr[a] += pr;
+      total_.loc[a] += s.loc[a];
     }
-    ++sequences_;
   }
 
   HotaResult result() const {
@@ -205,7 +201,6 @@ class HotaAccumulator {
   }
 
   Sums total_;
-  int sequences_{0};
   tracking::LinearAssignment<double> solver_;
   std::vector<tracking::AssignmentPair> pairs_;
 };
