@@ -457,6 +457,95 @@ TEST_CASE("fundamental: the 7-point solver has the true F among its solutions") 
   }
 }
 
+double sampson_cost(const Mat3& F, const Points& a, const Points& b) {
+  double c = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const Vec3 l2 = F * a[i].homogeneous(), l1 = F.transpose() * b[i].homogeneous();
+    const double e = b[i].homogeneous().dot(l2);
+    c += e * e / (l2.head<2>().squaredNorm() + l1.head<2>().squaredNorm());
+  }
+  return c;
+}
+
+TEST_CASE("Sampson residual gradient against central differences, with and without point scales") {
+  std::mt19937_64 rng(23);
+  for (int c = 0; c < 20; ++c) {
+    Mat3 M = Mat3::Random();
+    const Vec3 x1(uniform(rng, -2, 2), uniform(rng, -2, 2), 1), x2(uniform(rng, -2, 2), uniform(rng, -2, 2), 1);
+    const double s1_sq = c % 2 == 0 ? 1.0 : uniform(rng, 1e-4, 4), s2_sq = c % 2 == 0 ? 1.0 : uniform(rng, 1e-4, 4);
+    double r = 0;
+    Mat3 J;
+    REQUIRE(detail::sampson_residual_gradient(M, x1, x2, s1_sq, s2_sq, r, J));
+    const Vec3 a = M * x1, b = M.transpose() * x2;
+    CHECK(r == doctest::Approx(x2.dot(a) / std::sqrt(s2_sq * a.head<2>().squaredNorm() + s1_sq * b.head<2>().squaredNorm())));
+    for (int k = 0; k < 9; ++k) {
+      const double h = 1e-6;
+      Mat3 Mp = M, Mm = M;
+      Mp(k / 3, k % 3) += h;
+      Mm(k / 3, k % 3) -= h;
+      double rp = 0, rm = 0;
+      Mat3 unused;
+      REQUIRE(detail::sampson_residual_gradient(Mp, x1, x2, s1_sq, s2_sq, rp, unused));
+      REQUIRE(detail::sampson_residual_gradient(Mm, x1, x2, s1_sq, s2_sq, rm, unused));
+      CHECK(J(k / 3, k % 3) == doctest::Approx((rp - rm) / (2 * h)).epsilon(1e-5).scale(1.0));
+    }
+  }
+}
+
+TEST_CASE("fundamental polish: rank 2, below the reweighted refits' cost, a local minimum over rank-2 matrices") {
+  std::mt19937_64 rng(29);
+  for (int c = 0; c < badet::test::num_cases(5); ++c) {
+    const Scene s = random_scene(rng, 100);
+    const auto p = scene_problem(rng, s, 0.0, 1.0);
+    const FundamentalEstimator est(p.x1, p.x2);
+    std::vector<int> idx(p.x1.size());
+    std::iota(idx.begin(), idx.end(), 0);
+    const std::vector<double> w(idx.size(), 1.0);
+    // The reweighted 8-point refits alone, to their fixed point: the polish's start.
+    Mat3 refits = fundamental_of(s);
+    for (int it = 0; it < 50; ++it) REQUIRE(est.refit(idx, w, refits));
+    Mat3 polished = fundamental_of(s);
+    REQUIRE(est.polish(idx, w, polished));
+    const Eigen::JacobiSVD<Mat3> svd(polished);
+    CHECK(svd.singularValues()[2] < 1e-12 * svd.singularValues()[0]);
+    const double cost = sampson_cost(polished, p.x1, p.x2);
+    CHECK(cost < sampson_cost(refits, p.x1, p.x2));
+    // Nudges along rank-2 directions (left and right rotations, and the singular value ratio):
+    // none lowers the cost where the polish stopped.
+    Mat3 U = svd.matrixU(), V = svd.matrixV();
+    const Vec3 sv = svd.singularValues();
+    for (int k = 0; k < 7; ++k) {
+      for (const double sign : {-1.0, 1.0}) {
+        Mat3 Un = U, Vn = V;
+        Vec3 svn = sv;
+        const double h = sign * 1e-5;
+        if (k < 3) Un = U * badet::SO3<double>::exp(h * Vec3::Unit(k)).matrix();
+        else if (k < 6) Vn = V * badet::SO3<double>::exp(h * Vec3::Unit(k - 3)).matrix();
+        else svn[1] *= 1 + h;
+        const Mat3 n = Un * svn.asDiagonal() * Vn.transpose();
+        CHECK(cost <= sampson_cost(n, p.x1, p.x2) * (1 + 1e-9));
+      }
+    }
+  }
+}
+
+TEST_CASE("Scoring::automatic is each estimator's default: MAGSAC++ for F, MSAC for H and E") {
+  CHECK(RansacOptions{}.scoring == Scoring::automatic);
+  CHECK(Ransac<FundamentalEstimator>().scoring() == Scoring::magsac);
+  CHECK(Ransac<HomographyEstimator>().scoring() == Scoring::msac);
+  CHECK(Ransac<EssentialEstimator>().scoring() == Scoring::msac);
+  RansacOptions o;
+  o.scoring = Scoring::msac;
+  CHECK(Ransac<FundamentalEstimator>(o).scoring() == Scoring::msac);
+  std::mt19937_64 rng(31);
+  const Scene s = random_scene(rng, 100);
+  const auto p = scene_problem(rng, s, 0.3, 0.5);
+  const auto r = find_fundamental(p.x1, p.x2);
+  REQUIRE(r.ok());
+  CHECK(r.stats.scoring == Scoring::magsac);
+  CHECK(find_fundamental(p.x1, p.x2, o).stats.scoring == Scoring::msac);
+}
+
 TEST_CASE("fundamental RANSAC at 0-60% outliers and 0-1 px noise, and 90% with PROSAC") {
   std::mt19937_64 rng(19);
   for (const double outliers : {0.0, 0.3, 0.6, 0.9}) {

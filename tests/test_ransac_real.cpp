@@ -7,8 +7,10 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <Eigen/LU>
@@ -72,16 +74,24 @@ double f_error(const Pair& p, const Eigen::Matrix3d& F) {
   return s / static_cast<double>(p.gt_a.size());
 }
 
+// The pairs of one kind, or nothing (with a message) when the data folder lacks them.
+std::optional<std::vector<Pair>> pairs_or_skip(const char* kind) {
+  const auto root = badet::test::data_dir();
+  if (!root || !fs::is_directory(*root / "ransac" / kind)) {
+    MESSAGE("skipped: no ransac/" << kind << " under the data folder (set BADET_DATA_DIR)");
+    return std::nullopt;
+  }
+  auto pairs = read_pairs(*root / "ransac" / kind, std::string_view(kind) == "homography");
+  REQUIRE(pairs.size() >= 1);
+  return pairs;
+}
+
 }  // namespace
 
 TEST_CASE("real homography pairs: the annotated correspondences are inliers of the estimate") {
-  const auto root = badet::test::data_dir();
-  if (!root || !fs::is_directory(*root / "ransac" / "homography")) {
-    MESSAGE("skipped: no ransac/homography under the data folder (set BADET_DATA_DIR)");
-    return;
-  }
-  const auto pairs = read_pairs(*root / "ransac" / "homography", true);
-  REQUIRE(pairs.size() >= 1);
+  const auto found = pairs_or_skip("homography");
+  if (!found) return;
+  const auto& pairs = *found;
   double sum = 0;
   int below = 0;
   for (const auto& p : pairs) {
@@ -100,13 +110,9 @@ TEST_CASE("real homography pairs: the annotated correspondences are inliers of t
 }
 
 TEST_CASE("real fundamental pairs: the annotated correspondences lie near their epipolar lines") {
-  const auto root = badet::test::data_dir();
-  if (!root || !fs::is_directory(*root / "ransac" / "fundamental")) {
-    MESSAGE("skipped: no ransac/fundamental under the data folder (set BADET_DATA_DIR)");
-    return;
-  }
-  const auto pairs = read_pairs(*root / "ransac" / "fundamental", false);
-  REQUIRE(pairs.size() >= 1);
+  const auto found = pairs_or_skip("fundamental");
+  if (!found) return;
+  const auto& pairs = *found;
   double sum = 0;
   for (const auto& p : pairs) {
     CAPTURE(p.name);
@@ -119,4 +125,29 @@ TEST_CASE("real fundamental pairs: the annotated correspondences lie near their 
     sum += e;
   }
   CHECK(sum / static_cast<double>(pairs.size()) < 3.0);
+}
+
+TEST_CASE("real fundamental pairs, 10 seeds each: the default's mean error stays low whatever the seed") {
+  // One seed's result on these pairs is a draw among near-equal optima; averaged over seeds, the
+  // MSAC default of earlier versions (a local optimisation triggered only by models beating the
+  // optimised best, no Sampson polish) was at 3.05 px here, its MAGSAC++ at 6.40 px.
+  const auto found = pairs_or_skip("fundamental");
+  if (!found) return;
+  const auto& pairs = *found;
+  double sum = 0;
+  int runs = 0;
+  for (const auto& p : pairs) {
+    for (std::uint64_t seed = 0; seed < 10; ++seed) {
+      CAPTURE(p.name);
+      CAPTURE(seed);
+      badet::ransac::RansacOptions o;
+      o.seed = seed;
+      const auto r = badet::ransac::find_fundamental(p.a, p.b, o);
+      REQUIRE(r.ok());
+      sum += f_error(p, r.model);
+      ++runs;
+    }
+  }
+  MESSAGE("mean over pairs and seeds: " << sum / runs << " px");
+  CHECK(sum / runs < 2.0);
 }

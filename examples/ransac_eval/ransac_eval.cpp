@@ -139,8 +139,11 @@ double median_ms(int repeats, F&& f) {
   return median(t);
 }
 
+// badet's error on a pair is the mean over `seeds` sampler seeds (opt.seed, opt.seed + 1, ...): one
+// seed's result on a pair with several near-equal optima is a draw, not a property of the method.
+// Inliers, iterations and time are the first seed's.
 std::vector<MethodResult> run_pair(const Pair& p, bool homography, const badet::ransac::RansacOptions& opt,
-                                   const ransac_eval::PeerSettings& ps, int repeats) {
+                                   const ransac_eval::PeerSettings& ps, int repeats, int seeds) {
   std::vector<MethodResult> out;
   for (const auto scoring : {badet::ransac::Scoring::msac, badet::ransac::Scoring::magsac}) {
     auto o = opt;
@@ -152,8 +155,16 @@ std::vector<MethodResult> run_pair(const Pair& p, bool homography, const badet::
     };
     const auto res = fit();
     r.ok = res.ok();
-    if (r.ok) r.gt_error = gt_error(p, res.model, homography);
     r.inliers = res.stats.num_inliers;
+    double error_sum = 0;
+    for (int s = 0; s < seeds && r.ok; ++s) {
+      o.seed = opt.seed + static_cast<std::uint64_t>(s);
+      const auto rs = fit();
+      r.ok = rs.ok();
+      if (r.ok) error_sum += gt_error(p, rs.model, homography);
+    }
+    o.seed = opt.seed;
+    if (r.ok) r.gt_error = error_sum / seeds;
     r.iterations = res.stats.iterations;
     r.ms_per_call = median_ms(repeats, fit);
     out.push_back(r);
@@ -188,13 +199,13 @@ nlohmann::json to_json(const MethodResult& r) {
 
 // Runs one problem kind; prints its table (unless json) and returns its JSON.
 nlohmann::json run_kind(const fs::path& dir, bool homography, const badet::ransac::RansacOptions& opt,
-                        const ransac_eval::PeerSettings& ps, int repeats, bool json) {
+                        const ransac_eval::PeerSettings& ps, int repeats, int seeds, bool json) {
   const auto pairs = read_pairs(dir, homography);
   const char* kind = homography ? "homography" : "fundamental";
   std::vector<std::vector<MethodResult>> all;
   for (std::size_t k = 0; k < pairs.size(); ++k) {
     std::cerr << "[" << kind << " " << k + 1 << "/" << pairs.size() << "] " << pairs[k].name << "\n";
-    all.push_back(run_pair(pairs[k], homography, opt, ps, repeats));
+    all.push_back(run_pair(pairs[k], homography, opt, ps, repeats, seeds));
   }
   std::vector<Summary> sums;
   if (!all.empty()) {
@@ -268,6 +279,7 @@ int main(int argc, char** argv) {
   fs::path data = default_data_dir();
   bool json = false;
   int repeats = 20;
+  int seeds = 1;
   badet::ransac::RansacOptions opt;
   double threshold_h = 3.0, threshold_f = 3.0;
   app.add_option("dir", data, "folder with homography/ and fundamental/ (default: $BADET_DATA_DIR/ransac)");
@@ -278,6 +290,8 @@ int main(int argc, char** argv) {
   app.add_option("--max-iterations", opt.max_iterations, "iteration bound, for every method")
       ->check(CLI::PositiveNumber);
   app.add_option("--seed", opt.seed, "badet's sampler seed");
+  app.add_option("--seeds", seeds, "badet's error per pair is the mean over this many seeds from --seed")
+      ->check(CLI::PositiveNumber);
   app.add_option("--repeats", repeats, "calls per method and pair; the time is their median")
       ->check(CLI::PositiveNumber);
   app.add_flag("--json", json, "print one JSON object instead of tables");
@@ -294,7 +308,7 @@ int main(int argc, char** argv) {
     nlohmann::json out;
     out["settings"] = {{"threshold_h_px", threshold_h},  {"threshold_f_px", threshold_f},
                        {"confidence", opt.confidence},    {"max_iterations", opt.max_iterations},
-                       {"repeats", repeats},              {"seed", opt.seed},
+                       {"repeats", repeats},              {"seed", opt.seed}, {"seeds", seeds},
                        {"peer", peer.empty() ? nlohmann::json(nullptr) : nlohmann::json(peer)}};
     if (!json) {
       std::printf("badet ransac_eval: threshold H %.2f px, F %.2f px, confidence %.4g, max iterations %d, %d calls "
@@ -306,13 +320,13 @@ int main(int argc, char** argv) {
       auto o = opt;
       o.threshold = threshold_h;
       out["homography"] = run_kind(data / "homography", true, o, {threshold_h, opt.confidence, opt.max_iterations},
-                                   repeats, json);
+                                   repeats, seeds, json);
     }
     if (have_f) {
       auto o = opt;
       o.threshold = threshold_f;
       out["fundamental"] = run_kind(data / "fundamental", false, o, {threshold_f, opt.confidence, opt.max_iterations},
-                                    repeats, json);
+                                    repeats, seeds, json);
     }
     if (json) std::cout << out.dump(2) << "\n";
     std::fflush(stdout);

@@ -69,9 +69,10 @@ rs::RansacOptions options_from(double threshold, double confidence, int min_iter
   o.confidence = confidence;
   o.min_iterations = min_iterations;
   o.max_iterations = max_iterations;
-  if (scoring == "msac") o.scoring = rs::Scoring::msac;
+  if (scoring == "auto") o.scoring = rs::Scoring::automatic;
+  else if (scoring == "msac") o.scoring = rs::Scoring::msac;
   else if (scoring == "magsac") o.scoring = rs::Scoring::magsac;
-  else value_error("scoring: unknown name '" + scoring + "', expected 'msac' or 'magsac'");
+  else value_error("scoring: unknown name '" + scoring + "', expected 'auto', 'msac' or 'magsac'");
   o.local_optimization = local_optimization;
   o.seed = seed;
   std::string why;
@@ -82,6 +83,7 @@ rs::RansacOptions options_from(double threshold, double confidence, int min_iter
 py::dict stats_dict(const rs::RansacStats& s) {
   py::dict d;
   d["status"] = rs::to_string(s.status);
+  d["scoring"] = s.scoring == rs::Scoring::magsac ? "magsac" : "msac";
   d["iterations"] = s.iterations;
   d["models"] = s.models;
   d["degenerate_samples"] = s.degenerate_samples;
@@ -127,7 +129,8 @@ py::tuple two_view(const py::handle& x1, const py::handle& x2, const py::handle&
 
 constexpr const char* options_doc =
     "threshold: inlier threshold in pixels; confidence, min_iterations, max_iterations: adaptive termination "
-    "bounds; scoring: 'msac' or 'magsac' (MAGSAC++-style); local_optimization: LO-RANSAC on; seed: sampler seed; "
+    "bounds; scoring: 'auto' (the estimator's default: 'magsac' for the fundamental matrix, 'msac' for the others), "
+    "'msac' or 'magsac' (MAGSAC++-style); local_optimization: LO-RANSAC on; seed: sampler seed; "
     "quality: optional (N,) match scores, higher is better (PROSAC); return_stats: also return a dict of run "
     "statistics. Returns (model or None, inlier mask (N,) bool[, stats]).";
 
@@ -148,7 +151,7 @@ void bind_ransac(py::module_& m) {
         });
       },
       py::arg("x1"), py::arg("x2"), py::kw_only(), py::arg("threshold") = 3.0, py::arg("confidence") = 0.999,
-      py::arg("min_iterations") = 0, py::arg("max_iterations") = 10000, py::arg("scoring") = "msac",
+      py::arg("min_iterations") = 0, py::arg("max_iterations") = 10000, py::arg("scoring") = "auto",
       py::arg("local_optimization") = true, py::arg("seed") = 0, py::arg("quality") = py::none(),
       py::arg("return_stats") = false,
       (std::string("Homography H (3, 3) with x2 ~ H x1 from (N, 2) arrays; the threshold is on the forward transfer "
@@ -164,7 +167,7 @@ void bind_ransac(py::module_& m) {
         });
       },
       py::arg("x1"), py::arg("x2"), py::kw_only(), py::arg("threshold") = 3.0, py::arg("confidence") = 0.999,
-      py::arg("min_iterations") = 0, py::arg("max_iterations") = 10000, py::arg("scoring") = "msac",
+      py::arg("min_iterations") = 0, py::arg("max_iterations") = 10000, py::arg("scoring") = "auto",
       py::arg("local_optimization") = true, py::arg("seed") = 0, py::arg("quality") = py::none(),
       py::arg("return_stats") = false,
       (std::string("Fundamental matrix F (3, 3, rank 2) with x2^T F x1 = 0 from (N, 2) arrays; the threshold is on "
@@ -198,7 +201,7 @@ void bind_ransac(py::module_& m) {
       },
       py::arg("x1"), py::arg("x2"), py::arg("K1"), py::arg("K2") = py::none(), py::kw_only(),
       py::arg("threshold") = 1.0, py::arg("confidence") = 0.999, py::arg("min_iterations") = 0,
-      py::arg("max_iterations") = 10000, py::arg("scoring") = "msac", py::arg("local_optimization") = true,
+      py::arg("max_iterations") = 10000, py::arg("scoring") = "auto", py::arg("local_optimization") = true,
       py::arg("seed") = 0, py::arg("quality") = py::none(), py::arg("return_stats") = false, py::arg("upright") = false,
       "Relative pose of two calibrated views from (N, 2) pixel arrays and intrinsics K1 (and K2, default K1): "
       "returns (E, R, t, mask[, stats]) with p2 = R p1 + t, |t| = 1, E = [t]x R on normalised coordinates, or "

@@ -132,6 +132,17 @@ def test_prosac_quality_and_magsac_scoring_are_accepted():
     assert (mask == truth).all()
 
 
+def test_default_scoring_is_each_estimators_own():
+    rng = np.random.default_rng(5)
+    H = random_homography(rng)
+    x1 = rng.uniform([0, 0], [640, 480], size=(100, 2))
+    x2, _ = with_outliers(rng, apply_h(H, x1), 0.3)
+    assert ransac.find_homography(x1, x2, return_stats=True)[2]["scoring"] == "msac"
+    assert ransac.find_fundamental(x1, x2, return_stats=True)[2]["scoring"] == "magsac"
+    assert ransac.find_fundamental(x1, x2, scoring="msac", return_stats=True)[2]["scoring"] == "msac"
+    assert ransac.find_homography(x1, x2, scoring="auto", return_stats=True)[2]["scoring"] == "msac"
+
+
 def test_degenerate_input_gives_a_status():
     x = np.c_[np.arange(50.0), 2.0 * np.arange(50.0)]
     H, mask, stats = ransac.find_homography(x, x + 1.0, return_stats=True)

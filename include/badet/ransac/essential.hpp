@@ -193,23 +193,13 @@ bool polish_relative_pose(std::span<const Eigen::Vector3d> f1s, std::span<const 
       for (int k = 0; k < 2; ++k) dE[static_cast<std::size_t>(NR + k)] = SO3<double>::hat(B.col(k)) * cur.R;
       for (std::size_t k = 0; k < idx.size(); ++k) {
         const auto i = static_cast<std::size_t>(idx[k]);
-        const auto& f1 = f1s[i];
-        const auto& f2 = f2s[i];
-        const Eigen::Vector3d Ef1 = cur.E * f1;
-        const Eigen::Vector3d Etf2 = cur.E.transpose() * f2;
-        const double e = f2.dot(Ef1);
-        const double d = Ef1.template head<2>().squaredNorm() + Etf2.template head<2>().squaredNorm();
-        if (!(d > 0)) continue;
-        const double sd = std::sqrt(d);
-        // r = e / sqrt(d): dr/dE = f2 f1^T / sqrt(d) - e / (2 d^1.5) dd/dE.
-        Eigen::Matrix3d dd = Eigen::Matrix3d::Zero();
-        for (int a = 0; a < 2; ++a) dd.row(a) += 2 * Ef1[a] * f1.transpose();
-        for (int b = 0; b < 2; ++b) dd.col(b) += 2 * Etf2[b] * f2;
-        const Eigen::Matrix3d dr_dE = f2 * f1.transpose() / sd - e / (2 * d * sd) * dd;
+        double r = 0;
+        Eigen::Matrix3d dr_dE;
+        if (!sampson_residual_gradient(cur.E, f1s[i], f2s[i], 1.0, 1.0, r, dr_dE)) continue;
         VectorP J;
         for (int p = 0; p < P; ++p) J[p] = dr_dE.cwiseProduct(dE[static_cast<std::size_t>(p)]).sum();
         JtJ.noalias() += w[k] * J * J.transpose();
-        Jtr.noalias() += w[k] * J * (e / sd);
+        Jtr.noalias() += w[k] * J * r;
       }
     }
     RelativePose retract(const RelativePose& cur, const VectorP& step) const {

@@ -1,5 +1,6 @@
 // Fundamental matrix estimation: x2^T F x1 = 0 from point correspondences. Minimal 7-point
-// solver, Sampson-weighted normalised 8-point refit, rank 2 enforced on every model, and the
+// solver, Sampson-weighted normalised 8-point refit, rank 2 enforced on every model, a final
+// Levenberg-Marquardt polish of the Sampson error over rank-2 matrices, and the
 // oriented epipolar constraint (Chum, Werner and Matas 2004) to reject impossible models.
 // Residual: the Sampson distance in pixels.
 #pragma once
@@ -16,6 +17,7 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
 
+#include "badet/geometry/so3.hpp"
 #include "badet/ransac/ransac.hpp"
 #include "badet/ransac/two_view.hpp"
 
@@ -95,6 +97,11 @@ class FundamentalEstimator {
   using Model = Eigen::Matrix3d;
   static constexpr int sample_size = 7;
   static constexpr int max_models = 3;
+  /// What Scoring::automatic picks. A fundamental matrix's inlier band (3 px of Sampson distance)
+  /// holds many wrong models with a support close to the right one's; MAGSAC++'s marginalised
+  /// loss and weighted polish tell them apart more often than the truncated quadratic (the real
+  /// pairs of docs/ransac.md, averaged over seeds).
+  static constexpr Scoring default_scoring = Scoring::magsac;
 
   /// Throws std::invalid_argument when sizes differ or a coordinate is not finite.
   FundamentalEstimator(std::span<const Eigen::Vector2d> x1, std::span<const Eigen::Vector2d> x2)
@@ -169,10 +176,16 @@ class FundamentalEstimator {
     return denormalise(Fn, F);
   }
 
-  /// Iterated refit (up to 10 Sampson-reweighted 8-point steps, stopping when the weighted
-  /// Sampson cost decreases by less than a relative 1e-8): approximately minimises the weighted
-  /// Sampson error over the inliers.
+  /// The weighted Sampson error sum_i w_i r_i^2 (pixels) minimised over rank-2 matrices: up to 10
+  /// Sampson-reweighted 8-point refits for a start (while the cost falls by more than a relative
+  /// 1e-8), then Levenberg-Marquardt in normalised coordinates on the orthonormal representation
+  /// Fn = U diag(cos phi, sin phi, 0) V^T (Bartoli and Sturm 2004: U, V rotations perturbed on the
+  /// right and phi, 7 unknowns for the 7 degrees of freedom, rank 2 by construction), up to 10
+  /// iterations or a relative decrease below 1e-6. The reweighted refits alone stop at a fixed
+  /// point of the reweighting, which is not a minimum of the Sampson error (the denominators
+  /// depend on F). False when no fit succeeds.
   bool polish(std::span<const int> idx, std::span<const double> w, Model& F) const {
+    if (idx.size() < 8) return false;
     double cost = weighted_sampson(F, idx, w);
     bool any = false;
     for (int it = 0; it < 10; ++it) {
@@ -186,7 +199,68 @@ class FundamentalEstimator {
       any = true;
       if (decrease < 1e-8) break;
     }
-    return any;
+    if (!std::isfinite(cost)) return any;
+    Factorised start;
+    if (!factorise(T2_.transpose().inverse() * F * T1_.inverse(), start)) return any;
+    using Matrix7 = Eigen::Matrix<double, 7, 7>;
+    using Vector7 = Eigen::Matrix<double, 7, 1>;
+    struct Problem {
+      const FundamentalEstimator& est;
+      std::span<const int> idx;
+      std::span<const double> w;
+      double s1_sq, s2_sq;
+      // The Sampson residual of correspondence idx[k] and its gradient in Fn; false when undefined.
+      bool residual(const Factorised& m, std::size_t k, double& r, Eigen::Matrix3d& dr_dF) const {
+        const auto i = static_cast<std::size_t>(idx[k]);
+        return detail::sampson_residual_gradient(m.Fn, est.n1_[i].homogeneous(), est.n2_[i].homogeneous(), s1_sq,
+                                                 s2_sq, r, dr_dF);
+      }
+      double cost(const Factorised& m) const {
+        double c = 0;
+        double r = 0;
+        Eigen::Matrix3d dr_dF;
+        for (std::size_t k = 0; k < idx.size(); ++k) {
+          if (!residual(m, k, r, dr_dF)) return std::numeric_limits<double>::infinity();
+          c += w[k] * r * r;
+        }
+        return c;
+      }
+      void linearize(const Factorised& m, Matrix7& JtJ, Vector7& Jtr) const {
+        // dFn/dparam: U hat(e_k) S V^T for U's perturbation, -U S hat(e_k) V^T for V's, and
+        // U diag(-sin phi, cos phi, 0) V^T for phi.
+        const Eigen::Matrix3d S = Eigen::Vector3d(std::cos(m.phi), std::sin(m.phi), 0).asDiagonal();
+        std::array<Eigen::Matrix3d, 7> dF;
+        for (int k = 0; k < 3; ++k) {
+          const Eigen::Matrix3d hk = SO3<double>::hat(Eigen::Vector3d::Unit(k));
+          dF[static_cast<std::size_t>(k)] = m.U * hk * S * m.V.transpose();
+          dF[static_cast<std::size_t>(3 + k)] = -m.U * S * hk * m.V.transpose();
+        }
+        dF[6] = m.U * Eigen::Vector3d(-std::sin(m.phi), std::cos(m.phi), 0).asDiagonal() * m.V.transpose();
+        double r = 0;
+        Eigen::Matrix3d dr_dF;
+        for (std::size_t k = 0; k < idx.size(); ++k) {
+          if (!residual(m, k, r, dr_dF)) continue;
+          Vector7 J;
+          for (int p = 0; p < 7; ++p) J[p] = dr_dF.cwiseProduct(dF[static_cast<std::size_t>(p)]).sum();
+          JtJ.noalias() += w[k] * J * J.transpose();
+          Jtr.noalias() += w[k] * J * r;
+        }
+      }
+      Factorised retract(const Factorised& m, const Vector7& step) const {
+        Factorised c;
+        c.U = m.U * SO3<double>::exp(step.head<3>()).matrix();
+        c.V = m.V * SO3<double>::exp(step.segment<3>(3)).matrix();
+        c.phi = m.phi + step[6];
+        c.Fn = c.U * Eigen::Vector3d(std::cos(c.phi), std::sin(c.phi), 0).asDiagonal() * c.V.transpose();
+        return c;
+      }
+    };
+    const double s1 = T1_(0, 0), s2 = T2_(0, 0);
+    Problem problem{*this, idx, w, s1 * s1, s2 * s2};
+    const double start_cost = problem.cost(start);
+    if (!std::isfinite(start_cost)) return any;
+    detail::polish_damped<7>(problem, start, start_cost, max_lm_iterations, lm_relative_decrease);
+    return denormalise(start.Fn, F) || any;
   }
 
   /// True when every correspondence in `idx` lies on the same side of the epipole in image 2,
@@ -204,6 +278,32 @@ class FundamentalEstimator {
   }
 
  private:
+  static constexpr int max_lm_iterations = 10;
+  static constexpr double lm_relative_decrease = 1e-6;
+
+  /// A rank-2 matrix as U diag(cos phi, sin phi, 0) V^T with U, V rotations (the polish's state).
+  struct Factorised {
+    Eigen::Matrix3d U, V, Fn;
+    double phi = 0;
+  };
+
+  // The orthonormal representation of Fn (its rank-2 part), false when not finite.
+  static bool factorise(const Eigen::Matrix3d& Fn, Factorised& out) {
+    if (!Fn.allFinite()) return false;
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(Fn, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    out.U = svd.matrixU();
+    out.V = svd.matrixV();
+    // The third columns multiply the zero singular value: flipping them makes U and V rotations
+    // without changing the matrix.
+    if (out.U.determinant() < 0) out.U.col(2) *= -1;
+    if (out.V.determinant() < 0) out.V.col(2) *= -1;
+    const Eigen::Vector3d sv = svd.singularValues();
+    if (!(sv[0] > 0)) return false;
+    out.phi = std::atan2(sv[1], sv[0]);
+    out.Fn = out.U * Eigen::Vector3d(std::cos(out.phi), std::sin(out.phi), 0).asDiagonal() * out.V.transpose();
+    return true;
+  }
+
   static double sampson_denominator(const Eigen::Matrix3d& F, const Eigen::Vector2d& p, const Eigen::Vector2d& q) {
     const Eigen::Vector3d Fp = F * p.homogeneous();
     const Eigen::Vector3d Ftq = F.transpose() * q.homogeneous();

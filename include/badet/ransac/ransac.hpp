@@ -91,9 +91,23 @@ constexpr bool fits_depend_only_on_inliers() {
 
 /// How a model's support is scored (lower cost is better).
 enum class Scoring {
-  msac,    ///< truncated quadratic: sum of min(r^2, t^2) (Torr and Zisserman 2000)
-  magsac,  ///< MAGSAC++-style sigma-consensus: the loss marginalised over noise scales up to t / k
+  automatic,  ///< the estimator's choice: E::default_scoring when it declares one, else msac
+  msac,       ///< truncated quadratic: sum of min(r^2, t^2) (Torr and Zisserman 2000)
+  magsac,     ///< MAGSAC++-style sigma-consensus: the loss marginalised over noise scales up to t / k
 };
+
+/// The scoring a run of estimator E uses for `requested`: `automatic` resolves to
+/// E::default_scoring when E declares one (a `static constexpr Scoring`), else to msac.
+template <class E>
+constexpr Scoring resolve_scoring(Scoring requested) {
+  if (requested != Scoring::automatic) return requested;
+  if constexpr (requires { E::default_scoring; }) {
+    static_assert(E::default_scoring != Scoring::automatic, "E::default_scoring must name msac or magsac");
+    return E::default_scoring;
+  } else {
+    return Scoring::msac;
+  }
+}
 
 /// Options of a RANSAC run. `is_valid` says what is wrong with them, if anything.
 struct RansacOptions {
@@ -109,7 +123,9 @@ struct RansacOptions {
   /// Hard bound on the iterations (samples drawn). When the n data have at most this many
   /// distinct minimal samples C(n, m), they are enumerated, each drawn once.
   int max_iterations = 10000;
-  Scoring scoring = Scoring::msac;
+  /// `automatic`: each estimator's own default (MAGSAC++ for the fundamental matrix, MSAC for
+  /// the others; see docs/ransac.md for the measurements behind them).
+  Scoring scoring = Scoring::automatic;
   /// Local optimisation (LO-RANSAC, Chum et al. 2003; Lebeda et al. 2012), run on every new best
   /// model: `lo_inner_samples` non-minimal samples of min(lo_sample_factor * m, inliers / 2)
   /// inliers, each refitted and then refined by `lo_refit_iterations` rounds of refitting on its
@@ -164,6 +180,7 @@ inline const char* to_string(RansacStatus s) {
 /// What a run did.
 struct RansacStats {
   RansacStatus status = RansacStatus::no_model;
+  Scoring scoring = Scoring::msac;  ///< the scoring used (RansacOptions::scoring resolved)
   int iterations = 0;          ///< samples drawn
   int models = 0;              ///< models scored (a sample can give several)
   int degenerate_samples = 0;  ///< samples rejected by the check or the solver
@@ -268,13 +285,16 @@ class Ransac {
   static constexpr int m = E::sample_size;
 
   /// Throws std::invalid_argument when the options are not valid.
-  explicit Ransac(const RansacOptions& options = {}) : opt_(options), magsac_(options.threshold) {
+  explicit Ransac(const RansacOptions& options = {})
+      : opt_(options), scoring_(resolve_scoring<E>(options.scoring)), magsac_(options.threshold) {
     std::string why;
     const bool valid = opt_.is_valid(&why);
     badet::detail::require(valid, "Ransac", why);
   }
 
   const RansacOptions& options() const { return opt_; }
+  /// The scoring the runs use (`options().scoring` with `automatic` resolved).
+  Scoring scoring() const { return scoring_; }
 
   /// Runs RANSAC. `quality_order`, when not empty, lists the data from best to worst match
   /// quality and switches on PROSAC sampling; it must be a permutation of 0 .. num_data() - 1
@@ -283,6 +303,7 @@ class Ransac {
     const auto t0 = std::chrono::steady_clock::now();
     RansacResult<Model> result;
     RansacStats& st = result.stats;
+    st.scoring = scoring_;
     n_ = est.num_data();
     prepare(quality_order);
     if (n_ < m) {
@@ -308,6 +329,11 @@ class Ransac {
     if (exhaustive_) start_enumeration();
     const long long limit = exhaustive_ ? distinct : opt_.max_iterations;
     Cost best{};
+    // The best minimal-sample model's cost, before local optimisation. A sample's model is
+    // optimised when it beats this cost, not the optimised best's: a sample whose basin holds a
+    // lower optimum than the best one found so far starts above that optimum, and would
+    // otherwise never be optimised (PoseLib's LO-RANSAC triggers its refinement the same way).
+    Cost best_sample{};
     long long needed = opt_.max_iterations;
     for (int it = 0; it < limit && (it < opt_.min_iterations || it < needed); ++it) {
       ++st.iterations;
@@ -327,16 +353,19 @@ class Ransac {
       }
       for (int j = 0; j < k; ++j) {
         ++st.models;
-        const Cost c = score(est, models_[static_cast<std::size_t>(j)], best.cost);
-        if (!(c.cost < best.cost) || c.inliers < m) continue;
-        best = c;
-        best_model_ = models_[static_cast<std::size_t>(j)];
+        Model& model = models_[static_cast<std::size_t>(j)];
+        Cost c = score(est, model, best_sample.cost);
+        if (!(c.cost < best_sample.cost) || c.inliers < m) continue;
+        best_sample = c;
         if constexpr (RefittingEstimator<E>) {
           if (opt_.local_optimization) {
             ++st.refinements;
-            best = local_optimize(est, best);
+            c = local_optimize(est, model, c);
           }
         }
+        if (!(c.cost < best.cost)) continue;
+        best = c;
+        best_model_ = model;
         needed = std::max<long long>(opt_.min_iterations, iterations_needed(best.inliers));
       }
     }
@@ -492,7 +521,7 @@ class Ransac {
 
   double datum_cost(double r_sq) const {
     const double t_sq = opt_.threshold * opt_.threshold;
-    if (opt_.scoring == Scoring::magsac) return magsac_.loss(r_sq);
+    if (scoring_ == Scoring::magsac) return magsac_.loss(r_sq);
     return r_sq < t_sq ? r_sq : t_sq;
   }
 
@@ -516,7 +545,7 @@ class Ransac {
   Cost collect_inliers(const E& est, const Model& model, std::vector<int>& out, std::vector<double>* weights,
                        double bound = std::numeric_limits<double>::infinity()) const {
     const double t_sq = opt_.threshold * opt_.threshold;
-    const bool magsac = opt_.scoring == Scoring::magsac;
+    const bool magsac = scoring_ == Scoring::magsac;
     out.resize(static_cast<std::size_t>(n_));
     if (weights != nullptr) weights->resize(static_cast<std::size_t>(n_));
     int* const inl = out.data();
@@ -557,7 +586,7 @@ class Ransac {
       if (!(c.cost < cost.cost)) break;
       model = candidate;
       cost = c;
-      if (detail::fits_depend_only_on_inliers<E>() && opt_.scoring == Scoring::msac && work_ == fitted_) break;
+      if (detail::fits_depend_only_on_inliers<E>() && scoring_ == Scoring::msac && work_ == fitted_) break;
     }
     return cost;
   }
@@ -570,13 +599,12 @@ class Ransac {
     return refine_collected<use_polish>(est, model, cost, rounds);
   }
 
-  // LO-RANSAC on a new best model (best_model_ with cost `best`): refinement by refitting on the
-  // inliers, then inner RANSAC on non-minimal samples of the inliers.
-  Cost local_optimize(const E& est, Cost best) {
-    Model model = best_model_;
+  // LO-RANSAC on a new best sample model (`model`, cost `best`; on return the optimised model and
+  // its cost): refinement by refitting on the inliers, then inner RANSAC on non-minimal samples
+  // of the inliers.
+  Cost local_optimize(const E& est, Model& model, Cost best) {
     best = refine<false>(est, model, best, opt_.lo_refit_iterations);
-    best_model_ = model;
-    collect_inliers(est, best_model_, best_work_, nullptr);
+    collect_inliers(est, model, best_work_, nullptr);
     const int pool = static_cast<int>(best_work_.size());
     const int size = std::min(opt_.lo_sample_factor * m, pool / 2);
     if (size <= m) return best;
@@ -588,14 +616,14 @@ class Ransac {
       }
       lo_sample_.assign(best_work_.begin(), best_work_.begin() + size);
       weights_.assign(static_cast<std::size_t>(size), 1.0);
-      Model candidate = best_model_;
+      Model candidate = model;
       if (!est.refit(std::span<const int>(lo_sample_), std::span<const double>(weights_), candidate)) continue;
       Cost c = collect_inliers(est, candidate, work_, &weights_);
       if (c.inliers < m) continue;
       c = refine_collected<false>(est, candidate, c, opt_.lo_refit_iterations);
       if (c.cost < best.cost) {
         best = c;
-        best_model_ = candidate;
+        model = candidate;
       }
     }
     return best;
@@ -613,6 +641,7 @@ class Ransac {
   }
 
   RansacOptions opt_;
+  Scoring scoring_;
   MagsacLoss magsac_;
   detail::SplitMix64 rng_{};
   int n_ = 0;

@@ -213,6 +213,27 @@ TwoViewResult<typename E::Model> run_two_view(const E& est, const RansacOptions&
   return out;
 }
 
+/// The Sampson residual r = e / sqrt(d) of the epipolar constraint x2^T M x1 = 0 and its gradient
+/// dr/dM, with e = x2^T M x1 and d = s2^2 |(M x1)_xy|^2 + s1^2 |(M^T x2)_xy|^2 (homogeneous x1,
+/// x2). The scales s1^2, s2^2 let points normalised by x_n = s (x - c) give the Sampson distance of
+/// the original pixels (1 for no scaling). False when d is not positive.
+inline bool sampson_residual_gradient(const Eigen::Matrix3d& M, const Eigen::Vector3d& x1, const Eigen::Vector3d& x2,
+                                      double s1_sq, double s2_sq, double& r, Eigen::Matrix3d& dr_dM) {
+  const Eigen::Vector3d Mx1 = M * x1;
+  const Eigen::Vector3d Mtx2 = M.transpose() * x2;
+  const double e = x2.dot(Mx1);
+  const double d = s2_sq * Mx1.head<2>().squaredNorm() + s1_sq * Mtx2.head<2>().squaredNorm();
+  if (!(d > 0)) return false;
+  const double sd = std::sqrt(d);
+  // dr/dM = x2 x1^T / sqrt(d) - e / (2 d^1.5) dd/dM.
+  Eigen::Matrix3d dd = Eigen::Matrix3d::Zero();
+  for (int a = 0; a < 2; ++a) dd.row(a) += 2 * s2_sq * Mx1[a] * x1.transpose();
+  for (int b = 0; b < 2; ++b) dd.col(b) += 2 * s1_sq * Mtx2[b] * x2;
+  dr_dM = x2 * x1.transpose() / sd - e / (2 * d * sd) * dd;
+  r = e / sd;
+  return true;
+}
+
 /// The Levenberg-Marquardt loop of the estimators' final polish, on P unknowns held on the stack.
 /// The problem gives `linearize(state, JtJ, Jtr)` (the Gauss-Newton normal equations at `state`),
 /// `retract(state, step)` (the state moved by a tangent step) and `cost(state)`. Each iteration
