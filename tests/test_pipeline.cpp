@@ -94,6 +94,53 @@ SimRun run_sim(std::uint64_t seed, int frames, bool online, badet::PipelineOptio
 
 }  // namespace
 
+TEST_CASE("the OBA and rescoring stages score each box by the confidence of its evidence") {
+  constexpr int kFrames = 24;
+  const SimRun run = run_sim(3, kFrames, false);
+  const auto& r = run.result;
+  const auto model = badet::default_confidence_model();
+  const badet::oba::ObaOptions oba = badet::default_oba_options();
+  const int hw = badet::RescoreOptions{}.half_window;
+  int checked = 0, accepted = 0;
+  for (const auto& t : r.tracklets) {
+    const bool acc = t.status == badet::oba::ObaStatus::refined && t.accepted;
+    for (std::size_t k = 0; k < t.frames.size(); ++k) {
+      const auto& e = t.frames[k];
+      badet::BoxEvidence ev;
+      ev.accepted = acc;
+      ev.observations = e.observations;
+      ev.tracklet_frames = static_cast<int>(t.frames.size());
+      const double z = e.first_stage.box3d.center.z();
+      ev.sigma_z = e.first_stage.sigma ? (*e.first_stage.sigma)[2] : oba.default_sigma(z)[2];
+      ev.depth_shift = std::abs(e.refined.center.z() - z) / ev.sigma_z;
+      // The rescoring stage's input: the mean first-stage score of the tracklet's boxes within
+      // half_window frames.
+      double sum = 0;
+      int count = 0;
+      for (const auto& o : t.frames) {
+        if (std::abs(o.frame - e.frame) <= hw) {
+          sum += o.first_stage.score;
+          ++count;
+        }
+      }
+      const auto find = [&](std::size_t stage) {
+        for (const auto& b : r.stages[stage][static_cast<std::size_t>(e.frame)]) {
+          if (b.track_id == t.id) return b.score;
+        }
+        return -1.0;
+      };
+      ev.score = e.first_stage.score;
+      CHECK(find(2) == doctest::Approx(model.confidence(ev)).epsilon(1e-12));
+      ev.score = sum / count;
+      CHECK(find(3) == doctest::Approx(model.rescored_confidence(ev)).epsilon(1e-12));
+      ++checked;
+      accepted += acc ? 1 : 0;
+    }
+  }
+  CHECK(checked > 50);
+  CHECK(accepted > 0);
+}
+
 TEST_CASE("the Detector concept accepts the reference and scripted detectors only") {
   static_assert(badet::Detector<ScriptedDetector>);
   static_assert(!badet::Detector<int>);
@@ -105,7 +152,10 @@ TEST_CASE("the Detector concept accepts the reference and scripted detectors onl
 
 TEST_CASE("pipeline stages are consistent and OBA improves the boxes it refines") {
   constexpr int kFrames = 24;
-  const SimRun run = run_sim(3, kFrames, false);
+  // The first-stage scores throughout, so that the rescored ones below are known.
+  badet::PipelineOptions first_stage_scores;
+  first_stage_scores.confidence = badet::ConfidenceModel::none();
+  const SimRun run = run_sim(3, kFrames, false, first_stage_scores);
   const auto& r = run.result;
   REQUIRE(r.stages[0].size() == kFrames);
   long dets = 0, tracked = 0, oba = 0;
@@ -320,6 +370,8 @@ TEST_CASE("online mode emits the boxes of frame t - delay") {
     for (const auto& b : out) {
       CHECK(b.frame == t - 4);
       CHECK(b.box.is_valid());
+      CHECK(b.score > 0);  // the rescoring stage's confidence
+      CHECK(b.score < 1);
     }
     emitted += static_cast<long>(out.size());
   }

@@ -13,10 +13,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <numbers>
 #include <optional>
+#include <stdexcept>
 #include <random>
 #include <span>
 #include <string>
@@ -516,6 +519,16 @@ int main(int argc, char** argv) {
   app.add_option("--rescore-half-window", options.rescore.half_window,
                  "with --rescore mean: frames either side that share a score (negative: the whole tracklet)")
       ->capture_default_str();
+  std::string confidence = "default";
+  app.add_option("--confidence", confidence,
+                 "score of the boxes from the OBA stage on: the fitted box confidence (default) or the first-stage "
+                 "score (none)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"default", "none"}));
+  std::string dump_boxes;
+  app.add_option("--dump-boxes", dump_boxes,
+                 "write one CSV row per box of the OBA stage (its evidence and its IoU with the ground truth) to this "
+                 "file, for fitting the box confidence (scripts/fit_confidence.py)");
   bool oracle_scores = false;
   app.add_flag("--oracle-scores", oracle_scores,
                "measurement only: every stage's box scored as the simulated detector scores its own box "
@@ -529,6 +542,12 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"full", "persistent", "constant", "depth-scale"}));
   CLI11_PARSE(app, argc, argv);
   options.rescore.rule = *badet::parse_rescore_rule(rescore);  // CLI11 checked the name
+  if (confidence == "none") options.confidence = badet::ConfidenceModel::none();
+  if (!dump_boxes.empty() && confidence != "none") {
+    std::cerr << "--dump-boxes needs --confidence none (the rescored first-stage scores are read from the "
+                 "rescoring stage)\n";
+    return 2;
+  }
   options.oba.loss = *badet::solver::parse_loss(loss_name, loss_scale);
   options.oba.solver.linear_solver = *badet::solver::parse_linear_solver(oba_linear_solver);
   options.cell_quantisation_weights = !no_cell_weights;
@@ -575,6 +594,14 @@ int main(int argc, char** argv) {
     const auto wall0 = Clock::now();
     const badet::examples::SeedProgress progress(first_seed, last_seed, frames, quiet);
 
+    std::ofstream dump;
+    if (!dump_boxes.empty()) {
+      dump.open(dump_boxes);
+      if (!dump) throw std::runtime_error("cannot write " + dump_boxes);
+      dump << std::setprecision(9)
+           << "seed,frame,detection,gt_distance,score,accepted,tracklet_frames,frame_observations,keypoint_tracks,"
+              "z_first_stage,z_refined,sigma_z,iou_first_stage,iou_refined,track_id,score_rescored\n";
+    }
     for (std::uint64_t seed = first_seed; seed <= last_seed; ++seed) {
       const auto scene = badet::sim::make_scene(seed, so);
       const badet::sim::Frame* current = nullptr;
@@ -630,7 +657,9 @@ int main(int argc, char** argv) {
 
       // `--oracle-scores`: the score a box would get from the simulated detector's IoU-aware score
       // model, given the same noise and visibility as its detection.
-      auto stage_score = [&](const badet::OutputBox& b, int f) {
+      // Up to the OBA stage the oracle starts from the detection's own score (the OBA stage's
+      // score is the box confidence); the later stages from their rescored scores.
+      auto stage_score = [&](const badet::OutputBox& b, int f, std::size_t stage) {
         if (!oracle_scores || b.detection < 0) return b.score;
         const auto* g = truth_box(det_gt, gt_cam, f, b.detection);
         if (g == nullptr) return b.score;
@@ -639,7 +668,13 @@ int main(int argc, char** argv) {
           if (b0.detection == b.detection) det = &b0.box;
         }
         if (det == nullptr) return b.score;
-        const double logit = std::log(b.score / (1 - b.score)) +
+        double base = b.score;
+        if (stage <= 2) {
+          for (const auto& b0 : result.stages[0][static_cast<std::size_t>(f)]) {
+            if (b0.detection == b.detection) base = b0.score;
+          }
+        }
+        const double logit = std::log(base / (1 - base)) +
                              sim_detector.options().score_iou_gain * (badet::iou_3d(b.box, *g) - badet::iou_3d(*det, *g));
         return 1 / (1 + std::exp(-logit));
       };
@@ -650,7 +685,7 @@ int main(int argc, char** argv) {
           for (const auto& b : result.stages[s][static_cast<std::size_t>(f)]) {
             badet::Detection d;
             d.cls = b.cls;
-            d.score = stage_score(b, f);
+            d.score = stage_score(b, f, s);
             d.box3d = b.box;
             dets.push_back(d);
             if (s > 0) {
@@ -665,6 +700,29 @@ int main(int argc, char** argv) {
           ap[s].add_frame(dets, gt[static_cast<std::size_t>(f)]);
         }
         if (s > 0) mot[s].push_back(std::move(seq));
+      }
+
+      if (dump.is_open()) {
+        // The rescoring stage's score of each box: with --confidence none, the rescored
+        // first-stage score (the input of the rescoring stage's confidence).
+        std::map<std::pair<int, int>, double> rescored;
+        for (const auto& frame_boxes : result.stages[3]) {
+          for (const auto& b : frame_boxes) rescored[{b.frame, b.track_id}] = b.score;
+        }
+        for (const auto& t : result.tracklets) {
+          const bool accepted = t.status == badet::oba::ObaStatus::refined && t.accepted;
+          for (const auto& e : t.frames) {
+            const auto* g = truth_box(det_gt, gt_cam, e.frame, e.detection);
+            const auto& d = e.first_stage;
+            const double sigma_z = d.sigma ? (*d.sigma)[2] : std::numeric_limits<double>::quiet_NaN();
+            dump << seed << ',' << e.frame << ',' << e.detection << ',' << (g != nullptr ? g->center.norm() : -1.0)
+                 << ',' << d.score << ',' << (accepted ? 1 : 0) << ',' << t.frames.size() << ',' << e.observations
+                 << ',' << t.keypoint_tracks << ',' << d.box3d.center.z() << ',' << e.refined.center.z() << ','
+                 << sigma_z << ',' << (g != nullptr ? badet::iou_3d(d.box3d, *g) : 0.0) << ','
+                 << (g != nullptr ? badet::iou_3d(e.refined, *g) : 0.0) << ',' << t.id << ','
+                 << rescored.at({e.frame, t.id}) << '\n';
+          }
+        }
       }
 
       // (frame, detection) -> index into box_fate (0: in an accepted OBA tracklet).
@@ -926,7 +984,7 @@ int main(int argc, char** argv) {
     }
     if (!json_path.empty()) {
       nlohmann::json j{{"seeds", {first_seed, last_seed}}, {"frames_per_sequence", frames}, {"frames", total.frames},
-                     {"detector_errors", detector_errors}};
+                     {"detector_errors", detector_errors}, {"confidence", confidence}};
       j["stages"] = nlohmann::json::array();
       for (std::size_t s = 0; s < kStages; ++s) {
         nlohmann::json js{{"name", badet::to_string(static_cast<PipelineStage>(s))}, {"ap", badet::examples::to_json(res[s])}};

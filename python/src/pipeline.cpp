@@ -155,7 +155,8 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
                                               "oba_min_frames", "oba_max_iterations", "pixel_sigma",
                                               "acceptance_chi2", "mask_occluded", "cell_quantisation_weights",
                                               "subcell", "constant_yaw_rate", "online", "upright",
-                                              "rescore", "rescore_half_window", "oba_function_tolerance"};
+                                              "rescore", "rescore_half_window", "oba_function_tolerance",
+                                              "confidence"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -216,6 +217,11 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.rescore.rule = *parsed;
     } else if (name == "rescore_half_window") {
       o.rescore.half_window = get_as<int>(v, name);
+    } else if (name == "confidence") {
+      const auto model = get_as<std::string>(v, name);
+      if (model == "default") o.confidence = badet::default_confidence_model();
+      else if (model == "none") o.confidence = badet::ConfidenceModel::none();
+      else value_error("options['confidence']: unknown model '" + model + "', expected 'default' or 'none'");
     } else {
       value_error("options: unknown name '" + name + "', expected one of " + joined(names));
     }
@@ -390,7 +396,9 @@ void bind_pipeline(py::module_& m) {
            "oba_max_iterations, oba_function_tolerance (default 1e-2), pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
            "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
            "with the 3-point upright essential matrix; false: 5-point), rescore ('max' the paper's, 'mean', 'none'), "
-           "rescore_half_window (frames either side sharing the mean score; negative: the whole tracklet).")
+           "rescore_half_window (frames either side sharing the mean score; negative: the whole tracklet), confidence "
+           "('default': the score of the boxes from the OBA stage on is the fitted box confidence; 'none': the "
+           "first-stage score).")
       .def("push", &PyPipeline::push, py::arg("image") = py::none(), py::arg("T_world_cam") = py::none(),
            "Processes the next frame (image (H, W) grey, T_world_cam (4, 4) or None for every frame). Returns "
            "the online output, the boxes of frame t - online_delay: dict of boxes (N, 7), scores, track_ids, "

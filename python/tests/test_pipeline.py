@@ -122,7 +122,8 @@ class VaryingScoreCar(MovingCar):
 
 @pytest.mark.parametrize("rule,half_window", [("max", -1), ("mean", -1), ("mean", 2), ("none", 3)])
 def test_rescore_rules(rule, half_window):
-    _, r = run(VaryingScoreCar(), rescore=rule, rescore_half_window=half_window)
+    # confidence="none": the OBA stage keeps the detector's scores, so the rescored ones are known.
+    _, r = run(VaryingScoreCar(), rescore=rule, rescore_half_window=half_window, confidence="none")
     frames = [f for f, s in enumerate(r["stages"][2]) if len(s["scores"])]
     assert frames == list(range(12))
     own = np.array([r["stages"][2][f]["scores"][0] for f in frames])
@@ -138,7 +139,7 @@ def test_rescore_rules(rule, half_window):
     np.testing.assert_allclose(got, want, rtol=1e-12)
     # Online, frame f is emitted once frame f + 5 has arrived: a mean over at most 5 frames
     # either side is the offline one; the maximum is over the frames seen so far.
-    online, _ = run(VaryingScoreCar(), rescore=rule, rescore_half_window=half_window)
+    online, _ = run(VaryingScoreCar(), rescore=rule, rescore_half_window=half_window, confidence="none")
     emitted = np.array([o["scores"][0] for o in online[5:]])
     if rule == "max":
         want_online = np.array([own[:f + 6].max() for f in range(7)])
@@ -152,3 +153,17 @@ def test_rescore_rules(rule, half_window):
 def test_rescore_unknown_rule():
     with pytest.raises(ValueError, match="unknown rule 'median'"):
         badet.Pipeline(MovingCar(), camera=CAMERA, rescore="median")
+
+
+def test_confidence_of_unrefined_boxes_follows_the_score():
+    # refine=False: no box is replaced by OBA, so the OBA stage's confidence is a recalibration of
+    # the detector's score alone: different from it, in the same order.
+    _, r = run(VaryingScoreCar(), refine=False)
+    own = np.array([f["scores"][0] for f in r["stages"][0]])
+    conf = np.array([f["scores"][0] for f in r["stages"][2]])
+    assert np.all(np.diff(own) > 0) and np.all(np.diff(conf) > 0)
+    assert np.abs(conf - own).max() > 1e-3
+    _, r_none = run(VaryingScoreCar(), refine=False, confidence="none")
+    np.testing.assert_array_equal(np.array([f["scores"][0] for f in r_none["stages"][2]]), own)
+    with pytest.raises(ValueError, match="confidence"):
+        badet.Pipeline(VaryingScoreCar(), camera=CAMERA, confidence="oracle")

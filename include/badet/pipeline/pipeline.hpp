@@ -27,6 +27,7 @@
 #include "badet/geometry/camera.hpp"
 #include "badet/geometry/ray_box.hpp"
 #include "badet/oba/solver.hpp"
+#include "badet/pipeline/confidence.hpp"
 #include "badet/pipeline/detector.hpp"
 #include "badet/pipeline/postprocess.hpp"
 #include "badet/tracking/tracker.hpp"
@@ -151,6 +152,10 @@ struct PipelineOptions {
   /// the detection and its sigma; chi-square with 7 degrees of freedom for a consistent solution)
   /// is at most this. 18.48 is the chi2(7) 99% quantile; 0 accepts every solution.
   double acceptance_chi2 = 18.48;
+  /// The score of every box from the OBA stage on (confidence.hpp): the probability that the
+  /// box overlaps its object by IoU >= 0.7, from its first-stage score and the OBA evidence.
+  /// ConfidenceModel::none() keeps the first-stage score.
+  ConfidenceModel confidence = default_confidence_model();
   RescoreOptions rescore{};
   InterpolationOptions interpolation{};
   /// Online mode: boxes of frame t are emitted when frame t + delay has been pushed, refined by
@@ -176,6 +181,7 @@ struct PipelineOptions {
     if (!tracks.is_valid(&inner)) return fail("tracks: " + inner);
     if (!oba.is_valid(&inner)) return fail("oba: " + inner);
     if (!interpolation.is_valid(&inner)) return fail("interpolation: " + inner);
+    if (!confidence.is_valid(&inner)) return fail("confidence: " + inner);
     if (tracks.min_track_length < 2) return fail("tracks.min_track_length must be >= 2");
     if (online_delay < 0) return fail("online_delay must be >= 0");
     if (online_window < 1) return fail("online_window must be >= 1");
@@ -203,6 +209,7 @@ struct TrackletFrame {
   Box3D<double> tracked{};      ///< the tracker's filtered box
   Box3D<double> refined{};      ///< after OBA (= tracked when not refined)
   features::RoiGrid grid{};     ///< the RoI grid of the features (the detection's 2D box)
+  int observations{0};          ///< OBA keypoint observations in this frame (0 when not built)
 };
 
 /// A tracklet and what OBA did with it.
@@ -439,16 +446,21 @@ class Pipeline {
       for (std::size_t e = 0; e < s.frames.size(); ++e) s.frames[e].refined = rec.frames[e].refined;
       auto t0 = Clock::now();
       // Stage 2: OBA boxes replace the tracked boxes; stage 3: rescored; stage 4: interpolated.
+      // The rescoring rule runs on the first-stage scores (paper Sec. 4.4); the confidence of a
+      // box then takes the rescored score in place of its own.
       std::vector<TrackletBox> boxes;
       ObjectClass cls = s.frames.front().first_stage.cls;
-      for (const auto& e : s.frames) {
+      for (std::size_t k = 0; k < s.frames.size(); ++k) {
+        const auto& e = s.frames[k];
         out.stages[2][static_cast<std::size_t>(e.frame)].push_back(
-            {e.frame, s.id, e.detection, e.first_stage.cls, e.first_stage.score, e.refined, false});
+            {e.frame, s.id, e.detection, e.first_stage.cls, confidence(rec, k, s.frames.size(), e.first_stage.score),
+             e.refined, false});
         boxes.push_back({e.frame, e.refined, e.first_stage.score, false});
       }
       rescore_tracklet(boxes, options_.rescore);
       for (std::size_t e = 0; e < s.frames.size(); ++e) {
         const auto& fe = s.frames[e];
+        boxes[e].score = confidence(rec, e, s.frames.size(), boxes[e].score, true);
         out.stages[3][static_cast<std::size_t>(fe.frame)].push_back(
             {fe.frame, s.id, fe.detection, fe.first_stage.cls, boxes[e].score, fe.refined, false});
       }
@@ -598,6 +610,9 @@ class Pipeline {
       }
     }
     if (options_.observation_filter) options_.observation_filter(rec, observations_);
+    for (const auto& o : observations_) {
+      if (o.frame >= 0 && o.frame < n) ++rec.frames[static_cast<std::size_t>(o.frame)].observations;
+    }
     rec.keypoint_tracks = ft.stats.num_tracks;
     rec.mean_track_length = ft.stats.mean_length;
     rec.observations = static_cast<int>(observations_.size());
@@ -655,14 +670,36 @@ class Pipeline {
     return rec;
   }
 
-  /// The rescored score of entry e of a tracklet from the entries seen so far: the offline rule
-  /// over what has arrived (a windowed mean with half_window <= online_delay is the offline one).
-  double online_score(const TrackState& s, std::size_t e) const {
+  /// The confidence of entry k of `rec` (a tracklet of `tracklet_frames` frames, or a window of
+  /// one), from its first-stage score and what OBA did with it (confidence.hpp).
+  /// `score`: the first-stage score, or with `rescored` the rescored one (the rescoring stage's
+  /// model).
+  double confidence(const TrackletRecord& rec, std::size_t k, std::size_t tracklet_frames, double score,
+                    bool rescored = false) const {
+    const TrackletFrame& f = rec.frames[k];
+    BoxEvidence ev;
+    ev.score = score;
+    ev.accepted = rec.status == oba::ObaStatus::refined && rec.accepted;
+    ev.observations = f.observations;
+    ev.tracklet_frames = static_cast<int>(tracklet_frames);
+    const double z = f.first_stage.box3d.center.z();
+    // The depth sigma OBA's prior used: the detection's own, else OBA's default at its depth.
+    const double sigma_z = f.first_stage.sigma ? (*f.first_stage.sigma)[2] : options_.oba.default_sigma(z)[2];
+    ev.sigma_z = sigma_z;
+    ev.depth_shift = sigma_z > 0 ? std::abs(f.refined.center.z() - z) / sigma_z : 0.0;
+    return rescored ? options_.confidence.rescored_confidence(ev) : options_.confidence.confidence(ev);
+  }
+
+  /// The score of entry e of a tracklet as the rescoring stage gives it from the entries seen so
+  /// far: the offline rule over what has arrived (a windowed mean with half_window <=
+  /// online_delay is the offline one) on the first-stage scores, then the confidence of the
+  /// entry's box in `rec` (entry k of `rec` is entry begin + k of the tracklet).
+  double online_score(const TrackState& s, std::size_t e, const TrackletRecord& rec, std::size_t begin) const {
     std::vector<TrackletBox> boxes;
     boxes.reserve(s.frames.size());
     for (const TrackletFrame& fe : s.frames) boxes.push_back({fe.frame, fe.tracked, fe.first_stage.score, false});
     rescore_tracklet(boxes, options_.rescore);
-    return boxes[e].score;
+    return confidence(rec, e - begin, s.frames.size(), boxes[e].score, true);
   }
 
   /// Boxes of frame t - delay, refined over each tracklet's recent window, with their rescored
@@ -681,11 +718,14 @@ class Pipeline {
       std::size_t begin = e;
       while (begin > 0 && s.frames[begin - 1].frame >= f - options_.online_window) --begin;
       OutputBox ob = tb;
+      TrackletRecord rec;
       if (options_.refine) {
-        const TrackletRecord rec = refine_tracklet(s, begin, s.frames.size(), false);
+        rec = refine_tracklet(s, begin, s.frames.size(), false);
         ob.box = rec.frames[e - begin].refined;
+      } else {
+        rec.frames.assign(s.frames.begin() + static_cast<std::ptrdiff_t>(begin), s.frames.end());
       }
-      ob.score = online_score(s, e);
+      ob.score = online_score(s, e, rec, begin);
       out.push_back(ob);
     }
     return out;
