@@ -663,19 +663,14 @@ int main(int argc, char** argv) {
         if (!oracle_scores || b.detection < 0) return b.score;
         const auto* g = truth_box(det_gt, gt_cam, f, b.detection);
         if (g == nullptr) return b.score;
-        const badet::Box3D<double>* det = nullptr;
+        const badet::OutputBox* det = nullptr;
         for (const auto& b0 : result.stages[0][static_cast<std::size_t>(f)]) {
-          if (b0.detection == b.detection) det = &b0.box;
+          if (b0.detection == b.detection) det = &b0;
         }
         if (det == nullptr) return b.score;
-        double base = b.score;
-        if (stage <= 2) {
-          for (const auto& b0 : result.stages[0][static_cast<std::size_t>(f)]) {
-            if (b0.detection == b.detection) base = b0.score;
-          }
-        }
-        const double logit = std::log(base / (1 - base)) +
-                             sim_detector.options().score_iou_gain * (badet::iou_3d(b.box, *g) - badet::iou_3d(*det, *g));
+        const double base = stage <= 2 ? det->score : b.score;
+        const double logit = std::log(base / (1 - base)) + sim_detector.options().score_iou_gain *
+                                                              (badet::iou_3d(b.box, *g) - badet::iou_3d(det->box, *g));
         return 1 / (1 + std::exp(-logit));
       };
       for (std::size_t s = 0; s < kStages; ++s) {

@@ -156,8 +156,8 @@ std::vector<MethodResult> run_pair(const Pair& p, bool homography, const badet::
     const auto res = fit();
     r.ok = res.ok();
     r.inliers = res.stats.num_inliers;
-    double error_sum = 0;
-    for (int s = 0; s < seeds && r.ok; ++s) {
+    double error_sum = r.ok ? gt_error(p, res.model, homography) : 0.0;
+    for (int s = 1; s < seeds && r.ok; ++s) {
       o.seed = opt.seed + static_cast<std::uint64_t>(s);
       const auto rs = fit();
       r.ok = rs.ok();

@@ -670,10 +670,9 @@ class Pipeline {
     return rec;
   }
 
-  /// The confidence of entry k of `rec` (a tracklet of `tracklet_frames` frames, or a window of
-  /// one), from its first-stage score and what OBA did with it (confidence.hpp).
-  /// `score`: the first-stage score, or with `rescored` the rescored one (the rescoring stage's
-  /// model).
+  /// The confidence of entry k of `rec` (the whole tracklet, or an online window of a tracklet of
+  /// `tracklet_frames` frames) from what OBA did with it (confidence.hpp). `score`: the
+  /// first-stage score, or with `rescored` the rescored one (the rescoring stage's model).
   double confidence(const TrackletRecord& rec, std::size_t k, std::size_t tracklet_frames, double score,
                     bool rescored = false) const {
     const TrackletFrame& f = rec.frames[k];

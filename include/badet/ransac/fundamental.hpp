@@ -228,7 +228,7 @@ class FundamentalEstimator {
       void linearize(const Factorised& m, Matrix7& JtJ, Vector7& Jtr) const {
         // dFn/dparam: U hat(e_k) S V^T for U's perturbation, -U S hat(e_k) V^T for V's, and
         // U diag(-sin phi, cos phi, 0) V^T for phi.
-        const Eigen::Matrix3d S = Eigen::Vector3d(std::cos(m.phi), std::sin(m.phi), 0).asDiagonal();
+        const Eigen::Matrix3d S = Factorised::singular_values(m.phi).asDiagonal();
         std::array<Eigen::Matrix3d, 7> dF;
         for (int k = 0; k < 3; ++k) {
           const Eigen::Matrix3d hk = SO3<double>::hat(Eigen::Vector3d::Unit(k));
@@ -251,7 +251,7 @@ class FundamentalEstimator {
         c.U = m.U * SO3<double>::exp(step.head<3>()).matrix();
         c.V = m.V * SO3<double>::exp(step.segment<3>(3)).matrix();
         c.phi = m.phi + step[6];
-        c.Fn = c.U * Eigen::Vector3d(std::cos(c.phi), std::sin(c.phi), 0).asDiagonal() * c.V.transpose();
+        c.compose();
         return c;
       }
     };
@@ -285,6 +285,9 @@ class FundamentalEstimator {
   struct Factorised {
     Eigen::Matrix3d U, V, Fn;
     double phi = 0;
+    static Eigen::Vector3d singular_values(double phi) { return {std::cos(phi), std::sin(phi), 0}; }
+    /// Fn from U, V and phi.
+    void compose() { Fn = U * singular_values(phi).asDiagonal() * V.transpose(); }
   };
 
   // The orthonormal representation of Fn (its rank-2 part), false when not finite.
@@ -300,7 +303,7 @@ class FundamentalEstimator {
     const Eigen::Vector3d sv = svd.singularValues();
     if (!(sv[0] > 0)) return false;
     out.phi = std::atan2(sv[1], sv[0]);
-    out.Fn = out.U * Eigen::Vector3d(std::cos(out.phi), std::sin(out.phi), 0).asDiagonal() * out.V.transpose();
+    out.compose();
     return true;
   }
 

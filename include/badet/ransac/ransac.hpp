@@ -126,8 +126,8 @@ struct RansacOptions {
   /// `automatic`: each estimator's own default (MAGSAC++ for the fundamental matrix, MSAC for
   /// the others; see docs/ransac.md for the measurements behind them).
   Scoring scoring = Scoring::automatic;
-  /// Local optimisation (LO-RANSAC, Chum et al. 2003; Lebeda et al. 2012), run on every new best
-  /// model: `lo_inner_samples` non-minimal samples of min(lo_sample_factor * m, inliers / 2)
+  /// Local optimisation (LO-RANSAC, Chum et al. 2003; Lebeda et al. 2012), run on every sample
+  /// model that beats the best sample model so far: `lo_inner_samples` non-minimal samples of min(lo_sample_factor * m, inliers / 2)
   /// inliers, each refitted and then refined by `lo_refit_iterations` rounds of refitting on its
   /// inliers. Needs an estimator with `refit`.
   bool local_optimization = true;
