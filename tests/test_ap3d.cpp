@@ -103,6 +103,19 @@ TEST_CASE("a hand-worked frame gives the expected AP, APH, counts and bands") {
   CHECK(r.overall.ap[1] == doctest::Approx(26.0 * (2.0 / 3.0) / 40.0));
   CHECK(r.overall.fp[1] == 1);
   CHECK(r.overall.tp[1] == 2);
+  // The curves the AP integrates, in score order: the overall one at 0.5 as worked out above.
+  const std::vector<double> rec{0.0, 1.0 / 3.0, 2.0 / 3.0}, prec{0.0, 0.5, 2.0 / 3.0};
+  REQUIRE(r.overall.recall[1].size() == 3);
+  for (std::size_t k = 0; k < 3; ++k) {
+    CHECK(r.overall.recall[1][k] == doctest::Approx(rec[k]));
+    CHECK(r.overall.precision[1][k] == doctest::Approx(prec[k]));
+  }
+  CHECK(r.bands[1].recall[1].empty());  // no ground truth: no curve
+  for (const auto* b : {&r.bands[0], &r.bands[2], &r.overall}) {
+    for (std::size_t t = 0; t < 2; ++t) {
+      CHECK(badet::eval::interpolated_ap(b->recall[t], b->precision[t]) == doctest::Approx(b->ap[t]));
+    }
+  }
 }
 
 TEST_CASE("greedy matching by score: the higher-scored duplicate takes the ground truth") {

@@ -17,4 +17,10 @@ if(BADET_BUILD_TESTS)
   set_tests_properties(example_badet_demo_convergence PROPERTIES PASS_REGULAR_EXPRESSION
                        "converged solutions \\(--check-convergence\\): [1-9][0-9]* tracklets"
                        FAIL_REGULAR_EXPRESSION "error: ")
+  # The two figures are written (the bird's-eye view needs a refined tracklet in the first seed).
+  add_test(NAME example_badet_demo_pictures
+           COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --out ${CMAKE_CURRENT_BINARY_DIR}/pictures)
+  set_tests_properties(example_badet_demo_pictures PROPERTIES PASS_REGULAR_EXPRESSION
+                       "picture: [^\n]*bev_tracklets\\.svg\npicture: [^\n]*pr_curves\\.svg"
+                       FAIL_REGULAR_EXPRESSION "error: ")
 endif()

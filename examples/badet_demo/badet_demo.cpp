@@ -6,8 +6,10 @@
 // through badet::Pipeline, and evaluates every stage with 3D AP / APH (KITTI 40-point rule) by
 // distance band and CLEAR-MOT. It prints the ablation table, the pose errors, the mean
 // keypoint-track length and the time of every stage per frame; --json writes every figure, --out
-// a bird's-eye-view SVG of a few tracklets before and after OBA against the ground truth.
+// two SVG figures: a bird's-eye view of a few tracklets (ground truth, first stage, tracking, OBA,
+// the camera; metric axes) and the precision-recall curves of every stage by distance band.
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -29,6 +31,7 @@
 #include <nlohmann/json.hpp>
 
 #include "../example_common.hpp"
+#include "../svg_figure.hpp"
 #include "badet/eval/ap3d.hpp"
 #include "badet/eval/clear_mot.hpp"
 #include "badet/geometry/ray_box.hpp"
@@ -46,60 +49,164 @@ double seconds_since(Clock::time_point t0) { return std::chrono::duration<double
 
 constexpr std::size_t kStages = badet::kNumPipelineStages;
 
-/// What the picture needs of one tracklet: per frame, ground truth, first stage and OBA boxes in
-/// the world frame.
+/// What the bird's-eye-view figure needs of one tracklet, per frame: the ground truth and every
+/// stage's box in the world frame, the ego pose, and each stage's depth error (camera z).
 struct PictureTrack {
   int id{-1};
-  std::vector<badet::Box3D<double>> gt, first, refined;
+  std::vector<int> frame;
+  std::vector<badet::Box3D<double>> gt, first, tracked, refined;
+  std::vector<badet::SE3<double>> T_world_cam;
+  std::vector<double> dz_first, dz_tracked, dz_refined;  ///< |z - z_true| in the camera frame, m
 };
 
-std::string footprint_path(const badet::Box3D<double>& b, double x0, double z0, double scale, double ox, double oy) {
-  const auto c = b.corners();
-  std::string d;
-  for (int k = 0; k < 4; ++k) {
-    // World x to the right, world z (forward) up the page.
-    const double px = ox + (c(0, k) - x0) * scale;
-    const double py = oy - (c(2, k) - z0) * scale;
-    char s[64];
-    std::snprintf(s, sizeof s, "%s%.2f,%.2f ", k == 0 ? "M" : "L", px, py);
-    d += s;
-  }
-  return d + "Z";
+double mean_of(const std::vector<double>& v) {
+  double s = 0;
+  for (const double x : v) s += x;
+  return v.empty() ? std::numeric_limits<double>::quiet_NaN() : s / static_cast<double>(v.size());
 }
 
-/// Bird's-eye-view panels, one per tracklet: ground truth (green), first stage (red), after OBA
-/// (blue), every `stride`-th frame.
-void write_bev_svg(const std::filesystem::path& file, const std::vector<PictureTrack>& tracks, int stride) {
-  const double panel = 360, margin = 20;
-  std::ofstream out(file);
-  out << "<svg xmlns='http://www.w3.org/2000/svg' width='" << panel * static_cast<double>(tracks.size())
-      << "' height='" << panel + 40 << "' font-family='sans-serif' font-size='12'>\n"
-      << "<rect width='100%' height='100%' fill='white'/>\n";
+/// A box footprint in the (x, z) plane of its frame.
+std::vector<Eigen::Vector2d> footprint(const badet::Box3D<double>& b) {
+  const auto c = b.corners();
+  std::vector<Eigen::Vector2d> out;
+  for (int k = 0; k < 4; ++k) out.emplace_back(c(0, k), c(2, k));
+  return out;
+}
+
+// One colour per pipeline stage, shared by both figures; the ground truth is black.
+const std::array<badet::examples::svg::Stroke, kStages> kStageStrokes{{{"#d62728", 1.2, ""},
+                                                                      {"#ff7f0e", 1.2, "4 2"},
+                                                                      {"#1f77b4", 1.6, ""},
+                                                                      {"#9467bd", 1.2, "2 2"},
+                                                                      {"#2ca02c", 1.2, "6 3"}}};
+const badet::examples::svg::Stroke kTruthStroke{"#111", 1.6, ""};
+
+/// Bird's-eye-view panels, two per row, one per tracklet: `window` consecutive frames from the
+/// middle of the tracklet, every frame's footprint of the ground truth, the first stage, the
+/// tracker and OBA, in the camera frame of the window's middle frame (x right, depth z up the
+/// page, metres, equal aspect), with the lines of sight from that camera to the true centres, so
+/// that a depth error is an offset along them. The camera is drawn where it falls in the panel,
+/// else its distance is written; each stage's mean depth error over the whole tracklet is in the
+/// panel's title.
+void write_bev_svg(const std::filesystem::path& file, const std::vector<PictureTrack>& tracks, int window) {
+  namespace svg = badet::examples::svg;
+  const double pw = 420, ph = 420, left = 70, top = 96, gap_x = 90, gap_y = 120;
+  const std::size_t cols = std::min<std::size_t>(2, tracks.size());
+  const std::size_t rows = (tracks.size() + cols - 1) / cols;
+  svg::Figure fig(left + static_cast<double>(cols) * (pw + gap_x), top + static_cast<double>(rows) * (ph + gap_y) - 40);
+  fig.text(left, 22, "Bird's-eye view: " + std::to_string(window) +
+                         " frames from the middle of the longest refined tracklets, in the middle frame's camera",
+           15);
+  const svg::Stroke sight{"#999", 0.8, "1 3"};
+  const std::pair<svg::Stroke, std::string> legend[] = {{kTruthStroke, "ground truth"},
+                                                        {kStageStrokes[0], "first stage"},
+                                                        {kStageStrokes[1], "3D tracking"},
+                                                        {kStageStrokes[2], "OBA"},
+                                                        {sight, "line of sight to the true centre"}};
+  double lx = left;
+  for (const auto& [stroke, label] : legend) {
+    fig.line(lx, 44, lx + 26, 44, stroke);
+    fig.text(lx + 32, 48, label, 12);
+    lx += 50 + 7.0 * static_cast<double>(label.size());
+  }
   for (std::size_t t = 0; t < tracks.size(); ++t) {
     const auto& tr = tracks[t];
+    const std::size_t n = tr.gt.size();
+    const std::size_t w = std::min<std::size_t>(static_cast<std::size_t>(window), n);
+    const std::size_t begin = (n - w) / 2, mid = begin + w / 2;
+    const badet::SE3<double> T_mid_world = tr.T_world_cam[mid].inverse();
+    auto in_mid = [&](const badet::Box3D<double>& b) { return badet::transform_box(T_mid_world, b); };
     double xmin = 1e300, xmax = -1e300, zmin = 1e300, zmax = -1e300;
-    for (const auto* v : {&tr.gt, &tr.first, &tr.refined}) {
-      for (const auto& b : *v) {
-        xmin = std::min(xmin, b.center.x() - 3), xmax = std::max(xmax, b.center.x() + 3);
-        zmin = std::min(zmin, b.center.z() - 3), zmax = std::max(zmax, b.center.z() + 3);
+    for (std::size_t k = begin; k < begin + w; ++k) {
+      for (const auto* v : {&tr.gt, &tr.first, &tr.tracked, &tr.refined}) {
+        for (const auto& q : footprint(in_mid((*v)[k]))) {
+          xmin = std::min(xmin, q.x()), xmax = std::max(xmax, q.x());
+          zmin = std::min(zmin, q.y()), zmax = std::max(zmax, q.y());
+        }
       }
     }
-    const double scale = (panel - 2 * margin) / std::max(xmax - xmin, zmax - zmin);
-    const double ox = panel * static_cast<double>(t) + margin, oy = panel - margin;
-    out << "<text x='" << ox << "' y='" << 16 << "'>tracklet " << tr.id << ": " << tr.gt.size()
-        << " frames; green truth, red first stage, blue OBA</text>\n";
-    out << "<rect x='" << ox << "' y='" << margin << "' width='" << panel - 2 * margin << "' height='"
-        << panel - 2 * margin << "' fill='none' stroke='#ccc'/>\n";
-    const std::pair<const std::vector<badet::Box3D<double>>*, const char*> layers[] = {
-        {&tr.gt, "#2a2"}, {&tr.first, "#d33"}, {&tr.refined, "#33d"}};
-    for (const auto& [boxes, colour] : layers) {
-      for (std::size_t k = 0; k < boxes->size(); k += static_cast<std::size_t>(stride)) {
-        out << "<path d='" << footprint_path((*boxes)[k], xmin, zmin, scale, ox, oy) << "' fill='none' stroke='"
-            << colour << "' stroke-width='1'/>\n";
-      }
+    const double pad = 0.1 * std::max(xmax - xmin, zmax - zmin) + 0.5;
+    const double ox = left + static_cast<double>(t % cols) * (pw + gap_x);
+    const double oy = top + static_cast<double>(t / cols) * (ph + gap_y);
+    const svg::Axes ax(ox, oy, pw, ph, xmin - pad, xmax + pad, zmin - pad, zmax + pad, true);
+    char title[160];
+    std::snprintf(title, sizeof title, "tracklet %d (%zu frames; frames %d-%d shown)", tr.id, n, tr.frame[begin],
+                  tr.frame[begin + w - 1]);
+    ax.draw_frame(fig, "x (m)", "depth z (m)", "");
+    fig.text(ox, oy - 26, title, 13);
+    std::snprintf(title, sizeof title, "mean |dz| over the tracklet: first stage %.2f m, tracking %.2f m, OBA %.2f m",
+                  mean_of(tr.dz_first), mean_of(tr.dz_tracked), mean_of(tr.dz_refined));
+    fig.text(ox, oy - 8, title, 12, "start", "#333");
+    for (std::size_t k = begin; k < begin + w; ++k) {
+      const Eigen::Vector3d c = in_mid(tr.gt[k]).center;
+      ax.polyline(fig, {Eigen::Vector2d::Zero(), Eigen::Vector2d(c.x(), c.z())}, sight);
+    }
+    if (ax.contains(0, 0)) {
+      const Eigen::Vector2d c0 = ax.px(0, 0);
+      fig.path({c0 + Eigen::Vector2d(0, -10), c0 + Eigen::Vector2d(-7, 5), c0 + Eigen::Vector2d(7, 5)},
+               svg::Stroke{"#555", 1.0, ""}, true, "#bbb");
+    } else {
+      const double d = std::hypot(0.5 * (xmin + xmax), zmin);
+      std::snprintf(title, sizeof title, "camera at (0, 0), %.0f m away", d);
+      fig.text(ox + 8, oy + ph - 8, title, 11, "start", "#555");
+    }
+    const std::pair<const std::vector<badet::Box3D<double>>*, svg::Stroke> layers[] = {
+        {&tr.gt, kTruthStroke}, {&tr.first, kStageStrokes[0]}, {&tr.tracked, kStageStrokes[1]},
+        {&tr.refined, kStageStrokes[2]}};
+    for (const auto& [boxes, stroke] : layers) {
+      for (std::size_t k = begin; k < begin + w; ++k) ax.polyline(fig, footprint(in_mid((*boxes)[k])), stroke, true);
     }
   }
-  out << "</svg>\n";
+  fig.write(file);
+}
+
+/// Precision-recall curves at each IoU threshold (rows) and distance band (columns, all
+/// distances first), one curve per stage, AP in the legend. The curve drawn is the interpolated
+/// precision max { p_k : r_k >= r } (the envelope the KITTI AP integrates), at 200 recalls.
+void write_pr_svg(const std::filesystem::path& file, const std::array<badet::eval::ApResult, kStages>& res) {
+  namespace svg = badet::examples::svg;
+  const auto& r0 = res[0];
+  std::vector<const badet::eval::BandResult*> bands0{&r0.overall};
+  for (const auto& b : r0.bands) bands0.push_back(&b);
+  const double pw = 300, ph = 260, left = 70, top = 60, gap_x = 80, gap_y = 90;
+  const std::size_t cols = bands0.size(), rows = r0.iou_thresholds.size();
+  svg::Figure fig(left + static_cast<double>(cols) * (pw + gap_x), top + static_cast<double>(rows) * (ph + gap_y));
+  fig.text(left, 24, "Precision-recall by distance band, every stage (3D IoU; all seeds of the run)", 15);
+  for (std::size_t t = 0; t < rows; ++t) {
+    for (std::size_t b = 0; b < cols; ++b) {
+      const double ox = left + static_cast<double>(b) * (pw + gap_x), oy = top + static_cast<double>(t) * (ph + gap_y);
+      const svg::Axes ax(ox, oy, pw, ph, 0, 1, 0, 1, false);
+      const std::string band = b == 0 ? "all distances" : badet::examples::band_label(*bands0[b]) + " m";
+      char title[96];
+      std::snprintf(title, sizeof title, "IoU %.2g, %s (%d truths)", r0.iou_thresholds[t], band.c_str(),
+                    bands0[b]->num_gt);
+      ax.draw_frame(fig, "recall", "precision", title, 5, 1);
+      std::vector<std::pair<svg::Stroke, std::string>> entries;
+      for (std::size_t s = 0; s < kStages; ++s) {
+        const auto& br = b == 0 ? res[s].overall : res[s].bands[b - 1];
+        const auto& rec = br.recall[t];
+        const auto& prec = br.precision[t];
+        if (rec.empty()) continue;
+        std::vector<double> best(prec.size() + 1, 0.0);
+        for (std::size_t k = prec.size(); k-- > 0;) best[k] = std::max(best[k + 1], prec[k]);
+        std::vector<Eigen::Vector2d> curve;
+        std::size_t k = 0;
+        for (int i = 0; i <= 200; ++i) {
+          const double r = i / 200.0;
+          while (k < rec.size() && rec[k] < r - 1e-12) ++k;
+          if (k == rec.size()) break;
+          curve.emplace_back(r, best[k]);
+        }
+        ax.polyline(fig, curve, kStageStrokes[s]);
+        char label[96];
+        std::snprintf(label, sizeof label, "%s  AP %.2f", badet::to_string(static_cast<PipelineStage>(s)),
+                      100 * br.ap[t]);
+        entries.emplace_back(kStageStrokes[s], label);
+      }
+      ax.legend(fig, entries);
+    }
+  }
+  fig.write(file);
 }
 
 badet::eval::KittiLabel to_label(const badet::sim::GroundTruthObject& o, int frame, bool ignored) {
@@ -432,7 +539,9 @@ int main(int argc, char** argv) {
   app.add_option("--seeds", seeds, "seed range A-B (inclusive) or one seed");
   app.add_option("--frames", frames, "frames per sequence")->check(CLI::Range(2, 100000));
   app.add_option("--json", json_path, "write every figure as JSON to this file");
-  app.add_option("--out", out_dir, "write the bird's-eye-view picture (SVG) into this folder");
+  app.add_option("--out", out_dir,
+                 "write the pictures into this folder: bev_tracklets.svg (bird's-eye view of the longest refined "
+                 "tracklets) and pr_curves.svg (precision-recall by distance band, every stage)");
   app.add_option("--pictures", pictures, "tracklets in the picture")->check(CLI::Range(1, 16));
   app.add_option("--grid-rows", ref_options.rows, "RoI grid rows of the reference features")->check(CLI::Range(2, 128));
   app.add_option("--grid-cols", ref_options.cols, "RoI grid columns")->check(CLI::Range(2, 128));
@@ -759,11 +868,18 @@ int main(int argc, char** argv) {
           p.id = t->id;
           for (const auto& e : t->frames) {
             const auto* g = truth_box(det_gt, gt_world, e.frame, e.detection);
-            if (g == nullptr) continue;
+            const auto* g_cam = truth_box(det_gt, gt_cam, e.frame, e.detection);
+            if (g == nullptr || g_cam == nullptr) continue;
             const auto& T = poses[static_cast<std::size_t>(e.frame)];
+            p.frame.push_back(e.frame);
             p.gt.push_back(*g);
             p.first.push_back(badet::transform_box(T, e.first_stage.box3d));
+            p.tracked.push_back(badet::transform_box(T, e.tracked));
             p.refined.push_back(badet::transform_box(T, e.refined));
+            p.T_world_cam.push_back(T);
+            p.dz_first.push_back(std::abs(e.first_stage.box3d.center.z() - g_cam->center.z()));
+            p.dz_tracked.push_back(std::abs(e.tracked.center.z() - g_cam->center.z()));
+            p.dz_refined.push_back(std::abs(e.refined.center.z() - g_cam->center.z()));
           }
           if (!p.gt.empty()) picture.push_back(std::move(p));
         }
@@ -974,8 +1090,14 @@ int main(int argc, char** argv) {
     if (!out_dir.empty() && !picture.empty()) {
       std::filesystem::create_directories(out_dir);
       const auto file = std::filesystem::path(out_dir) / "bev_tracklets.svg";
-      write_bev_svg(file, picture, 3);
+      write_bev_svg(file, picture, 6);
       std::printf("\npicture: %s\n", file.string().c_str());
+    }
+    if (!out_dir.empty()) {
+      std::filesystem::create_directories(out_dir);
+      const auto file = std::filesystem::path(out_dir) / "pr_curves.svg";
+      write_pr_svg(file, res);
+      std::printf("picture: %s\n", file.string().c_str());
     }
     if (!json_path.empty()) {
       nlohmann::json j{{"seeds", {first_seed, last_seed}}, {"frames_per_sequence", frames}, {"frames", total.frames},

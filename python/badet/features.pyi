@@ -17,6 +17,16 @@ def dense_descriptor(
     radius_px: float = 0.0,
     normalization: str = "per_point",
 ) -> FloatArray: ...
+def roi_features(
+    image: ArrayLike,
+    boxes2d: ArrayLike,
+    rows: int = 12,
+    cols: int = 16,
+    *,
+    radius_cells: float = 2.5,
+    radius_px: float = 0.0,
+    normalization: str = "per_point",
+) -> Dict[str, np.ndarray]: ...
 def cell_centers(box: ArrayLike, rows: int, cols: int) -> FloatArray: ...
 def match_features(
     a: ArrayLike,

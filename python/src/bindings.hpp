@@ -13,6 +13,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include "badet/common/image.hpp"
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/se3.hpp"
 
@@ -58,6 +59,28 @@ inline Array as_float64(const py::handle& obj, const char* name) {
   auto out = Array::ensure(obj);
   if (!out) value_error(std::string(name) + ": expected a float64 array");
   return out;
+}
+
+// Converts a grey image, an (H, W) float32 or float64 array of values in [0, 1] (or a nested
+// list), to badet's float image. Other dtypes are refused: an 8-bit image passed as is would be
+// 255 times too bright for the descriptor's floors, silently.
+inline badet::ImageF image_from(const py::handle& obj, const char* name) {
+  if (py::isinstance<py::array>(obj)) {
+    const auto a = py::reinterpret_borrow<py::array>(obj);
+    if (!a.dtype().equal(py::dtype::of<float>()) && !a.dtype().equal(py::dtype::of<double>())) {
+      value_error(std::string(name) + ": expected dtype float32 or float64 (grey values in [0, 1]), got " +
+                  std::string(py::str(a.dtype())));
+    }
+  }
+  const auto a = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(obj);
+  if (!a) value_error(std::string(name) + ": expected a float32 or float64 array");
+  if (a.ndim() != 2 || a.shape(0) < 2 || a.shape(1) < 2) {
+    value_error(std::string(name) + ": expected shape (H, W) with H, W >= 2, got " + shape_of(a));
+  }
+  badet::ImageF img(a.shape(0), a.shape(1));
+  std::copy(a.data(), a.data() + a.size(), img.data());
+  if (!img.allFinite()) value_error(std::string(name) + ": must be finite");
+  return img;
 }
 
 // Checks the trailing dimensions; `lead` = 0 means exactly `dims`, 1 means (N, *dims).

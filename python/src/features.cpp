@@ -14,6 +14,7 @@
 #include "badet/features/featuremetric_loss.hpp"
 #include "badet/features/matching.hpp"
 #include "badet/features/tracks.hpp"
+#include "badet/pipeline/reference_detector.hpp"
 #include "bindings.hpp"
 
 namespace py = pybind11;
@@ -24,6 +25,7 @@ namespace bf = badet::features;
 using badet::python::Array;
 using badet::python::as_float64;
 using badet::python::check_shape;
+using badet::python::image_from;
 using badet::python::value_error;
 using IntArray = py::array_t<long long, py::array::c_style>;
 
@@ -52,6 +54,17 @@ bf::RoiGrid grid_from(const py::handle& box, int rows, int cols, const char* nam
   const Array b = as_float64(box, name);
   check_shape(b, name, {4}, 0, "(4,) = (x1, y1, x2, y2)");
   return checked(name, [&] { return bf::RoiGrid(badet::Box2D<double>{b.at(0), b.at(1), b.at(2), b.at(3)}, rows, cols); });
+}
+
+bf::DenseDescriptorOptions descriptor_options(double radius_cells, double radius_px, const std::string& normalization) {
+  bf::DenseDescriptorOptions o;
+  o.radius_cells = radius_cells;
+  o.radius_px = radius_px;
+  if (normalization == "global") o.normalization = bf::DescriptorNormalization::global;
+  else if (normalization != "per_point") value_error("normalization: expected 'per_point' or 'global'");
+  std::string why;
+  if (!o.is_valid(&why)) value_error("options: " + why);
+  return o;
 }
 
 badet::PinholeCamera<double> camera_from(const py::handle& obj, const char* name) {
@@ -175,31 +188,81 @@ void bind_features(py::module_& m) {
       "dense_descriptor",
       [](const py::handle& image, const py::handle& box, int rows, int cols, double radius_cells, double radius_px,
          const std::string& normalization) {
-        const Array img = as_float64(image, "image");
-        if (img.ndim() != 2 || img.shape(0) < 2 || img.shape(1) < 2) value_error("image: expected shape (H, W) with H, W >= 2");
+        const badet::ImageF img = image_from(image, "image");
         const auto grid = grid_from(box, rows, cols, "box");
-        bf::DenseDescriptorOptions o;
-        o.radius_cells = radius_cells;
-        o.radius_px = radius_px;
-        if (normalization == "global") o.normalization = bf::DescriptorNormalization::global;
-        else if (normalization != "per_point") value_error("normalization: expected 'per_point' or 'global'");
-        std::string why;
-        if (!o.is_valid(&why)) value_error("options: " + why);
-        Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> im(img.data(), img.shape(0), img.shape(1));
-        if (!im.allFinite()) value_error("image: must be finite");
-        const badet::ImageF imf = im.cast<float>();
+        const auto o = descriptor_options(radius_cells, radius_px, normalization);
         bf::FeatureMatrix f;
         {
           py::gil_scoped_release release;
-          const bf::GradientPyramid pyr(imf, o.orientations);
+          const bf::GradientPyramid pyr(img, o.orientations);
           bf::dense_descriptor(pyr, grid, o, f);
         }
         return to_numpy(f.cast<double>());
       },
       py::arg("image"), py::arg("box"), py::arg("rows"), py::arg("cols"), py::kw_only(), py::arg("radius_cells") = 2.5,
       py::arg("radius_px") = 0.0, py::arg("normalization") = "per_point",
-      "DAISY-style dense descriptors (rows * cols, 136) of the RoI grid of `box` (x1, y1, x2, y2) in a grey\n"
-      "(H, W) float64 image with values in [0, 1]; rows are unit vectors, row r * cols + c is cell (r, c).");
+      "DAISY-style dense descriptors (rows * cols, 136) float64 of the RoI grid of `box` (x1, y1, x2, y2) in a\n"
+      "grey (H, W) float32 or float64 image with values in [0, 1]; rows are unit vectors, row r * cols + c is\n"
+      "cell (r, c). For the pipeline's detector interface use roi_features.");
+
+  sub.def(
+      "roi_features",
+      [](const py::handle& image, const py::handle& boxes2d, int rows, int cols, double radius_cells,
+         double radius_px, const std::string& normalization) {
+        const badet::ImageF img = image_from(image, "image");
+        const Array b = as_float64(boxes2d, "boxes2d");
+        if (!(b.ndim() == 2 && b.shape(1) == 4)) {
+          value_error("boxes2d: expected shape (M, 4) = (x1, y1, x2, y2), got " + badet::python::shape_of(b));
+        }
+        if (rows < 1 || cols < 1) value_error("rows and cols must be >= 1");
+        const auto o = descriptor_options(radius_cells, radius_px, normalization);
+        const auto M = b.shape(0);
+        const double w = static_cast<double>(img.cols()), h = static_cast<double>(img.rows());
+        std::vector<bf::RoiGrid> grids;
+        for (py::ssize_t i = 0; i < M; ++i) {
+          const badet::Box2D<double> box{b.at(i, 0), b.at(i, 1), b.at(i, 2), b.at(i, 3)};
+          const std::string name = "boxes2d[" + std::to_string(i) + "]";
+          checked(name.c_str(), [&] {
+            box.validate("box", "");
+            return 0;
+          });
+          grids.push_back(bf::RoiGrid(badet::clip_roi_box(box, w, h), rows, cols));
+        }
+        const py::ssize_t C = o.dimension(), H = rows, W = cols;
+        py::array_t<float> features({M, C, H, W});
+        Array pooled({M, py::ssize_t{4}});
+        float* dst = features.mutable_data();
+        {
+          py::gil_scoped_release release;
+          const bf::GradientPyramid pyr(img, o.orientations);
+          bf::FeatureMatrix f;
+          for (py::ssize_t i = 0; i < M; ++i) {
+            bf::dense_descriptor(pyr, grids[static_cast<std::size_t>(i)], o, f);
+            // (cells, C) -> (C, H, W): the layout a network's RoIAlign output has.
+            for (py::ssize_t c = 0; c < C; ++c) {
+              for (py::ssize_t p = 0; p < H * W; ++p) dst[(i * C + c) * H * W + p] = f(p, c);
+            }
+          }
+        }
+        for (py::ssize_t i = 0; i < M; ++i) {
+          const auto& g = grids[static_cast<std::size_t>(i)].box;
+          pooled.mutable_at(i, 0) = g.x1;
+          pooled.mutable_at(i, 1) = g.y1;
+          pooled.mutable_at(i, 2) = g.x2;
+          pooled.mutable_at(i, 3) = g.y2;
+        }
+        py::dict d;
+        d["features"] = features;
+        d["boxes2d"] = pooled;
+        return d;
+      },
+      py::arg("image"), py::arg("boxes2d"), py::arg("rows") = 12, py::arg("cols") = 16, py::kw_only(),
+      py::arg("radius_cells") = 2.5, py::arg("radius_px") = 0.0, py::arg("normalization") = "per_point",
+      "The reference detector's RoI features of every box of a grey (H, W) float32 or float64 image, in the\n"
+      "shapes badet.Pipeline's detector interface takes: a dict with 'features' (M, 136, rows, cols) float32\n"
+      "(the dense descriptor of each cell, channels first like a network's RoIAlign output) and 'boxes2d'\n"
+      "(M, 4), the boxes the grids cover (each box clipped to the image, as the C++ ReferenceDetector does).\n"
+      "The gradient pyramid is built once for all boxes. Return the dict from a detector's roi_features.");
 
   sub.def("cell_centers",
           [](const py::handle& box, int rows, int cols) {

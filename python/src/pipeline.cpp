@@ -2,11 +2,13 @@
 // detector has two methods (see python/badet/pipeline.py):
 //   detect(index, image, T_world_cam) -> dict with "boxes3d" (N, 7), "boxes2d" (N, 4),
 //       "scores" (N,), optional "classes" (N,) ints and "sigma" (N, 7)
-//   roi_features(index, image, boxes2d (M, 4)) -> (M, C, H, W) float32 or float64 array
+//   roi_features(index, image, boxes2d (M, 4)) -> (M, C, H, W) float32 or float64 array, or a
+//       dict of it ("features") and the (M, 4) boxes it was pooled on ("boxes2d")
 // The pipeline runs with the GIL released and takes it back only to call the detector.
 #include <cstdint>
 #include <optional>
 #include <span>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -120,7 +122,30 @@ class PyDetector {
       b.mutable_at(static_cast<py::ssize_t>(i), 3) = boxes[i].y2;
     }
     const py::object r = obj_.attr("roi_features")(f.index, image_of(f), b);
-    const auto a = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(r);
+    // Either the (M, C, H, W) features, pooled on the given boxes, or a dict of those features
+    // and the (M, 4) boxes they were pooled on (clipped to the image, for example).
+    py::object feats = r;
+    std::optional<Array> pooled;
+    if (py::isinstance<py::dict>(r)) {
+      const auto d = py::reinterpret_borrow<py::dict>(r);
+      if (!d.contains("features")) value_error("detector.roi_features: a returned dict must have 'features'");
+      feats = d["features"];
+      if (d.contains("boxes2d")) {
+        pooled = as_float64(d["boxes2d"], "detector.roi_features()['boxes2d']");
+        if (pooled->ndim() != 2 || pooled->shape(0) != static_cast<py::ssize_t>(boxes.size()) || pooled->shape(1) != 4) {
+          value_error("detector.roi_features()['boxes2d']: expected shape (" + std::to_string(boxes.size()) +
+                      ", 4), got " + badet::python::shape_of(*pooled));
+        }
+      }
+    }
+    if (py::isinstance<py::array>(feats)) {
+      const auto dt = py::reinterpret_borrow<py::array>(feats).dtype();
+      if (!dt.equal(py::dtype::of<float>()) && !dt.equal(py::dtype::of<double>())) {
+        value_error("detector.roi_features: expected float32 or float64 features, got dtype " +
+                    std::string(py::str(dt)));
+      }
+    }
+    const auto a = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(feats);
     if (!a || a.ndim() != 4 || a.shape(0) != static_cast<py::ssize_t>(boxes.size()) || a.shape(1) < 1 ||
         a.shape(2) < 1 || a.shape(3) < 1) {
       value_error("detector.roi_features: expected an array of shape (M, C, H, W) with M = " +
@@ -130,17 +155,22 @@ class PyDetector {
     const auto C = a.shape(1), H = a.shape(2), W = a.shape(3);
     out.resize(boxes.size());
     for (std::size_t i = 0; i < boxes.size(); ++i) {
-      out[i].grid = badet::features::RoiGrid(boxes[i], static_cast<int>(H), static_cast<int>(W));
+      if (pooled) {
+        const auto k = static_cast<py::ssize_t>(i);
+        const badet::Box2D<double> box{pooled->at(k, 0), pooled->at(k, 1), pooled->at(k, 2), pooled->at(k, 3)};
+        try {
+          out[i].grid = badet::features::RoiGrid(box, static_cast<int>(H), static_cast<int>(W));
+        } catch (const std::invalid_argument& e) {
+          value_error("detector.roi_features()['boxes2d'][" + std::to_string(i) + "]: " + e.what());
+        }
+      } else {
+        out[i].grid = badet::features::RoiGrid(boxes[i], static_cast<int>(H), static_cast<int>(W));
+      }
       auto& F = out[i].features;
       F.resize(H * W, C);
       const float* src = a.data() + static_cast<py::ssize_t>(i) * C * H * W;
       for (py::ssize_t c = 0; c < C; ++c) {
         for (py::ssize_t p = 0; p < H * W; ++p) F(p, c) = src[c * H * W + p];
-      }
-      // The matcher compares unit features (cosine similarity).
-      for (py::ssize_t p = 0; p < H * W; ++p) {
-        const float nrm = F.row(p).norm();
-        if (nrm > 0) F.row(p) /= nrm;
       }
     }
   }
@@ -289,10 +319,7 @@ class PyPipeline {
     f.index = next_++;
     std::optional<badet::ImageF> img;
     if (!image.is_none()) {
-      const auto a = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(image);
-      if (!a || a.ndim() != 2) value_error("image: expected shape (H, W)");
-      img.emplace(a.shape(0), a.shape(1));
-      std::copy(a.data(), a.data() + a.size(), img->data());
+      img = badet::python::image_from(image, "image");
       f.image = &*img;
     }
     if (!pose.is_none()) {

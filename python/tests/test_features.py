@@ -121,3 +121,30 @@ def test_torch_example_gradients_agree():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     assert mod.main() == 0
+
+
+def test_roi_features_speak_the_detector_interface():
+    # Float32 images (what the pipeline hands a detector) are taken; the features come as
+    # (M, C, H, W) float32 over the boxes clipped to the image, equal to dense_descriptor's rows.
+    rng = np.random.default_rng(1)
+    image = rng.uniform(size=(60, 80)).astype(np.float32)
+    boxes = np.array([[10.0, 5.0, 50.0, 35.0], [-20.0, 30.0, 30.0, 75.0]])
+    r = features.roi_features(image, boxes, 6, 8)
+    f, pooled = r["features"], r["boxes2d"]
+    assert f.dtype == np.float32 and f.shape == (2, 136, 6, 8)
+    np.testing.assert_array_equal(pooled, [[10.0, 5.0, 50.0, 35.0], [0.0, 30.0, 30.0, 60.0]])
+    for i in range(2):
+        rows = features.dense_descriptor(image, pooled[i], 6, 8)
+        np.testing.assert_allclose(f[i].reshape(136, -1).T, rows, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(features.dense_descriptor(image.astype(np.float64), pooled[i], 6, 8), rows)
+    with pytest.raises(ValueError, match="dtype float32 or float64"):
+        features.roi_features((image * 255).astype(np.uint8), boxes)
+    with pytest.raises(ValueError, match="dtype float32 or float64"):
+        features.dense_descriptor((image * 255).astype(np.uint8), boxes[0], 6, 8)
+    with pytest.raises(ValueError, match=r"boxes2d: expected shape \(M, 4\)"):
+        features.roi_features(image, boxes[:, :3])
+    with pytest.raises(ValueError, match=r"boxes2d\[1\]: .*x1 must be finite"):
+        features.roi_features(image, np.array([[0.0, 0, 5, 5], [np.nan, 0, 5, 5]]))
+    with pytest.raises(ValueError, match="image: must be finite"):
+        features.roi_features(np.full((10, 10), np.nan, np.float32), boxes)
+    assert features.roi_features(image, np.zeros((0, 4)))["features"].shape == (0, 136, 12, 16)

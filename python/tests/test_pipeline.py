@@ -82,6 +82,22 @@ def test_bad_detectors_and_options():
     with pytest.raises(ValueError, match=r"\(M, C, H, W\)"):
         p.push()
 
+    class NanFeatures(MovingCar):
+        def roi_features(self, index, image, boxes2d):
+            f = super().roi_features(index, image, boxes2d).copy()
+            f[0, 3, 1, 2] = np.nan
+            return f
+
+    with pytest.raises(ValueError, match=r"roi_features\[0\] must be finite"):
+        badet.Pipeline(NanFeatures(), camera=CAMERA).push()
+
+    class IntFeatures(MovingCar):
+        def roi_features(self, index, image, boxes2d):
+            return (100 * super().roi_features(index, image, boxes2d)).astype(np.int32)
+
+    with pytest.raises(ValueError, match="expected float32 or float64 features, got dtype int32"):
+        badet.Pipeline(IntFeatures(), camera=CAMERA).push()
+
     with pytest.raises(ValueError, match="unknown name 'tua'"):
         badet.Pipeline(MovingCar(), camera=CAMERA, tua=3)
     with pytest.raises(ValueError, match="camera"):
@@ -167,3 +183,111 @@ def test_confidence_of_unrefined_boxes_follows_the_score():
     np.testing.assert_array_equal(np.array([f["scores"][0] for f in r_none["stages"][2]]), own)
     with pytest.raises(ValueError, match="confidence"):
         badet.Pipeline(VaryingScoreCar(), camera=CAMERA, confidence="oracle")
+
+
+def test_roi_features_dict_with_pooled_boxes():
+    # The dict form: the grid covers the returned boxes, not the asked ones.
+    class Pooled(MovingCar):
+        def __init__(self, boxes2d=None):
+            super().__init__()
+            self.pooled = boxes2d
+
+        def roi_features(self, index, image, boxes2d):
+            f = super().roi_features(index, image, boxes2d)
+            return {"features": f, "boxes2d": boxes2d if self.pooled is None else self.pooled}
+
+    _, a = run(MovingCar())
+    _, b = run(Pooled())
+    for sa, sb in zip(a["stages"], b["stages"]):
+        for fa, fb in zip(sa, sb):
+            np.testing.assert_array_equal(fa["boxes"], fb["boxes"])
+    with pytest.raises(ValueError, match=r"boxes2d'\]: expected shape \(1, 4\)"):
+        run(Pooled(np.zeros((2, 4))))
+    with pytest.raises(ValueError, match=r"boxes2d'\]\[0\]: RoiGrid: box.x2 must be >= box.x1"):
+        run(Pooled(np.array([[10.0, 0.0, 5.0, 4.0]])))
+
+    class NoFeaturesKey(MovingCar):
+        def roi_features(self, index, image, boxes2d):
+            return {"boxes2d": boxes2d}
+
+    with pytest.raises(ValueError, match="must have 'features'"):
+        run(NoFeaturesKey())
+
+
+CLASS_CODES = {"car": 0, "van": 1, "truck": 2, "pedestrian": 3, "cyclist": 4, "other": 5}
+
+
+def sim_detect_dicts(seed, frames):
+    """badet.sim.simulate_detections as the dicts a detector's detect() returns."""
+    return [{"boxes3d": d["boxes"], "boxes2d": d["box2d"], "scores": d["scores"], "sigma": d["sigma"],
+             "classes": np.array([CLASS_CODES[c] for c in d["cls"]], dtype=np.int64)}
+            for d in badet.sim.simulate_detections(seed, num_frames=frames)]
+
+
+SIM_SEED, SIM_FRAMES = 3, 40
+
+
+@pytest.fixture(scope="module")
+def sim_sequence():
+    return badet.sim.generate_sequence(SIM_SEED, num_frames=SIM_FRAMES), sim_detect_dicts(SIM_SEED, SIM_FRAMES)
+
+
+def run_on_sim(detector, seq):
+    K = seq["camera"]["K"]
+    p = badet.Pipeline(detector, camera=(K[0][0], K[1][1], K[0][2], K[1][2]))
+    for image, T in zip(seq["images"], seq["T_world_cam"]):
+        p.push(image, T)
+    return p.finish()
+
+
+def test_python_reference_detector_equals_the_cpp_one(sim_sequence):
+    # The Python reference detector (boxes from the simulated detector, features from
+    # badet.features.roi_features) through badet.Pipeline against the C++ ReferenceDetector that
+    # badet.batch.run_sim_pipelines runs: the same boxes at every stage.
+    seq, dets = sim_sequence
+    seed, frames = SIM_SEED, SIM_FRAMES
+    py = run_on_sim(badet.pipeline.ReferenceDetector(dets), seq)
+    cpp = badet.batch.run_sim_pipelines([seed], num_threads=1, sequence_options={"num_frames": frames},
+                                        evaluate=False)[0]
+    assert py["stage_names"] == cpp["stage_names"]
+    assert py["stats"]["keypoint_tracks"] == cpp["stats"]["keypoint_tracks"] > 0
+    boxes = 0
+    for sa, sb in zip(py["stages"], cpp["stages"]):
+        assert len(sa) == len(sb) == frames
+        for fa, fb in zip(sa, sb):
+            np.testing.assert_allclose(fa["boxes"], fb["boxes"], rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(fa["scores"], fb["scores"], rtol=1e-9, atol=1e-9)
+            boxes += len(fa["boxes"])
+    assert boxes > 0
+
+
+def test_reference_detector_needs_images_and_valid_boxes():
+    dets = sim_detect_dicts(0, 2)
+    with pytest.raises(ValueError, match="needs the frame's image"):
+        p = badet.Pipeline(badet.pipeline.ReferenceDetector(dets), camera=CAMERA)
+        p.push()
+    with pytest.raises(ValueError, match="boxes"):
+        badet.pipeline.ReferenceDetector(3)
+    with pytest.raises(ValueError, match="rows and cols"):
+        badet.pipeline.ReferenceDetector(dets, rows=0)
+    with pytest.raises(ValueError, match="image: expected dtype float32 or float64"):
+        badet.Pipeline(badet.pipeline.ReferenceDetector(dets), camera=CAMERA).push(np.zeros((20, 30), np.uint8))
+
+
+def test_feature_rows_need_not_be_unit_vectors(sim_sequence):
+    # The pipeline L2-normalises each cell's channels itself, so features scaled by any positive
+    # factor per cell and frame give the result of the unit ones.
+    class Scaled(badet.pipeline.ReferenceDetector):
+        def roi_features(self, index, image, boxes2d):
+            r = super().roi_features(index, image, boxes2d)
+            f = r["features"]
+            scale = np.random.default_rng(index).uniform(0.01, 100.0, size=(f.shape[0], 1) + f.shape[2:])
+            return {"features": (f * scale).astype(np.float32), "boxes2d": r["boxes2d"]}
+
+    seq, dets = sim_sequence
+    a = run_on_sim(badet.pipeline.ReferenceDetector(dets), seq)
+    b = run_on_sim(Scaled(dets), seq)
+    assert a["stats"]["keypoint_tracks"] == b["stats"]["keypoint_tracks"] > 0
+    for sa, sb in zip(a["stages"], b["stages"]):
+        for fa, fb in zip(sa, sb):
+            np.testing.assert_allclose(fa["boxes"], fb["boxes"], rtol=1e-6, atol=1e-6)

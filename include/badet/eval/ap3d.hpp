@@ -107,6 +107,9 @@ struct BandResult {
   int num_gt{0};                                        ///< non-ignored ground truths
   std::vector<double> ap, aph;  ///< per threshold, in [0, 1] (NaN without ground truth)
   std::vector<int> tp, fp;      ///< per threshold, over all scores
+  /// Per threshold, the precision-recall curve the AP integrates: (recall, precision) after each
+  /// detection in descending score order (empty without ground truth).
+  std::vector<std::vector<double>> recall, precision;
   PoseErrors pose;
 };
 
@@ -255,6 +258,12 @@ class ApEvaluator {
         br.aph.push_back(br.num_gt > 0 ? interpolated_ap(rec, prec_h, options_.recall_points) : nan);
         br.tp.push_back(static_cast<int>(tp));
         br.fp.push_back(fp);
+        if (br.num_gt == 0) {
+          rec.clear();
+          prec.clear();
+        }
+        br.recall.push_back(std::move(rec));
+        br.precision.push_back(std::move(prec));
       }
       std::vector<PoseSample> ps;
       for (std::size_t k = 0; k < nb; ++k) {

@@ -23,6 +23,19 @@ namespace badet::features {
 /// Dense RoI features: one row per grid cell (index r W + c), one column per channel.
 using FeatureMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
+/// Scales every row of `f` to unit L2 norm, so that inner products are cosine similarities
+/// (paper Eq. 5). A row whose norm is zero or not finite is left as it is: zero rows stay zero,
+/// and non-finite values stay for the caller's finiteness check to name. A row already of unit
+/// norm to float rounding (|n - 1| <= 1e-6, as the dense descriptor's rows are) is left as it
+/// is too, so that normalising twice changes nothing. The norm is Eigen's stableNorm, so rows of
+/// huge finite values (whose squares overflow float) are normalised too.
+inline void normalise_rows(FeatureMatrix& f) {
+  for (Eigen::Index i = 0; i < f.rows(); ++i) {
+    const float n = f.row(i).stableNorm();
+    if (n > 0 && std::isfinite(n) && std::abs(n - 1.0f) > 1e-6f) f.row(i) /= n;
+  }
+}
+
 /// The H x W grid of RoI cells inside a 2D box.
 struct RoiGrid {
   Box2D<double> box;

@@ -24,8 +24,9 @@ struct PipelineFrame {
 };
 
 /// Dense RoI features of one box (paper Eq. 3): one row per cell of `grid`, cell (r, c) at row
-/// r * grid.cols + c, C channels. A network's C x H x W RoIAlign output is this, transposed. The
-/// matcher L2-normalises the rows itself.
+/// r * grid.cols + c, C channels. A network's C x H x W RoIAlign output is this, transposed. Rows
+/// need not be unit vectors: the pipeline L2-normalises each row (features::normalise_rows)
+/// before matching, so only their directions count.
 struct RoiFeatures {
   features::RoiGrid grid{};
   features::FeatureMatrix features{};

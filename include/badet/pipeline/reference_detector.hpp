@@ -19,6 +19,7 @@
 #include "badet/eval/kitti_io.hpp"
 #include "badet/features/descriptor.hpp"
 #include "badet/features/roi.hpp"
+#include "badet/geometry/camera.hpp"
 #include "badet/pipeline/detector.hpp"
 
 namespace badet {
@@ -46,6 +47,25 @@ struct ReferenceDetectorOptions {
   }
 };
 
+/// The box the reference detector pools RoI features on: `box` clipped to a w x h image, so that
+/// no cell lies outside it; a box (nearly) outside the image keeps a one-pixel footprint at the
+/// border. badet.pipeline.ReferenceDetector (Python) pools on the same boxes.
+inline Box2D<double> clip_roi_box(Box2D<double> b, double w, double h) {
+  b.x1 = std::clamp(b.x1, 0.0, w);
+  b.x2 = std::clamp(b.x2, 0.0, w);
+  b.y1 = std::clamp(b.y1, 0.0, h);
+  b.y2 = std::clamp(b.y2, 0.0, h);
+  if (b.x2 - b.x1 < 1) {
+    b.x1 = std::min(b.x1, w - 1);
+    b.x2 = b.x1 + 1;
+  }
+  if (b.y2 - b.y1 < 1) {
+    b.y1 = std::min(b.y1, h - 1);
+    b.y2 = b.y1 + 1;
+  }
+  return b;
+}
+
 template <BoxSource Source>
 class ReferenceDetector {
  public:
@@ -72,20 +92,7 @@ class ReferenceDetector {
     const double h = static_cast<double>(frame.image->rows());
     out.resize(boxes.size());
     for (std::size_t k = 0; k < boxes.size(); ++k) {
-      Box2D<double> b = boxes[k];
-      b.x1 = std::clamp(b.x1, 0.0, w);
-      b.x2 = std::clamp(b.x2, 0.0, w);
-      b.y1 = std::clamp(b.y1, 0.0, h);
-      b.y2 = std::clamp(b.y2, 0.0, h);
-      // A box (nearly) outside the image keeps a one-pixel footprint at the border.
-      if (b.x2 - b.x1 < 1) {
-        b.x1 = std::min(b.x1, w - 1);
-        b.x2 = b.x1 + 1;
-      }
-      if (b.y2 - b.y1 < 1) {
-        b.y1 = std::min(b.y1, h - 1);
-        b.y2 = b.y1 + 1;
-      }
+      const Box2D<double> b = clip_roi_box(boxes[k], w, h);
       out[k].grid = features::RoiGrid(b, options_.rows, options_.cols);
       features::dense_descriptor(pyramid_, out[k].grid, options_.descriptor, out[k].features);
     }
@@ -101,18 +108,28 @@ class ReferenceDetector {
 /// A box source reading a KITTI-format detections file (AB3DMOT's PointRCNN files: `frame,
 /// type, x1, y1, x2, y2, score, h, w, l, x, y, z, ry, alpha`). Frames without a row have no
 /// detections. The file's raw scores are kept (they are logits, not probabilities).
+///
+/// The file's 3D boxes are in KITTI's rectified reference frame; the pipeline's camera is the
+/// projection `P` (KITTI's P2 for the colour images: read_kitti_p2), whose centre is offset from
+/// that frame by `P.t_cam_rect` (about 6 cm along x for P2, 2 px at 20 m). Each box is moved by
+/// that offset into the camera's frame, where `P.camera` projects it onto the file's 2D box;
+/// subtract `P.t_cam_rect` from output boxes to compare them with KITTI labels.
 class KittiDetectionFile {
  public:
-  explicit KittiDetectionFile(const std::filesystem::path& file) {
+  KittiDetectionFile(const std::filesystem::path& file, const KittiProjection& P) : projection_(P) {
     for (const auto& d : eval::read_kitti_detections(file)) {
       Detection det;
       det.cls = d.type == 1 ? ObjectClass::pedestrian : d.type == 3 ? ObjectClass::cyclist : ObjectClass::car;
       det.score = d.score;
       det.box2d = d.box2d;
       det.box3d = d.box3d;
+      det.box3d.center += P.t_cam_rect;
       by_frame_[d.frame].push_back(det);
     }
   }
+
+  /// The camera the boxes are in (pass `projection().camera` to the pipeline).
+  const KittiProjection& projection() const { return projection_; }
 
   FrameDetections operator()(const PipelineFrame& frame) const {
     const auto it = by_frame_.find(frame.index);
@@ -120,6 +137,7 @@ class KittiDetectionFile {
   }
 
  private:
+  KittiProjection projection_;
   std::map<int, FrameDetections> by_frame_;
 };
 
