@@ -175,14 +175,15 @@ class Axes {
     fig.raw("</g>");
   }
 
-  /// Legend entries (stroke, label) in a box at the panel's bottom-right corner.
-  void legend(Figure& fig, const std::vector<std::pair<Stroke, std::string>>& entries) const {
+  /// Legend entries (stroke, label) in a box at the panel's bottom-right corner, or beside the
+  /// panel's top-right corner when `outside` (leave that much room to the right of the panel).
+  void legend(Figure& fig, const std::vector<std::pair<Stroke, std::string>>& entries, bool outside = false) const {
     double w = 0;
     for (const auto& e : entries) w = std::max(w, 6.6 * static_cast<double>(e.second.size()));
     w += 40;
     const double h = 18.0 * static_cast<double>(entries.size()) + 8;
-    const double x = left_ + width_ - w - 8;
-    const double y = top_ + height_ - h - 8;
+    const double x = outside ? left_ + width_ + 12 : left_ + width_ - w - 8;
+    const double y = outside ? top_ : top_ + height_ - h - 8;
     fig.rect(x, y, w, h, Stroke{"#aaa", 1.0, ""}, "rgba(255,255,255,0.9)");
     for (std::size_t k = 0; k < entries.size(); ++k) {
       const double yk = y + 14 + 18.0 * static_cast<double>(k);

@@ -71,7 +71,7 @@ TEST_CASE("RoiGrid: cell centres lie in their own cells, pixels outside the box 
   CHECK_THROWS_AS(bf::RoiGrid(Box2D<double>{10, 20, 74, 68}, 0, 8), std::invalid_argument);
 }
 
-TEST_CASE("normalise_rows: unit rows whatever their scale; zero and non-finite rows left as they are") {
+TEST_CASE("normalise_rows: unit rows whatever their scale; zero and non-finite rows left as they are and reported") {
   badet::features::FeatureMatrix f(5, 3);
   f << 3, 4, 0,                  // norm 5
       1e-30f, 0, -1e-30f,        // tiny
@@ -79,7 +79,7 @@ TEST_CASE("normalise_rows: unit rows whatever their scale; zero and non-finite r
       0, 0, 0,                   //
       1, std::numeric_limits<float>::quiet_NaN(), 0;
   const badet::features::FeatureMatrix before = f;
-  badet::features::normalise_rows(f);
+  CHECK_FALSE(badet::features::normalise_rows(f));  // the NaN row
   for (int i = 0; i < 3; ++i) CHECK(f.row(i).cast<double>().norm() == doctest::Approx(1.0).epsilon(1e-6));
   CHECK(f(0, 0) == doctest::Approx(0.6f));
   CHECK(f(2, 2) == doctest::Approx(1.0 / 3.0).epsilon(1e-6));
@@ -89,8 +89,12 @@ TEST_CASE("normalise_rows: unit rows whatever their scale; zero and non-finite r
   // Idempotent: unit rows are left bit for bit.
   const badet::features::FeatureMatrix unit = f.topRows(3);
   badet::features::FeatureMatrix again = unit;
-  badet::features::normalise_rows(again);
+  CHECK(badet::features::normalise_rows(again));
   CHECK((again.array() == unit.array()).all());
+  // An infinity anywhere is reported too.
+  badet::features::FeatureMatrix inf = unit;
+  inf(1, 2) = std::numeric_limits<float>::infinity();
+  CHECK_FALSE(badet::features::normalise_rows(inf));
 }
 
 TEST_CASE("roi_align reproduces a linear feature map at the cell centres (aligned sampling)") {

@@ -161,26 +161,34 @@ void write_bev_svg(const std::filesystem::path& file, const std::vector<PictureT
 }
 
 /// Precision-recall curves at each IoU threshold (rows) and distance band (columns, all
-/// distances first), one curve per stage, AP in the legend. The curve drawn is the interpolated
-/// precision max { p_k : r_k >= r } (the envelope the KITTI AP integrates), at 200 recalls.
+/// distances first), one curve per stage, AP in the legend; each panel's recall axis ends at the
+/// tenth above the highest recall a stage reaches. The curve drawn is the interpolated precision
+/// max { p_k : r_k >= r } (the envelope the KITTI AP integrates), at 200 recalls along the axis.
 void write_pr_svg(const std::filesystem::path& file, const std::array<badet::eval::ApResult, kStages>& res) {
   namespace svg = badet::examples::svg;
   const auto& r0 = res[0];
   std::vector<const badet::eval::BandResult*> bands0{&r0.overall};
   for (const auto& b : r0.bands) bands0.push_back(&b);
-  const double pw = 300, ph = 260, left = 70, top = 60, gap_x = 80, gap_y = 90;
+  const double pw = 300, ph = 260, left = 70, top = 60, gap_x = 290, gap_y = 90;
   const std::size_t cols = bands0.size(), rows = r0.iou_thresholds.size();
-  svg::Figure fig(left + static_cast<double>(cols) * (pw + gap_x), top + static_cast<double>(rows) * (ph + gap_y));
+  svg::Figure fig(left + static_cast<double>(cols) * (pw + gap_x) - 60, top + static_cast<double>(rows) * (ph + gap_y));
   fig.text(left, 24, "Precision-recall by distance band, every stage (3D IoU; all seeds of the run)", 15);
   for (std::size_t t = 0; t < rows; ++t) {
     for (std::size_t b = 0; b < cols; ++b) {
       const double ox = left + static_cast<double>(b) * (pw + gap_x), oy = top + static_cast<double>(t) * (ph + gap_y);
-      const svg::Axes ax(ox, oy, pw, ph, 0, 1, 0, 1, false);
+      // Recall up to the highest any stage reaches (in tenths): far bands reach little of it.
+      double max_recall = 0;
+      for (std::size_t s = 0; s < kStages; ++s) {
+        const auto& br = b == 0 ? res[s].overall : res[s].bands[b - 1];
+        if (!br.recall[t].empty()) max_recall = std::max(max_recall, br.recall[t].back());
+      }
+      const double recall_axis = std::clamp(std::ceil(10 * max_recall + 1e-9) / 10, 0.1, 1.0);
+      const svg::Axes ax(ox, oy, pw, ph, 0, recall_axis, 0, 1, false);
       const std::string band = b == 0 ? "all distances" : badet::examples::band_label(*bands0[b]) + " m";
       char title[96];
       std::snprintf(title, sizeof title, "IoU %.2g, %s (%d truths)", r0.iou_thresholds[t], band.c_str(),
                     bands0[b]->num_gt);
-      ax.draw_frame(fig, "recall", "precision", title, 5, 1);
+      ax.draw_frame(fig, "recall", "precision", title);
       std::vector<std::pair<svg::Stroke, std::string>> entries;
       for (std::size_t s = 0; s < kStages; ++s) {
         const auto& br = b == 0 ? res[s].overall : res[s].bands[b - 1];
@@ -192,7 +200,7 @@ void write_pr_svg(const std::filesystem::path& file, const std::array<badet::eva
         std::vector<Eigen::Vector2d> curve;
         std::size_t k = 0;
         for (int i = 0; i <= 200; ++i) {
-          const double r = i / 200.0;
+          const double r = recall_axis * i / 200.0;
           while (k < rec.size() && rec[k] < r - 1e-12) ++k;
           if (k == rec.size()) break;
           curve.emplace_back(r, best[k]);
@@ -203,7 +211,7 @@ void write_pr_svg(const std::filesystem::path& file, const std::array<badet::eva
                       100 * br.ap[t]);
         entries.emplace_back(kStageStrokes[s], label);
       }
-      ax.legend(fig, entries);
+      ax.legend(fig, entries, true);
     }
   }
   fig.write(file);

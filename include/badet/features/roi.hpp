@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <span>
 #include <string>
@@ -24,16 +25,30 @@ namespace badet::features {
 using FeatureMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 /// Scales every row of `f` to unit L2 norm, so that inner products are cosine similarities
-/// (paper Eq. 5). A row whose norm is zero or not finite is left as it is: zero rows stay zero,
-/// and non-finite values stay for the caller's finiteness check to name. A row already of unit
-/// norm to float rounding (|n - 1| <= 1e-6, as the dense descriptor's rows are) is left as it
-/// is too, so that normalising twice changes nothing. The norm is Eigen's stableNorm, so rows of
-/// huge finite values (whose squares overflow float) are normalised too.
-inline void normalise_rows(FeatureMatrix& f) {
+/// (paper Eq. 5), and says whether every value was finite. Zero rows stay zero; a row already of
+/// unit norm to float rounding (|n^2 - 1| <= 2e-6, as the dense descriptor's rows are) is left
+/// bit for bit, so that normalising twice changes nothing; a row holding a NaN or an infinity is
+/// left as it is and makes the result false. One vectorised squared norm per row; only a row
+/// whose squares overflow or underflow float takes Eigen's stableNorm.
+[[nodiscard]] inline bool normalise_rows(FeatureMatrix& f) {
+  bool finite = true;
   for (Eigen::Index i = 0; i < f.rows(); ++i) {
-    const float n = f.row(i).stableNorm();
-    if (n > 0 && std::isfinite(n) && std::abs(n - 1.0f) > 1e-6f) f.row(i) /= n;
+    auto row = f.row(i);
+    const float n2 = row.squaredNorm();
+    float n = std::sqrt(n2);
+    if (!std::isfinite(n2) || n2 < std::numeric_limits<float>::min()) {
+      n = row.stableNorm();
+      if (!std::isfinite(n)) {
+        finite = false;
+        continue;
+      }
+      if (n == 0) continue;
+    } else if (std::abs(n2 - 1.0f) <= 2e-6f) {
+      continue;
+    }
+    row /= n;
   }
+  return finite;
 }
 
 /// The H x W grid of RoI cells inside a 2D box.

@@ -400,11 +400,10 @@ class Pipeline {
       auto& f = roi_features_[k];
       detail::require(f.features.rows() == f.grid.size() && f.features.cols() > 0, where,
                       "roi_features[" + std::to_string(k) + "] must be (grid rows * cols) x C");
-      detail::require(f.features.allFinite(), where,
+      // The matcher's inner product is the cosine similarity of paper Eq. 5 only for unit rows,
+      // and a network's features need not be unit rows.
+      detail::require(features::normalise_rows(f.features), where,
                       "roi_features[" + std::to_string(k) + "] must be finite (a NaN or infinite feature)");
-      // The matcher's inner product is the cosine similarity of paper Eq. 5 only for unit rows;
-      // a network's features are not (a zero row stays zero and matches nothing better than 0).
-      features::normalise_rows(f.features);
       if (reported[k].turned) turn_tracklet(s);
       s.frames.push_back({frame.index, t.detection, d, t.box, t.box, f.grid});
       const int entry = static_cast<int>(s.frames.size()) - 1;
