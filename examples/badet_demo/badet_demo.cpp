@@ -195,16 +195,11 @@ void write_pr_svg(const std::filesystem::path& file, const std::array<badet::eva
         const auto& rec = br.recall[t];
         const auto& prec = br.precision[t];
         if (rec.empty()) continue;
-        std::vector<double> best(prec.size() + 1, 0.0);
-        for (std::size_t k = prec.size(); k-- > 0;) best[k] = std::max(best[k + 1], prec[k]);
+        std::vector<double> at(201);
+        for (std::size_t i = 0; i < at.size(); ++i) at[i] = recall_axis * static_cast<double>(i) / 200.0;
+        const auto envelope = badet::eval::interpolated_precision(rec, prec, at);
         std::vector<Eigen::Vector2d> curve;
-        std::size_t k = 0;
-        for (int i = 0; i <= 200; ++i) {
-          const double r = recall_axis * i / 200.0;
-          while (k < rec.size() && rec[k] < r - 1e-12) ++k;
-          if (k == rec.size()) break;
-          curve.emplace_back(r, best[k]);
-        }
+        for (std::size_t i = 0; i < envelope.size(); ++i) curve.emplace_back(at[i], envelope[i]);
         ax.polyline(fig, curve, kStageStrokes[s]);
         char label[96];
         std::snprintf(label, sizeof label, "%s  AP %.2f", badet::to_string(static_cast<PipelineStage>(s)),

@@ -122,23 +122,38 @@ struct ApResult {
   int num_detections{0};
 };
 
-/// The KITTI-style interpolated AP of a precision-recall curve given as points (r_k, p_k) in
-/// detection order (r non-decreasing): 1/R sum_{i=1..R} max { p_k : r_k >= i / R }. A recall
-/// point is reached when r_k >= i / R - 1e-12 (so 1/3 + 1/3 + 1/3 reaches 1).
-inline double interpolated_ap(std::span<const double> recall, std::span<const double> precision, int recall_points = 40) {
-  badet::detail::require(recall.size() == precision.size(), "interpolated_ap", "recall and precision must have the same size");
-  badet::detail::require(recall_points >= 1, "interpolated_ap", "recall_points must be >= 1");
+/// The interpolated precision max { p_k : r_k >= r } of a precision-recall curve given as points
+/// (r_k, p_k) in detection order (r non-decreasing), at each recall r of `at` (non-decreasing). A
+/// recall is reached when r_k >= r - 1e-12 (so 1/3 + 1/3 + 1/3 reaches 1); the result stops at the
+/// first recall of `at` the curve does not reach, so it may be shorter than `at`.
+inline std::vector<double> interpolated_precision(std::span<const double> recall, std::span<const double> precision,
+                                                  std::span<const double> at) {
+  badet::detail::require(recall.size() == precision.size(), "interpolated_precision",
+                         "recall and precision must have the same size");
   // Suffix maxima of precision.
   std::vector<double> best(precision.size() + 1, 0.0);
   for (std::size_t k = precision.size(); k-- > 0;) best[k] = std::max(best[k + 1], precision[k]);
-  double sum = 0;
+  std::vector<double> out;
+  out.reserve(at.size());
   std::size_t k = 0;
-  for (int i = 1; i <= recall_points; ++i) {
-    const double r = static_cast<double>(i) / recall_points;
+  for (const double r : at) {
     while (k < recall.size() && recall[k] < r - 1e-12) ++k;
     if (k == recall.size()) break;
-    sum += best[k];
+    out.push_back(best[k]);
   }
+  return out;
+}
+
+/// The KITTI-style interpolated AP of a precision-recall curve given as points (r_k, p_k) in
+/// detection order (r non-decreasing): 1/R sum_{i=1..R} max { p_k : r_k >= i / R }
+/// (interpolated_precision at i / R; recalls the curve does not reach count 0).
+inline double interpolated_ap(std::span<const double> recall, std::span<const double> precision, int recall_points = 40) {
+  badet::detail::require(recall.size() == precision.size(), "interpolated_ap", "recall and precision must have the same size");
+  badet::detail::require(recall_points >= 1, "interpolated_ap", "recall_points must be >= 1");
+  std::vector<double> at(static_cast<std::size_t>(recall_points));
+  for (int i = 1; i <= recall_points; ++i) at[static_cast<std::size_t>(i - 1)] = static_cast<double>(i) / recall_points;
+  double sum = 0;
+  for (const double p : interpolated_precision(recall, precision, at)) sum += p;
   return sum / recall_points;
 }
 
