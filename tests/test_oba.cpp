@@ -13,6 +13,7 @@
 #include "badet/autodiff/jet.hpp"
 #include "badet/oba/solver.hpp"
 #include "oba_synthetic.hpp"
+#include "oba_state_util.hpp"
 #include "alloc_counter.hpp"
 #include "test_util.hpp"
 
@@ -31,35 +32,10 @@ SyntheticTracklet small_tracklet(unsigned seed, int T = 10, int m = 12, double n
   return make_synthetic_tracklet(so);
 }
 
-// The state moved by the tangent vector d (poses, size, points).
-ObaState moved(const ObaState& s, const Eigen::VectorXd& d, PoseModel model) {
-  ObaState out = s;
-  const int D = model == PoseModel::yaw_only ? 4 : 6;
-  const auto T = s.T_cam_obj.size();
-  for (std::size_t t = 0; t < T; ++t) {
-    const auto& X = s.T_cam_obj[t];
-    const auto k = static_cast<Eigen::Index>(D * t);
-    if (D == 4) {
-      const double yaw = badet::YawPosed::from_se3(X).yaw + d[k + 3];
-      out.T_cam_obj[t] = SE3d(badet::SO3d::rot_y(yaw), X.translation() + d.segment<3>(k));
-    } else {
-      out.T_cam_obj[t] = X * SE3d::exp(d.segment<6>(k));
-    }
-  }
-  const auto na = static_cast<Eigen::Index>(D * T);
-  out.size = s.size + d.segment<3>(na);
-  for (std::size_t i = 0; i < s.points.size(); ++i) out.points[i] += d.segment<3>(na + 3 + 3 * static_cast<Eigen::Index>(i));
-  return out;
-}
-
 // A state away from the start (so that every Jacobian term is non-trivial).
 ObaState perturbed_start(ObaSolver& solver, unsigned seed, PoseModel model) {
-  ObaState s = solver.start();
-  const int D = model == PoseModel::yaw_only ? 4 : 6;
-  const auto n = static_cast<Eigen::Index>(D * s.T_cam_obj.size() + 3 + 3 * s.points.size());
   std::srand(seed);
-  Eigen::VectorXd d = 0.05 * Eigen::VectorXd::Random(n);
-  return moved(s, d, model);
+  return perturbed(solver.start(), 0.05, model);
 }
 
 void check_derivatives(ObaOptions options, unsigned seed) {

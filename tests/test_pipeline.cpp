@@ -513,3 +513,52 @@ TEST_CASE("a tracklet the tracker's heading vote turns has one heading side in e
     for (const auto& e : r.tracklets[0].frames) CHECK(vote == (std::abs(badet::heading_difference(e.tracked.yaw, 0.0)) < 0.1));
   }
 }
+
+TEST_CASE("the featuremetric refinement is switchable and refines the tracklets OBA solves") {
+  constexpr int kFrames = 24;
+  badet::PipelineOptions off;
+  off.oba.featuremetric.enabled = false;
+  const SimRun plain = run_sim(3, kFrames, false, off);
+  const badet::PipelineOptions fm;  // on by default
+  REQUIRE(fm.oba.featuremetric.enabled);
+  const SimRun run = run_sim(3, kFrames, false, fm);
+  const auto& r = run.result;
+  CHECK(plain.result.stats.featuremetric_tracklets == 0);
+  long featuremetric = 0;
+  for (const auto& t : r.tracklets) featuremetric += t.featuremetric ? 1 : 0;
+  CHECK(r.stats.featuremetric_tracklets == featuremetric);
+  CHECK(featuremetric > 0);
+  CHECK(featuremetric <= r.stats.refined_tracklets);
+  // Only the OBA stage and those after it change.
+  int changed = 0;
+  for (std::size_t f = 0; f < kFrames; ++f) {
+    REQUIRE(r.stages[1][f].size() == plain.result.stages[1][f].size());
+    for (std::size_t k = 0; k < r.stages[1][f].size(); ++k) {
+      CHECK(r.stages[1][f][k].box.center == plain.result.stages[1][f][k].box.center);
+      changed += r.stages[2][f][k].box.center != plain.result.stages[2][f][k].box.center ? 1 : 0;
+    }
+  }
+  CHECK(changed > 0);
+  const auto centre_error = [](const SimRun& s) {
+    double sum = 0;
+    int n = 0;
+    for (const auto& t : s.result.tracklets) {
+      if (t.status != badet::oba::ObaStatus::refined) continue;
+      for (const auto& e : t.frames) {
+        const int g = s.det_gt[static_cast<std::size_t>(e.frame)][static_cast<std::size_t>(e.detection)];
+        if (g < 0) continue;
+        sum += (e.refined.center - s.gt[static_cast<std::size_t>(e.frame)].at(g).center).norm();
+        ++n;
+      }
+    }
+    return sum / std::max(n, 1);
+  };
+  MESSAGE("mean centre error of the refined tracklets: " << centre_error(plain) << " m (reprojection OBA), "
+                                                         << centre_error(run) << " m (with the featuremetric refinement)");
+  CHECK(centre_error(run) < 1.5 * centre_error(plain));
+  // Online windows read the features of their entries too.
+  const SimRun online = run_sim(3, kFrames, true, fm);
+  std::size_t emitted = 0;
+  for (const auto& o : online.online) emitted += o.size();
+  CHECK(emitted > 0);
+}

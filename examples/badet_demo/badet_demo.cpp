@@ -593,6 +593,9 @@ int main(int argc, char** argv) {
   app.add_flag("--equal-spacing", no_frame_times, "velocity prior as if a tracklet's frames were equally spaced");
   bool no_occlusion_mask = false, no_subcell = false;
   app.add_flag("--no-subcell", no_subcell, "observations at the matched cells' centres (no sub-cell peaks)");
+  bool no_featuremetric = false;
+  app.add_flag("--no-featuremetric", no_featuremetric,
+               "OBA's reprojection solution alone (no featuremetric refinement on the RoI features, paper Eq. 9)");
   bool no_upright = false;
   app.add_flag("--no-upright", no_upright, "RANSAC with the 5-point essential matrix (default: 3-point upright)");
   app.add_option("--lo-inner-samples", options.tracks.filter.ransac.lo_inner_samples,
@@ -666,6 +669,7 @@ int main(int argc, char** argv) {
   options.oba_frame_times = !no_frame_times;
   options.mask_occluded = !no_occlusion_mask;
   options.tracks.subcell = !no_subcell;
+  options.oba.featuremetric.enabled = !no_featuremetric;
   options.tracks.filter.upright = !no_upright;
   options.tracks.filter.ransac.final_refinement = !no_final_refinement;
   options.tracks.filter.fundamental_fallback = !no_fundamental;
@@ -946,6 +950,7 @@ int main(int argc, char** argv) {
       total.tracklets += st.tracklets;
       total.refined_tracklets += st.refined_tracklets;
       total.rejected_tracklets += st.rejected_tracklets;
+      total.featuremetric_tracklets += st.featuremetric_tracklets;
       total.keypoint_tracks += st.keypoint_tracks;
       track_length_sum += st.mean_keypoint_track_length * static_cast<double>(st.keypoint_tracks);
       ++sequences;
@@ -1045,10 +1050,10 @@ int main(int argc, char** argv) {
     auto per_pair = [&](long v) {
       return total.frame_pairs > 0 ? static_cast<double>(v) / static_cast<double>(total.frame_pairs) : 0.0;
     };
-    std::printf("\ntracklets %ld, solved by OBA %ld (rejected by the acceptance test %ld); frame pairs %ld, matches %ld, "
-                "RANSAC inliers %ld\n",
-                total.tracklets, total.refined_tracklets, total.rejected_tracklets, total.frame_pairs, total.matches,
-                total.inliers);
+    std::printf("\ntracklets %ld, solved by OBA %ld (rejected by the acceptance test %ld, featuremetric %ld); frame pairs "
+                "%ld, matches %ld, RANSAC inliers %ld\n",
+                total.tracklets, total.refined_tracklets, total.rejected_tracklets, total.featuremetric_tracklets,
+                total.frame_pairs, total.matches, total.inliers);
     std::printf("RANSAC per frame pair: %.2f runs, %.1f samples, %.2f local optimisations; pairs accepted by the "
                 "essential matrix %ld, the fundamental matrix %ld, none %ld\n",
                 per_pair(total.ransac_runs), per_pair(total.ransac_iterations), per_pair(total.ransac_refinements),
@@ -1118,6 +1123,7 @@ int main(int argc, char** argv) {
       j["tracklets"] = total.tracklets;
       j["refined_tracklets"] = total.refined_tracklets;
       j["rejected_tracklets"] = total.rejected_tracklets;
+      j["featuremetric_tracklets"] = total.featuremetric_tracklets;
       j["frame_pairs"] = total.frame_pairs;
       j["matches"] = total.matches;
       j["inliers"] = total.inliers;

@@ -186,7 +186,7 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
                                               "acceptance_chi2", "mask_occluded", "cell_quantisation_weights",
                                               "subcell", "constant_yaw_rate", "online", "upright",
                                               "rescore", "rescore_half_window", "oba_function_tolerance",
-                                              "confidence"};
+                                              "confidence", "featuremetric"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -228,6 +228,8 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.oba.pixel_sigma = get_as<double>(v, name);
     } else if (name == "acceptance_chi2") {
       o.acceptance_chi2 = get_as<double>(v, name);
+    } else if (name == "featuremetric") {
+      o.oba.featuremetric.enabled = get_as<bool>(v, name);
     } else if (name == "mask_occluded") {
       o.mask_occluded = get_as<bool>(v, name);
     } else if (name == "cell_quantisation_weights") {
@@ -304,6 +306,7 @@ py::dict stats_dict(const badet::PipelineStats& s) {
   d["tracklets"] = s.tracklets;
   d["refined_tracklets"] = s.refined_tracklets;
   d["rejected_tracklets"] = s.rejected_tracklets;
+  d["featuremetric_tracklets"] = s.featuremetric_tracklets;
   d["keypoint_tracks"] = s.keypoint_tracks;
   d["mean_keypoint_track_length"] = s.mean_keypoint_track_length;
   return d;
@@ -395,6 +398,7 @@ py::dict pipeline_result_dict(const PipelineResult& r) {
     td["iterations"] = t.iterations;
     td["prior_chi2"] = t.prior_chi2;
     td["accepted"] = t.accepted;
+    td["featuremetric"] = t.featuremetric;
     tracklets.append(td);
   }
   d["tracklets"] = tracklets;
@@ -420,7 +424,8 @@ void bind_pipeline(py::module_& m) {
            py::arg("detector"), py::arg("camera"), py::arg("options") = py::none(),
            "Pipeline(detector, camera=(fx, fy, cx, cy), options=None, **options). Options: tau, k, "
            "min_track_length, refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
-           "oba_max_iterations, oba_function_tolerance (default 1e-2), pixel_sigma, acceptance_chi2, mask_occluded, cell_quantisation_weights, subcell, "
+           "oba_max_iterations, oba_function_tolerance (default 1e-2), pixel_sigma, acceptance_chi2, featuremetric (refine "
+           "OBA's solution on the RoI features, paper Eq. 9; default false), mask_occluded, cell_quantisation_weights, subcell, "
            "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
            "with the 3-point upright essential matrix; false: 5-point), rescore ('max' the paper's, 'mean', 'none'), "
            "rescore_half_window (frames either side sharing the mean score; negative: the whole tracklet), confidence "

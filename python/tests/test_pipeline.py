@@ -232,9 +232,9 @@ def sim_sequence():
     return badet.sim.generate_sequence(SIM_SEED, num_frames=SIM_FRAMES), sim_detect_dicts(SIM_SEED, SIM_FRAMES)
 
 
-def run_on_sim(detector, seq):
+def run_on_sim(detector, seq, **options):
     K = seq["camera"]["K"]
-    p = badet.Pipeline(detector, camera=(K[0][0], K[1][1], K[0][2], K[1][2]))
+    p = badet.Pipeline(detector, camera=(K[0][0], K[1][1], K[0][2], K[1][2]), **options)
     for image, T in zip(seq["images"], seq["T_world_cam"]):
         p.push(image, T)
     return p.finish()
@@ -259,6 +259,26 @@ def test_python_reference_detector_equals_the_cpp_one(sim_sequence):
             np.testing.assert_allclose(fa["scores"], fb["scores"], rtol=1e-9, atol=1e-9)
             boxes += len(fa["boxes"])
     assert boxes > 0
+
+
+def test_featuremetric_refinement_through_python_equals_the_cpp_one(sim_sequence):
+    # featuremetric=True (the default): OBA's solution refined on the RoI features the Python
+    # detector gave, the same boxes as the C++ pipeline with the option, other boxes than without.
+    seq, dets = sim_sequence
+    py = run_on_sim(badet.pipeline.ReferenceDetector(dets), seq, featuremetric=True)
+    cpp = badet.batch.run_sim_pipelines([SIM_SEED], num_threads=1, sequence_options={"num_frames": SIM_FRAMES},
+                                        pipeline_options={"featuremetric": True}, evaluate=False)[0]
+    plain = run_on_sim(badet.pipeline.ReferenceDetector(dets), seq, featuremetric=False)
+    n = py["stats"]["featuremetric_tracklets"]
+    assert n == cpp["stats"]["featuremetric_tracklets"] == sum(t["featuremetric"] for t in py["tracklets"]) > 0
+    assert plain["stats"]["featuremetric_tracklets"] == 0
+    oba = py["stage_names"].index("+ OBA")
+    for fa, fb in zip(py["stages"][oba], cpp["stages"][oba]):
+        np.testing.assert_allclose(fa["boxes"], fb["boxes"], rtol=1e-9, atol=1e-9)
+    moved = sum(not np.allclose(fa["boxes"], fb["boxes"]) for fa, fb in zip(py["stages"][oba], plain["stages"][oba]))
+    assert moved > 0
+    with pytest.raises(ValueError, match="featuremetric"):
+        run_on_sim(badet.pipeline.ReferenceDetector(dets), seq, featuremetric="yes")
 
 
 def test_reference_detector_needs_images_and_valid_boxes():

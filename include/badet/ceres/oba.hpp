@@ -2,7 +2,9 @@
 // keypoints eliminated, one thread; DENSE_SCHUR, or ITERATIVE_SCHUR with SCHUR_JACOBI and the same
 // eta when the options ask for schur_pcg), for the cost and speed comparisons of
 // tests/test_oba_ceres.cpp and benchmarks/bench_oba_ceres.cpp. Yaw-only poses; the same
-// residuals, weights, loss, start and tolerances as the native solver.
+// residuals, weights, loss, start and tolerances as the native solver; a problem switched to its
+// featuremetric residuals (oba::ObaSolver::prepare_featuremetric) gets them as dynamic-size
+// autodiff cost functions through the same sampler (common/feature_grid.hpp).
 #pragma once
 
 #include <cmath>
@@ -15,6 +17,7 @@
 
 #include "badet/ceres/solver.hpp"
 #include "badet/common/error.hpp"
+#include "badet/common/feature_grid.hpp"
 #include "badet/oba/options.hpp"
 #include "badet/oba/problem.hpp"
 
@@ -34,20 +37,47 @@ namespace badet::ceres_backend {
 
 namespace oba_detail {
 
+/// The pixel of object point P under the yaw-only pose (x, y, z, yaw): project(K, R_y(yaw) P + t);
+/// false when it is not in front of min_depth.
+template <class T>
+bool project_yaw_pose(const T* pose, const T* P, double fx, double fy, double cx, double cy, double min_depth, T& u, T& v) {
+  using std::cos;
+  using std::sin;
+  const T c = cos(pose[3]), s = sin(pose[3]);
+  const T X = c * P[0] + s * P[2] + pose[0];
+  const T Y = P[1] + pose[1];
+  const T Z = -s * P[0] + c * P[2] + pose[2];
+  if (!(scalar_value(Z) > min_depth)) return false;
+  u = T(fx) * X / Z + T(cx);
+  v = T(fy) * Y / Z + T(cy);
+  return true;
+}
+
 /// Paper Eq. 7: w (px - project(K, R_y(yaw) P + t)); pose (x, y, z, yaw), point (3).
 struct Reprojection {
   double fx, fy, cx, cy, u, v, w, min_depth;
   template <class T>
   bool operator()(const T* pose, const T* P, T* r) const {
-    using std::cos;
-    using std::sin;
-    const T c = cos(pose[3]), s = sin(pose[3]);
-    const T X = c * P[0] + s * P[2] + pose[0];
-    const T Y = P[1] + pose[1];
-    const T Z = -s * P[0] + c * P[2] + pose[2];
-    if (!(scalar_value(Z) > min_depth)) return false;
-    r[0] = T(w) * (T(u) - (T(fx) * X / Z + T(cx)));
-    r[1] = T(w) * (T(v) - (T(fy) * Y / Z + T(cy)));
+    T pu, pv;
+    if (!project_yaw_pose(pose, P, fx, fy, cx, cy, min_depth, pu, pv)) return false;
+    r[0] = T(w) * (T(u) - pu);
+    r[1] = T(w) * (T(v) - pv);
+    return true;
+  }
+};
+
+/// Paper Eq. 9: w_f (f_i - F_t(project(K, R_y(yaw) P + t))), C residuals; parameters pose (4),
+/// point (3). The grid and the reference belong to the problem.
+struct Featuremetric {
+  const FeatureGridView* grid;
+  const double* reference;
+  double fx, fy, cx, cy, w, min_depth;
+  template <class T>
+  bool operator()(T const* const* parameters, T* r) const {
+    T u, v;
+    if (!project_yaw_pose(parameters[0], parameters[1], fx, fy, cx, cy, min_depth, u, v)) return false;
+    if (!sample_features(*grid, u, v, r)) return false;
+    for (int k = 0; k < grid->channels; ++k) r[k] = T(w) * (T(reference[k]) - r[k]);
     return true;
   }
 };
@@ -155,10 +185,22 @@ class CeresOba {
     for (int i = 0; i < pb.num_points(); ++i) {
       for (int j = pb.point_begin[static_cast<std::size_t>(i)]; j < pb.point_begin[static_cast<std::size_t>(i) + 1]; ++j) {
         const auto& o = pb.obs[static_cast<std::size_t>(j)];
+        double* pose = poses_[static_cast<std::size_t>(o.frame)].data();
+        double* P = points_[static_cast<std::size_t>(i)].data();
+        if (pb.featuremetric) {
+          auto* f = new ceres::DynamicAutoDiffCostFunction<Featuremetric, 7>(new Featuremetric{
+              &pb.feature_grids[static_cast<std::size_t>(o.frame)],
+              pb.references.data() + static_cast<std::size_t>(pb.channels) * static_cast<std::size_t>(i), pb.camera.fx,
+              pb.camera.fy, pb.camera.cx, pb.camera.cy, pb.w_feature, pb.min_depth});
+          f->AddParameterBlock(4);
+          f->AddParameterBlock(3);
+          f->SetNumResiduals(pb.channels);
+          problem_->AddResidualBlock(f, to_ceres(pb.feature_loss), pose, P);
+          continue;
+        }
         auto* f = new ceres::AutoDiffCostFunction<Reprojection, 2, 4, 3>(new Reprojection{
             pb.camera.fx, pb.camera.fy, pb.camera.cx, pb.camera.cy, o.px.x(), o.px.y(), o.w, pb.min_depth});
-        problem_->AddResidualBlock(f, to_ceres(loss), poses_[static_cast<std::size_t>(o.frame)].data(),
-                                   points_[static_cast<std::size_t>(i)].data());
+        problem_->AddResidualBlock(f, to_ceres(loss), pose, P);
       }
     }
     for (std::size_t t = 0; t < T; ++t) {
@@ -213,6 +255,18 @@ class CeresOba {
     ceres::Solver::Summary summary;
     ceres::Solve(options_, problem_.get(), &summary);
     return summary;
+  }
+
+  /// Moves the parameters to a state: (x, y, z, yaw) per frame, the size, one point per problem
+  /// point (the next solve() starts there). Throws std::invalid_argument on a state of the wrong shape.
+  void set_state(const std::vector<Eigen::Vector4d>& poses, const Eigen::Vector3d& size,
+                 const std::vector<Eigen::Vector3d>& points) {
+    badet::detail::require(poses.size() == poses_.size() && points.size() == points_.size(), "CeresOba::set_state",
+                           "need one pose per frame and one point per problem point");
+    // Copied element by element: the problem holds pointers into these vectors.
+    for (std::size_t t = 0; t < poses.size(); ++t) poses_[t] = poses[t];
+    size_ = size;
+    for (std::size_t i = 0; i < points.size(); ++i) points_[i] = points[i];
   }
 
   ceres::Solver::Options& options() { return options_; }

@@ -131,29 +131,15 @@ inline CorrespondenceLoss featuremetric_oba_loss(std::span<const CorrespondenceP
 }
 
 /// Bilinear interpolation of RoI features (grid.size() x C) at pixel `px` between the cell
-/// centres (clamped to the outermost centres inside the box). Writes f (C) and, when not null,
-/// J_f_px (C x 2). Nullopt-like false when px is outside the box or not finite.
+/// centres (constant beyond the outermost centres; common/feature_grid.hpp's sample_features).
+/// Writes f (C) and, when not null, J_f_px (C x 2). False when px is outside the box or not finite.
 inline bool interpolate_features(const FeatureMatrix& features, const RoiGrid& grid, const Eigen::Vector2d& px,
                                  Eigen::VectorXd& f, Eigen::MatrixXd* J_f_px = nullptr) {
   if (!px.allFinite() || !grid.cell_of(px)) return false;
-  const Eigen::Vector2d cc = grid.cell_coordinates(px);
-  const double x = std::clamp(cc.x(), 0.0, grid.cols - 1.0), y = std::clamp(cc.y(), 0.0, grid.rows - 1.0);
-  const bool clamped_x = x != cc.x(), clamped_y = y != cc.y();
-  const int c0 = std::min(static_cast<int>(x), std::max(grid.cols - 2, 0)), r0 = std::min(static_cast<int>(y), std::max(grid.rows - 2, 0));
-  const int c1 = std::min(c0 + 1, grid.cols - 1), r1 = std::min(r0 + 1, grid.rows - 1);
-  const double ax = x - c0, ay = y - r0;
-  const auto row = [&](int r, int c) { return features.row(r * grid.cols + c).transpose().cast<double>(); };
-  const Eigen::VectorXd f00 = row(r0, c0), f01 = row(r0, c1), f10 = row(r1, c0), f11 = row(r1, c1);
-  f = (1 - ay) * ((1 - ax) * f00 + ax * f01) + ay * ((1 - ax) * f10 + ax * f11);
-  if (J_f_px != nullptr) {
-    J_f_px->resize(features.cols(), 2);
-    // d/dx of cell coordinates = 1 / cell width; zero where clamped (constant extension).
-    J_f_px->col(0) = clamped_x || c1 == c0 ? Eigen::VectorXd::Zero(features.cols())
-                                           : Eigen::VectorXd(((1 - ay) * (f01 - f00) + ay * (f11 - f10)) / grid.cell_width());
-    J_f_px->col(1) = clamped_y || r1 == r0 ? Eigen::VectorXd::Zero(features.cols())
-                                           : Eigen::VectorXd(((1 - ax) * (f10 - f00) + ax * (f11 - f01)) / grid.cell_height());
-  }
-  return true;
+  const FeatureGridView view = grid_view(features, grid);
+  f.resize(features.cols());
+  if (J_f_px != nullptr) J_f_px->resize(features.cols(), 2);  // column-major: d/du, then d/dv
+  return sample_features(view, px.x(), px.y(), f.data(), J_f_px != nullptr ? J_f_px->data() : nullptr);
 }
 
 /// The featuremetric residual (paper Eq. 9) r = f_ref - f_b[Pi(T_cam_obj_b, p_obj)] of an object

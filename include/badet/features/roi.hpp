@@ -17,6 +17,7 @@
 #include <Eigen/Core>
 
 #include "badet/common/error.hpp"
+#include "badet/common/feature_grid.hpp"
 #include "badet/geometry/box3d.hpp"
 
 namespace badet::features {
@@ -103,6 +104,16 @@ struct RoiGrid {
     return static_cast<int>(r) * cols + static_cast<int>(c);
   }
 };
+
+/// The features of a RoI grid as the sampler of common/feature_grid.hpp reads them (a view:
+/// `features` must outlive it). Throws std::invalid_argument when the rows are not one per cell.
+inline FeatureGridView grid_view(const FeatureMatrix& features, const RoiGrid& grid) {
+  badet::detail::require(features.rows() == grid.size() && features.cols() >= 1, "grid_view",
+                         "features must have grid.rows * grid.cols rows and at least one column");
+  return {std::span<const float>(features.data(), static_cast<std::size_t>(features.size())),
+          grid.rows, grid.cols, static_cast<int>(features.cols()), grid.box.x1, grid.box.y1, grid.cell_width(),
+          grid.cell_height()};
+}
 
 /// A read-only C x Hf x Wf feature map (channel-major, row-major within a channel, as a network
 /// tensor), whose pixel (i, j) covers input pixels [j s, (j + 1) s) x [i s, (i + 1) s), s the stride.

@@ -11,6 +11,7 @@
 #include <Eigen/Core>
 
 #include "badet/common/error.hpp"
+#include "badet/common/feature_grid.hpp"
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/se3.hpp"
 #include "badet/solver/loss.hpp"
@@ -27,6 +28,9 @@ struct FrameInput {
   /// constant-velocity prior needs it when frames are missing from a tracklet; without time
   /// stamps the frames are taken as equally spaced.
   std::optional<double> time;
+  /// The frame's dense RoI features (a view: the data must outlive the solve), for the
+  /// featuremetric refinement (ObaOptions::featuremetric); every frame or none.
+  std::optional<FeatureGridView> features;
 };
 
 /// One feature-track observation: keypoint `keypoint` seen at pixel `px` in frame `frame`
@@ -98,6 +102,31 @@ inline solver::Options oba_solver_defaults() {
   return o;
 }
 
+/// The featuremetric refinement after the reprojection OBA (paper Eq. 8-9, used as PixSfM uses
+/// its featuremetric bundle adjustment; docs/oba.md, "Featuremetric refinement"). Each point's
+/// reprojection residual is replaced by w_f (f_i - F_t(project(T_cam_obj[t] P_i))), F_t frame t's
+/// RoI features interpolated bilinearly between the cell centres (common/feature_grid.hpp), f_i
+/// the reference of point i: the features of the cell of one of its observations, the one closest
+/// to the mean over its observations' cells (a medoid, as PixSfM's reference descriptor). The
+/// priors stay as they are.
+///   w_f   = sqrt(sum_j 2 w_j^2 / sum_j |dF_t/dpx|_F^2) at the reprojection solution: the feature
+///           term carries the pixel information the reprojection term had (w_j its whitening),
+///           whatever the number of channels, and the priors keep their weight;
+///   loss  = `loss` with scale loss_scale * the median whitened residual norm at that solution.
+struct FeaturemetricOptions {
+  bool enabled{false};
+  solver::LossKind loss{solver::LossKind::cauchy};
+  double loss_scale{1.0};
+
+  bool is_valid(std::string* why) const {
+    if (!(std::isfinite(loss_scale) && loss_scale > 0)) {
+      if (why != nullptr) *why = "featuremetric.loss_scale must be positive";
+      return false;
+    }
+    return true;
+  }
+};
+
 /// Options of ObaSolver. Default prior standard deviations, used for a detection without sigma,
 /// grow linearly with the detected depth z (metres, radians):
 ///   sigma_x = sigma_y = lateral_sigma_a + lateral_sigma_b z
@@ -158,6 +187,9 @@ struct ObaOptions {
   /// poses' band goes first; automatic then also takes that exact step instead of schur_pcg's
   /// where it is estimated to cost less (keypoints or poses: CG on every step of schur_pcg).
   Elimination elimination{Elimination::automatic};
+  /// The featuremetric refinement after the reprojection solve (off by default); it needs every
+  /// frame's FrameInput::features.
+  FeaturemetricOptions featuremetric{};
 
   /// True when every option is in range; otherwise `why` says which is not.
   bool is_valid(std::string* why = nullptr) const {
@@ -193,6 +225,7 @@ struct ObaOptions {
     }
     if (solver.num_threads != 1) return fail("solver.num_threads must be 1 (run tracklets in parallel instead)");
     if (iterative_min_size < 0) return fail("iterative_min_size must be >= 0");
+    if (!featuremetric.is_valid(why)) return false;
     return true;
   }
 
@@ -232,6 +265,10 @@ struct ObaResult {
   /// The order of elimination of the exact steps (ObaOptions::elimination once resolved;
   /// keypoints when every step was schur_pcg's).
   Elimination elimination{Elimination::keypoints};
+  /// Whether the featuremetric refinement ran and its result was kept (the boxes, poses, size,
+  /// keypoints and covariance are then its own); its solver summary.
+  bool featuremetric{false};
+  solver::Summary featuremetric_summary;
 };
 
 }  // namespace badet::oba

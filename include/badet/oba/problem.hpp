@@ -13,6 +13,7 @@
 #include <Eigen/Core>
 
 #include "badet/common/error.hpp"
+#include "badet/common/feature_grid.hpp"
 #include "badet/geometry/box3d.hpp"
 #include "badet/geometry/camera.hpp"
 #include "badet/geometry/ray_box.hpp"
@@ -107,6 +108,18 @@ struct ObaProblem {
   std::vector<Eigen::Vector3d> points0;     ///< per point
   std::vector<Eigen::Vector3d> keypoints0;  ///< per keypoint id (zero for ids never observed)
   std::vector<int> order;                   ///< scratch
+  /// The featuremetric refinement (ObaOptions::featuremetric): each frame's RoI features (empty
+  /// when the frames have none), each point's reference feature f_i (`channels` values per point:
+  /// the features of one of its observations' cells, see compute_references), the whitening w_f
+  /// and the loss.
+  /// `featuremetric` switches the observations' residuals from reprojection to featuremetric
+  /// (set by the solver once w_f and the loss are calibrated).
+  std::vector<FeatureGridView> feature_grids;
+  int channels{0};
+  std::vector<double> references;
+  bool featuremetric{false};
+  double w_feature{1};
+  solver::Loss feature_loss{};
 
   int num_points() const { return static_cast<int>(point_id.size()); }
 
@@ -139,6 +152,10 @@ struct ObaProblem {
     cam.validate(where);
     detail::require(!frames.empty(), where, "frames must not be empty");
     camera = cam;
+    featuremetric = false;
+    feature_grids.clear();
+    detail::require(!options.featuremetric.enabled || frames[0].features.has_value(), where,
+                    "options.featuremetric needs the RoI features of every frame (frames[0].features is not set)");
     pose_model = options.pose_model;
     min_depth = options.min_depth;
     loss = options.loss;
@@ -179,6 +196,10 @@ struct ObaProblem {
         if (!std::isfinite(*f.time)) detail::require_finite(*f.time, where, name() + ".time");
         if (t > 0 && !(*f.time > *frames[t - 1].time)) fail("frame times must increase strictly (" + name() + ")");
       }
+      if (f.features.has_value() != frames[0].features.has_value()) {
+        fail("features must be given for every frame or for none (" + name() + ")");
+      }
+      if (f.features) validate_features(*f.features, where, name(), frames[0].features->channels);
       FramePrior p;
       p.center = f.detection.center;
       p.w_center = sigma.head<3>().cwiseInverse();
@@ -189,6 +210,7 @@ struct ObaProblem {
       size_sum += p.w_size.cwiseAbs2().cwiseProduct(p.size);
       size_w += p.w_size.cwiseAbs2();
       priors.push_back(p);
+      if (f.features) feature_grids.push_back(*f.features);
       T_cam_obj0.emplace_back(SO3<double>::rot_y(p.yaw), p.center);
     }
     // The shared size starts at the prior-weighted mean of the detected sizes.
@@ -273,11 +295,55 @@ struct ObaProblem {
       j = e;
     }
     point_begin.push_back(static_cast<int>(obs.size()));
+    compute_references();
   }
 
   static constexpr int kMaxKeypointId = 1 << 24;
 
  private:
+  static void validate_features(const FeatureGridView& g, std::string_view where, const std::string& name, int channels) {
+    detail::require(g.is_valid(), where,
+                    name + ".features: need rows, cols, channels >= 1, rows * cols * channels values and a box with "
+                           "positive, finite cells");
+    detail::require(g.channels == channels, where,
+                    name + ".features: every frame's features must have the same channels (" + std::to_string(channels) +
+                        " in frames[0], " + std::to_string(g.channels) + " here)");
+    // x * 0 is 0 for a finite x and NaN for an infinity or a NaN: one vectorised sum tests them all.
+    const Eigen::Map<const Eigen::ArrayXf> values(g.data.data(), static_cast<Eigen::Index>(g.data.size()));
+    detail::require((values * 0.0f).sum() == 0.0f, where, name + ".features must be finite (a NaN or infinite feature)");
+  }
+
+  // f_i = the features of the cell of one of the point's observations, the cell whose features
+  // are closest to the mean over its observations' cells (a medoid, as PixSfM's reference
+  // descriptor): a feature computed for one surface point, not a blend of the several points
+  // the cells of different frames stand for, so that the other frames' observations can align
+  // to it below the cell size. Non-finite pixels were refused by assign().
+  void compute_references() {
+    channels = feature_grids.empty() ? 0 : feature_grids[0].channels;
+    const auto C = static_cast<std::size_t>(channels);
+    references.assign(C * static_cast<std::size_t>(num_points()), 0.0);
+    if (C == 0) return;
+    Eigen::ArrayXd mean(channels);
+    const auto cell_of = [&](const PointObservation& o) {
+      return Eigen::Map<const Eigen::ArrayXf>(
+          feature_grids[static_cast<std::size_t>(o.frame)].cell_at(o.px.x(), o.px.y()), channels);
+    };
+    for (int i = 0; i < num_points(); ++i) {
+      const int b = point_begin[static_cast<std::size_t>(i)], e = point_begin[static_cast<std::size_t>(i) + 1];
+      mean.setZero();
+      for (int j = b; j < e; ++j) mean += cell_of(obs[static_cast<std::size_t>(j)]).cast<double>();
+      mean /= e - b;
+      int best = b;
+      double best_d2 = 0;
+      for (int j = b; j < e; ++j) {
+        const double d2 = (cell_of(obs[static_cast<std::size_t>(j)]).cast<double>() - mean).matrix().squaredNorm();
+        if (j == b || d2 < best_d2) best = j, best_d2 = d2;
+      }
+      Eigen::Map<Eigen::ArrayXd>(references.data() + C * static_cast<std::size_t>(i), channels) =
+          cell_of(obs[static_cast<std::size_t>(best)]).cast<double>();
+    }
+  }
+
   // The starting position of a keypoint from its first observation (paper: the origin).
   Eigen::Vector3d initial_point(const Observation& o, KeypointInit init, std::string_view where, std::size_t index) const {
     if (init == KeypointInit::origin) return Eigen::Vector3d::Zero();

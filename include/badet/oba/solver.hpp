@@ -82,18 +82,47 @@ class ObaSolver {
       result.preconditioner_fallbacks = reduced_.preconditioner_fallbacks();
       result.elimination = reduced_.poses_first() ? Elimination::poses : Elimination::keypoints;
       const bool ok = result.summary.is_usable();
-      result.status = ok ? ObaStatus::refined : ObaStatus::solver_failed;
-      result.refined = ok;
-      if (ok && options_.compute_covariance) {
-        if (options_.pose_model == PoseModel::yaw_only) {
-          covariance<4>(result);
-        } else {
-          covariance<6>(result);
-        }
-      }
+      if (ok && options_.featuremetric.enabled) featuremetric_stage(result);
+      finish_solve(ok, result);
     }
     fill_result(frames, result);
     return result;
+  }
+
+  /// The featuremetric refinement alone (ObaOptions::featuremetric's residuals, calibrated at
+  /// `start`) from `start`, a state of the problem of these inputs (ObaSolver::start() after
+  /// prepare() has its shape). Needs every frame's features (featuremetric.enabled or not).
+  /// Throws std::invalid_argument on bad input or a start of the wrong shape; the result is not
+  /// refined when the residuals cannot be calibrated at `start` (see featuremetric_summary).
+  ObaResult refine_featuremetric(std::span<const FrameInput> frames, std::span<const Observation> observations,
+                                 const PinholeCamera<double>& camera, const ObaState& start) {
+    constexpr std::string_view where = "ObaSolver::refine_featuremetric";
+    problem_.assign(frames, observations, camera, options_, where);
+    badet::detail::require(!problem_.feature_grids.empty(), where, "frames must have their RoI features");
+    check_state(start, where);
+    load_state(start);
+    ObaResult result;
+    featuremetric_stage(result);
+    result.summary = result.featuremetric_summary;
+    finish_solve(result.featuremetric, result);
+    fill_result(frames, result);
+    return result;
+  }
+
+  /// After prepare(): switches the prepared problem to its featuremetric residuals calibrated at
+  /// `at`, so that evaluate() and linearize() give the featuremetric problem. Throws
+  /// std::invalid_argument when the frames have no features or the residuals cannot be calibrated.
+  const ObaProblem& prepare_featuremetric(const ObaState& at) {
+    constexpr std::string_view where = "ObaSolver::prepare_featuremetric";
+    check_state(at, where);
+    load_state(at);
+    const bool ok = options_.pose_model == PoseModel::yaw_only
+                        ? equations_.calibrate_featuremetric<4>(problem_, x_, options_.featuremetric)
+                        : equations_.calibrate_featuremetric<6>(problem_, x_, options_.featuremetric);
+    badet::detail::require(ok, where,
+                    "the featuremetric residuals cannot be calibrated (no features, a point behind the camera, or "
+                    "flat features)");
+    return problem_;
   }
 
   /// Validates and stores a problem without solving it (then evaluate() and problem() refer to it).
@@ -140,6 +169,46 @@ class ObaSolver {
 
  private:
   using Parameters = detail::Parameters;
+
+  void check_state(const ObaState& s, std::string_view where) const {
+    badet::detail::require(s.T_cam_obj.size() == static_cast<std::size_t>(problem_.num_frames) &&
+                        s.points.size() == static_cast<std::size_t>(problem_.num_points()),
+                    where, "the state must have one pose per frame and one point per problem point (" +
+                               std::to_string(problem_.num_frames) + ", " + std::to_string(problem_.num_points()) + ")");
+  }
+
+  // Status, refined flag and covariance of a finished solve.
+  void finish_solve(bool ok, ObaResult& result) {
+    result.status = ok ? ObaStatus::refined : ObaStatus::solver_failed;
+    result.refined = ok;
+    if (ok && options_.compute_covariance) {
+      if (options_.pose_model == PoseModel::yaw_only) {
+        covariance<4>(result);
+      } else {
+        covariance<6>(result);
+      }
+    }
+  }
+
+  // The featuremetric refinement from x_: calibrated there, kept when the solver's result is
+  // usable, otherwise x_ and the problem go back to the reprojection solution.
+  void featuremetric_stage(ObaResult& result) {
+    const bool yaw = options_.pose_model == PoseModel::yaw_only;
+    const bool calibrated = yaw ? equations_.calibrate_featuremetric<4>(problem_, x_, options_.featuremetric)
+                                : equations_.calibrate_featuremetric<6>(problem_, x_, options_.featuremetric);
+    if (!calibrated) {
+      result.featuremetric_summary.status = solver::Status::invalid_problem;
+      result.featuremetric_summary.message = "featuremetric residuals not calibrated (a point behind the camera, or flat features)";
+      return;
+    }
+    x_saved_ = x_;
+    result.featuremetric_summary = yaw ? run<4>() : run<6>();
+    result.featuremetric = result.featuremetric_summary.is_usable();
+    if (!result.featuremetric) {
+      x_ = x_saved_;
+      problem_.featuremetric = false;
+    }
+  }
 
   void load_state(const ObaState& s) {
     const auto T = static_cast<std::size_t>(problem_.num_frames);
@@ -309,7 +378,7 @@ class ObaSolver {
     }
     s.initial_cost = cost;
     s.final_cost = cost;
-    s.num_residuals = 2 * pb.num_observations() + (D == 4 ? 7 : 9) * T + (pb.velocity_prior ? 3 * (T - 2) : 0) +
+    s.num_residuals = (pb.featuremetric ? pb.channels : 2) * pb.num_observations() + (D == 4 ? 7 : 9) * T + (pb.velocity_prior ? 3 * (T - 2) : 0) +
                       (pb.yaw_rate_prior ? T - 2 : 0) + (pb.inside_box ? 3 * M : 0) + (pb.w_point > 0 ? 3 * M : 0);
     const double gradient_norm = equations_.scale<D>(pb, true, options_.solver);
     Steps<D> steps{*this};
@@ -393,7 +462,7 @@ class ObaSolver {
 
   ObaOptions options_;
   ObaProblem problem_;
-  Parameters x_, x_trial_;
+  Parameters x_, x_trial_, x_saved_;
   detail::NormalEquations equations_;
   detail::ReducedSystem reduced_;
   std::vector<double> frame_update_, keypoint_update_;  ///< the unscaled step x' = x (+) d

@@ -98,8 +98,8 @@ struct ConfidenceModel {
 /// sigma; refit it for another detector (docs/pipeline.md, "Box confidence").
 inline ConfidenceModel default_confidence_model() {
   ConfidenceModel m;
-  m.weights = {-2.63427, 1.68371, 0.278555, -0.884867, 0.120721, 0.0880034, 0.236614, -1.01792};
-  m.rescored_weights = {-2.29515, 1.7689, 0.230991, 0.951109, -0.121273, -0.0156675, 0.0777945, -0.160008};
+  m.weights = {-2.62348, 1.67944, 0.450588, -0.799445, 0.0574721, 0.227068, 0.233693, -1.01213};
+  m.rescored_weights = {-2.29673, 1.77853, 0.405665, 1.26561, -0.213539, 0.116882, 0.0615524, -0.0814809};
   return m;
 }
 

@@ -91,6 +91,11 @@ inline oba::ObaOptions default_oba_options() {
   // step than the dense reduced Cholesky once a tracklet has many frames, with the same boxes to
   // within the stopping rule's accuracy (docs/benchmarks.md).
   o.solver.linear_solver = solver::LinearSolverType::schur_pcg;
+  // The featuremetric refinement on the tracklets' RoI features (paper Eq. 9; docs/oba.md): the
+  // observations' cells tie the reprojection solution to cell centres, the refinement aligns each
+  // point's projections below the cell size (AP70 of every later stage higher on both seed ranges
+  // of the benchmark, docs/benchmarks.md).
+  o.featuremetric.enabled = true;
   return o;
 }
 
@@ -123,7 +128,10 @@ struct PipelineOptions {
   /// Matching of the entries (k, k + 1) and (k, k + tau) of a tracklet (paper: tau = 5, top
   /// k = 50), the RANSAC filter and the minimum feature-track length.
   features::TrackletTrackOptions tracks = default_track_options();
-  oba::ObaOptions oba = default_oba_options();  ///< min_frames, min keypoints, priors, loss, LM limits
+  /// min_frames, min keypoints, priors, loss, LM limits; oba.featuremetric.enabled (on by
+  /// default) adds the featuremetric refinement on the tracklets' RoI features, for which the
+  /// pipeline keeps every tracked box's features (rows * cols * C floats) until it is destroyed.
+  oba::ObaOptions oba = default_oba_options();
   bool refine = true;           ///< run OBA (false: the tracking stage is passed on)
   bool keep_observations = false;  ///< keep each tracklet's OBA observations in its TrackletRecord
   /// Optional: called with each tracklet (its frames filled) and its OBA observations before OBA
@@ -224,6 +232,7 @@ struct TrackletRecord {
   double initial_cost{0}, final_cost{0};
   double prior_chi2{0};   ///< mean squared whitened prior residual per frame of the OBA solution
   bool accepted{false};   ///< the OBA boxes passed the acceptance test and replaced the tracked ones
+  bool featuremetric{false};  ///< the boxes are the featuremetric refinement's (ObaOptions::featuremetric)
   std::vector<oba::Observation> kept_observations;  ///< when PipelineOptions::keep_observations
 };
 
@@ -248,6 +257,7 @@ struct PipelineStats {
   long tracklets{0};
   long refined_tracklets{0};
   long rejected_tracklets{0};  ///< solved by OBA but failing the acceptance test (tracked boxes kept)
+  long featuremetric_tracklets{0};  ///< refined tracklets whose boxes are the featuremetric refinement's
   long keypoint_tracks{0};
   double mean_keypoint_track_length{0};  ///< over the kept feature tracks of refined-or-not tracklets
 
@@ -415,7 +425,14 @@ class Pipeline {
         const int gap = entry - prev.entry;
         if (gap == 1 || (gap == options_.tracks.tau && options_.tracks.tau > 1)) match_pair(s, prev, cur);
       }
-      while (!s.recent.empty() && s.recent.front().entry <= entry - options_.tracks.tau) s.recent.pop_front();
+      if (options_.oba.featuremetric.enabled) s.features.emplace_back();
+      while (!s.recent.empty() && s.recent.front().entry <= entry - options_.tracks.tau) {
+        // The featuremetric refinement reads every entry's features; matching only the last tau.
+        if (options_.oba.featuremetric.enabled) {
+          s.features[static_cast<std::size_t>(s.recent.front().entry)] = std::move(s.recent.front().roi.features);
+        }
+        s.recent.pop_front();
+      }
     }
     stats_.matching_s += seconds_since(t0);
 
@@ -519,6 +536,8 @@ class Pipeline {
     int id{-1};
     std::vector<TrackletFrame> frames;
     std::deque<RecentFeatures> recent;  ///< the last tau entries' features
+    /// With the featuremetric refinement: per entry, its RoI features once they left `recent`.
+    std::vector<features::FeatureMatrix> features;
     std::vector<Edge> edges;
   };
   struct FrameRecord {
@@ -544,6 +563,14 @@ class Pipeline {
         if (o.track_id == s.id) o.box.yaw = opposite_heading(o.box.yaw);
       }
     }
+  }
+
+  /// The RoI features of entry `entry` of a tracklet (with the featuremetric refinement).
+  static const features::FeatureMatrix& features_of(const TrackState& s, int entry) {
+    for (const auto& r : s.recent) {
+      if (r.entry == entry) return r.roi.features;
+    }
+    return s.features[static_cast<std::size_t>(entry)];
   }
 
   void match_pair(TrackState& s, const RecentFeatures& a, const RecentFeatures& b) {
@@ -639,7 +666,11 @@ class Pipeline {
       // Frame indices as time stamps: a tracklet with missed frames keeps a correct velocity prior.
       oba_frames_.push_back(
           {det, f.first_stage.sigma, frames_[static_cast<std::size_t>(f.frame)].T_world_cam,
-           options_.oba_frame_times ? std::optional<double>(f.frame) : std::nullopt});
+           options_.oba_frame_times ? std::optional<double>(f.frame) : std::nullopt, std::nullopt});
+      if (options_.oba.featuremetric.enabled) {
+        const int entry = b + static_cast<int>(oba_frames_.size()) - 1;
+        oba_frames_.back().features = features::grid_view(features_of(s, entry), f.grid);
+      }
     }
     double observer_s = 0;
     if (options_.oba_input_observer) {
@@ -662,6 +693,8 @@ class Pipeline {
       rec.iterations = r.summary.iterations;
       rec.initial_cost = r.summary.initial_cost;
       rec.final_cost = r.summary.final_cost;
+      rec.featuremetric = r.featuremetric;
+      if (count && r.featuremetric) ++stats_.featuremetric_tracklets;
       rec.prior_chi2 = prior_chi2(r.boxes);
       rec.accepted = options_.acceptance_chi2 == 0 || rec.prior_chi2 <= options_.acceptance_chi2;
       if (rec.accepted) {
