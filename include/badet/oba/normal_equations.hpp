@@ -142,7 +142,7 @@ struct NormalEquations {
         if (!(p_cam.z() > pb.min_depth) || !p_cam.allFinite()) return false;
         const double u = pb.camera.fx * p_cam.x() / p_cam.z() + pb.camera.cx;
         const double v = pb.camera.fy * p_cam.y() / p_cam.z() + pb.camera.cy;
-        sample_features(pb.feature_grids[t], u, v, feature_residual.data(), feature_jacobian.data());
+        if (!sample_features(pb.feature_grids[t], u, v, feature_residual.data(), feature_jacobian.data())) return false;
         double s = 0;
         for (std::size_t k = 0; k < C; ++k) s += (ref[k] - feature_residual[k]) * (ref[k] - feature_residual[k]);
         for (std::size_t k = 0; k < 2 * C; ++k) gradient_norm2 += feature_jacobian[k] * feature_jacobian[k];
@@ -506,7 +506,10 @@ struct NormalEquations {
     } else {
       const int nc = pb.channels;
       BilinearWeights bw;
-      bilinear_weights(pb.feature_grids[t], pb.camera.fx * xn + pb.camera.cx, pb.camera.fy * yn + pb.camera.cy, bw);
+      // A pixel that overflows (a point just in front of min_depth 0) is an invalid point.
+      if (!bilinear_weights(pb.feature_grids[t], pb.camera.fx * xn + pb.camera.cx, pb.camera.fy * yn + pb.camera.cy, bw)) {
+        return false;
+      }
       // One vectorised pass per quantity over the channels (the sample fused into the residual).
       using Cell = Eigen::Map<const Eigen::ArrayXf>;
       const Cell a0(bw.cell[0], nc), a1(bw.cell[1], nc), a2(bw.cell[2], nc), a3(bw.cell[3], nc);
