@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <string>
 
 namespace badet {
@@ -88,7 +89,10 @@ struct ConfidenceModel {
     const auto phi = features(e);
     double z = 0;
     for (std::size_t k = 0; k < phi.size(); ++k) z += w[k] * phi[k];
-    return 1 / (1 + std::exp(-z));
+    // A probability strictly inside (0, 1): beyond |z| of about 37 the logistic rounds to 1 (and
+    // beyond 745 to 0) in double; those boxes keep the nearest value inside, tied as they were.
+    const double p = 1 / (1 + std::exp(-z));
+    return std::clamp(p, std::numeric_limits<double>::min(), std::nextafter(1.0, 0.0));
   }
 };
 
