@@ -40,6 +40,29 @@ class AllocationScope {
   long start_ = allocations();
 };
 
+/// The allocations of an iteration loop after its first iteration: set a solver's callback to
+/// `callback()` (it records the count at each call and lets the solve go on), then
+/// `between_first_and_last()` is what the loop allocated from the first callback to the last.
+class IterationAllocations {
+ public:
+  /// Takes any iteration summary; `this` must outlive the solve.
+  auto callback() {
+    return [this](const auto&) {
+      const long now = allocations();
+      if (first_ < 0) first_ = now;
+      last_ = now;
+      ++calls_;
+      return true;
+    };
+  }
+  [[nodiscard]] int calls() const { return calls_; }
+  [[nodiscard]] long between_first_and_last() const { return last_ - first_; }
+
+ private:
+  long first_ = -1, last_ = -1;
+  int calls_ = 0;
+};
+
 }  // namespace badet::test
 
 void* operator new(std::size_t n) {

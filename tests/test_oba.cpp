@@ -476,15 +476,8 @@ TEST_CASE("no allocation inside the OBA iterations") {
       o.solver.parameter_tolerance = 1e-15;
       o.solver.gradient_tolerance = 0;
       o.solver.max_iterations = 12;
-      long first = -1, last = -1;
-      int calls = 0;
-      o.solver.callback = [&](const badet::solver::IterationSummary&) {
-        const long now = badet::test::allocations();
-        if (first < 0) first = now;
-        last = now;
-        ++calls;
-        return true;
-      };
+      badet::test::IterationAllocations allocs;
+      o.solver.callback = allocs.callback();
       ObaSolver solver(o);
       const auto res = solver.solve(tr.frames, tr.observations, tr.camera);
       CAPTURE(static_cast<int>(model));
@@ -493,8 +486,8 @@ TEST_CASE("no allocation inside the OBA iterations") {
       CHECK(res.refined);
       CHECK(res.elimination == elimination);
       CHECK(res.summary.linear_solver == linear);
-      CHECK(calls >= 3);
-      CHECK(last == first);
+      CHECK(allocs.calls() >= 3);
+      CHECK(allocs.between_first_and_last() == 0);
     }
   }
 }

@@ -191,15 +191,8 @@ TEST_CASE("no allocation inside the featuremetric iterations") {
     o.solver.parameter_tolerance = 1e-15;
     o.solver.gradient_tolerance = 0;
     o.solver.max_iterations = 10;
-    long first = -1, last = -1;
-    int calls = 0;
-    o.solver.callback = [&](const badet::solver::IterationSummary&) {
-      const long now = badet::test::allocations();
-      if (first < 0) first = now;
-      last = now;
-      ++calls;
-      return true;
-    };
+    badet::test::IterationAllocations allocs;
+    o.solver.callback = allocs.callback();
     ObaSolver solver(o);
     solver.prepare(sc.tracklet.frames, sc.quantised, sc.tracklet.camera);
     std::srand(5);
@@ -207,8 +200,8 @@ TEST_CASE("no allocation inside the featuremetric iterations") {
     const ObaResult r = solver.refine_featuremetric(sc.tracklet.frames, sc.quantised, sc.tracklet.camera, start);
     CAPTURE(static_cast<int>(linear));
     CHECK(r.featuremetric);
-    CHECK(calls >= 3);
-    CHECK(last == first);
+    CHECK(allocs.calls() >= 3);
+    CHECK(allocs.between_first_and_last() == 0);
   }
 }
 

@@ -24,19 +24,12 @@ TEST_CASE("no allocation inside the LM iterations, for every linear solver, with
     options.parameter_tolerance = 1e-14;
     options.max_iterations = 15;
     options.geodesic_acceleration = geodesic;
-    long first = -1, last = -1;
-    int calls = 0;
-    options.callback = [&](const bs::IterationSummary&) {
-      const long now = badet::test::allocations();
-      if (first < 0) first = now;
-      last = now;
-      ++calls;
-      return true;
-    };
+    badet::test::IterationAllocations allocs;
+    options.callback = allocs.callback();
     bs::LevenbergMarquardt lm(problem, options);
     const auto summary = lm.solve();
     CHECK(summary.is_usable());
-    CHECK(calls >= 3);
-    CHECK(last == first);
+    CHECK(allocs.calls() >= 3);
+    CHECK(allocs.between_first_and_last() == 0);
   }
 }

@@ -233,14 +233,8 @@ struct NormalEquations {
         cost += 0.5 * rho[0];
         if constexpr (Jac) {
           Mat2D J_r_pose;
-          if constexpr (D == 4) {
-            J_r_pose.template leftCols<3>() = J_r_pc;
-            J_r_pose.col(3) = J_r_pc * (dR_cam_obj_dyaw_[t] * P);
-          } else {
-            J_r_pose.template leftCols<3>() = J_r_pc * R_cam_obj_[t];
-            J_r_pose.template rightCols<3>() = -(J_r_pc * R_cam_obj_[t]) * SO3<double>::hat(P);
-          }
-          Eigen::Matrix<double, 2, 3> J_r_P = J_r_pc * R_cam_obj_[t];
+          Eigen::Matrix<double, 2, 3> J_r_P;
+          chain_to_pose_and_point<D>(J_r_pc, t, P, J_r_pose, J_r_P);
           if (robust) {
             const solver::Corrector corr(s, rho);
             const Eigen::Matrix2d Mc =
@@ -476,6 +470,21 @@ struct NormalEquations {
   }
 
  private:
+  // The chain rule from a 2-row Jacobian with respect to the camera-frame point p = R_t P + t_t
+  // to the pose of frame t (yaw-only (x, y, z, yaw); SE3: right perturbation) and the point P.
+  template <int D>
+  void chain_to_pose_and_point(const Eigen::Matrix<double, 2, 3>& J_pc, std::size_t t, const Eigen::Vector3d& P,
+                               Eigen::Matrix<double, 2, D>& J_pose, Eigen::Matrix<double, 2, 3>& J_P) const {
+    J_P = J_pc * R_cam_obj_[t];
+    if constexpr (D == 4) {
+      J_pose.template leftCols<3>() = J_pc;
+      J_pose.col(3) = J_pc * (dR_cam_obj_dyaw_[t] * P);
+    } else {
+      J_pose.template leftCols<3>() = J_P;
+      J_pose.template rightCols<3>() = -J_P * SO3<double>::hat(P);
+    }
+  }
+
   // The featuremetric residual of observation j of point i (paper Eq. 9),
   //   e = w_f (f_i - F_t(px)),  px = project(R_t P + t_t),
   // its cost 1/2 rho(|e|^2) and, with Jac, its normal equations. They go through the pixel: with
@@ -547,14 +556,8 @@ struct NormalEquations {
       Eigen::Matrix<double, 2, 3> J_px_pc;
       J_px_pc << pb.camera.fx * inv_z, 0, -pb.camera.fx * xn * inv_z, 0, pb.camera.fy * inv_z, -pb.camera.fy * yn * inv_z;
       Eigen::Matrix<double, 2, D> J_px_pose;
-      if constexpr (D == 4) {
-        J_px_pose.template leftCols<3>() = J_px_pc;
-        J_px_pose.col(3) = J_px_pc * (dR_cam_obj_dyaw_[t] * P);
-      } else {
-        J_px_pose.template leftCols<3>() = J_px_pc * R_cam_obj_[t];
-        J_px_pose.template rightCols<3>() = -(J_px_pc * R_cam_obj_[t]) * SO3<double>::hat(P);
-      }
-      const Eigen::Matrix<double, 2, 3> J_px_P = J_px_pc * R_cam_obj_[t];
+      Eigen::Matrix<double, 2, 3> J_px_P;
+      chain_to_pose_and_point<D>(J_px_pc, t, P, J_px_pose, J_px_P);
       const Eigen::Matrix<double, 2, D> GJ_pose = G * J_px_pose;
       const Eigen::Matrix<double, 2, 3> GJ_P = G * J_px_P;
       A.template block<D, D>(D * o.frame, D * o.frame).noalias() += J_px_pose.transpose() * GJ_pose;

@@ -116,10 +116,7 @@ class ObaSolver {
     constexpr std::string_view where = "ObaSolver::prepare_featuremetric";
     check_state(at, where);
     load_state(at);
-    const bool ok = options_.pose_model == PoseModel::yaw_only
-                        ? equations_.calibrate_featuremetric<4>(problem_, x_, options_.featuremetric)
-                        : equations_.calibrate_featuremetric<6>(problem_, x_, options_.featuremetric);
-    badet::detail::require(ok, where,
+    badet::detail::require(calibrate_featuremetric(), where,
                     "the featuremetric residuals cannot be calibrated (no features, a point behind the camera, or "
                     "flat features)");
     return problem_;
@@ -190,19 +187,23 @@ class ObaSolver {
     }
   }
 
+  // The featuremetric residuals calibrated at x_ (NormalEquations::calibrate_featuremetric).
+  bool calibrate_featuremetric() {
+    return options_.pose_model == PoseModel::yaw_only
+               ? equations_.calibrate_featuremetric<4>(problem_, x_, options_.featuremetric)
+               : equations_.calibrate_featuremetric<6>(problem_, x_, options_.featuremetric);
+  }
+
   // The featuremetric refinement from x_: calibrated there, kept when the solver's result is
   // usable, otherwise x_ and the problem go back to the reprojection solution.
   void featuremetric_stage(ObaResult& result) {
-    const bool yaw = options_.pose_model == PoseModel::yaw_only;
-    const bool calibrated = yaw ? equations_.calibrate_featuremetric<4>(problem_, x_, options_.featuremetric)
-                                : equations_.calibrate_featuremetric<6>(problem_, x_, options_.featuremetric);
-    if (!calibrated) {
+    if (!calibrate_featuremetric()) {
       result.featuremetric_summary.status = solver::Status::invalid_problem;
       result.featuremetric_summary.message = "featuremetric residuals not calibrated (a point behind the camera, or flat features)";
       return;
     }
     x_saved_ = x_;
-    result.featuremetric_summary = yaw ? run<4>() : run<6>();
+    result.featuremetric_summary = options_.pose_model == PoseModel::yaw_only ? run<4>() : run<6>();
     result.featuremetric = result.featuremetric_summary.is_usable();
     if (!result.featuremetric) {
       x_ = x_saved_;
