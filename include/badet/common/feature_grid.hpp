@@ -18,6 +18,8 @@
 #include <span>
 #include <type_traits>
 
+#include <Eigen/Core>
+
 #include "badet/common/scalar.hpp"
 
 namespace badet {
@@ -91,8 +93,8 @@ bool bilinear_cells(const FeatureGridView& g, const T& u, const T& v, BilinearCe
 /// df/du = sum_i w_u[i] cell[i], df/dv = sum_i w_v[i] cell[i] (channel by channel), for callers
 /// that fuse the sample into their own pass over the channels (the featuremetric OBA).
 struct BilinearWeights {
-  const float* cell[4];
-  double w[4], w_u[4], w_v[4];
+  const float* cell[4]{};
+  double w[4]{}, w_u[4]{}, w_v[4]{};
 };
 
 /// The weights of pixel (u, v) (file comment); false, writing nothing, for a non-finite pixel.
@@ -108,6 +110,85 @@ inline bool bilinear_weights(const FeatureGridView& g, double u, double v, Bilin
   return true;
 }
 
+/// The channels' inner products of a reference feature f and the four cells of one bilinear quad
+/// (BilinearWeights::cell): gram[a][b] = cell_a . cell_b, ref_dot[a] = f . cell_a, ref_norm2 =
+/// f . f. With F(px) = sum_a w[a] cell_a, the squared distance |f - F|^2 and its pixel
+/// derivatives are quadratic forms in the weights over these 15 numbers (distance()), so the C
+/// channels are read once per quad, not once per sample: a featuremetric solver keeps them while
+/// a point's pixel moves inside one quad (the common case between iterations) and recomputes them
+/// (compute()) only when it crosses into another.
+struct QuadProducts {
+  const float* first{nullptr};  ///< the quad they hold: its cell[0] and cell[3]; null: none
+  const float* last{nullptr};
+  double gram[4][4]{};
+  double ref_dot[4]{};
+  double ref_norm2{0};
+
+  /// Whether these are the products of the quad of `b`.
+  bool holds(const BilinearWeights& b) const { return first != nullptr && first == b.cell[0] && last == b.cell[3]; }
+
+  /// The products of reference `f` (`channels` values) and the quad of `b`, in double. `cells`
+  /// (4 channels values) receives the four cells in double, so that the products are vectorised
+  /// (Eigen does not vectorise a float-to-double cast inside a reduction).
+  void compute(const double* f, const BilinearWeights& b, int channels, std::span<double> cells) {
+    Eigen::Map<Eigen::MatrixXd> X(cells.data(), channels, 4);
+    for (int a = 0; a < 4; ++a) X.col(a) = Eigen::Map<const Eigen::VectorXf>(b.cell[a], channels).cast<double>();
+    const Eigen::Map<const Eigen::VectorXd> ref(f, channels);
+    // Dots rather than X^T X: a GEMM's packing costs more than these 14 products of one quad.
+    for (int a = 0; a < 4; ++a) {
+      ref_dot[a] = X.col(a).dot(ref);
+      for (int c = a; c < 4; ++c) gram[a][c] = gram[c][a] = X.col(a).dot(X.col(c));
+    }
+    ref_norm2 = ref.squaredNorm();
+    first = b.cell[0], last = b.cell[3];
+  }
+
+  /// At the sample of `b` (which holds() these products): s = |f - F|^2 (clamped at 0 against
+  /// rounding), G = J^T J (G_uu, G_uv, G_vv) and g = J^T (f - F) with J = [dF/du dF/dv] (C x 2).
+  struct Distance {
+    double s, G_uu, G_uv, G_vv, g_u, g_v;
+  };
+  Distance distance(const BilinearWeights& b) const {
+    double Kw[4], Ku[4], Kv[4];
+    for (int a = 0; a < 4; ++a) {
+      Kw[a] = Ku[a] = Kv[a] = 0;
+      for (int c = 0; c < 4; ++c) {
+        Kw[a] += gram[a][c] * b.w[c];
+        Ku[a] += gram[a][c] * b.w_u[c];
+        Kv[a] += gram[a][c] * b.w_v[c];
+      }
+    }
+    Distance d{ref_norm2, 0, 0, 0, 0, 0};
+    for (int a = 0; a < 4; ++a) {
+      d.s += b.w[a] * (Kw[a] - 2 * ref_dot[a]);
+      d.G_uu += b.w_u[a] * Ku[a];
+      d.G_uv += b.w_u[a] * Kv[a];
+      d.G_vv += b.w_v[a] * Kv[a];
+      d.g_u += b.w_u[a] * (ref_dot[a] - Kw[a]);
+      d.g_v += b.w_v[a] * (ref_dot[a] - Kw[a]);
+    }
+    d.s = std::max(d.s, 0.0);
+    return d;
+  }
+};
+
+/// The sample of weights `b` (bilinear_weights) into f[0 .. channels) and, with J not null, its
+/// derivatives J[k] = df_k/du, J[channels + k] = df_k/dv.
+template <class T>
+void sample_features(const BilinearWeights& b, int channels, T* f, T* J = nullptr) {
+  for (int k = 0; k < channels; ++k) {
+    double fk = 0, fu = 0, fv = 0;
+    for (int i = 0; i < 4; ++i) {
+      const double a = b.cell[i][k];
+      fk += b.w[i] * a;
+      fu += b.w_u[i] * a;
+      fv += b.w_v[i] * a;
+    }
+    f[k] = static_cast<T>(fk);
+    if (J != nullptr) J[k] = static_cast<T>(fu), J[channels + k] = static_cast<T>(fv);
+  }
+}
+
 /// The features at pixel (u, v), bilinear between the cell centres and constant beyond them (file
 /// comment), into f[0 .. channels). With J not null and T a floating-point type, also their
 /// derivatives: J[k] = df_k/du and J[channels + k] = df_k/dv (ignored for autodiff scalars). T
@@ -118,17 +199,7 @@ bool sample_features(const FeatureGridView& g, const T& u, const T& v, T* f, T* 
   if constexpr (std::is_floating_point_v<T>) {
     BilinearWeights b;
     if (!bilinear_weights(g, static_cast<double>(u), static_cast<double>(v), b)) return false;
-    for (int k = 0; k < g.channels; ++k) {
-      double fk = 0, fu = 0, fv = 0;
-      for (int i = 0; i < 4; ++i) {
-        const double a = b.cell[i][k];
-        fk += b.w[i] * a;
-        fu += b.w_u[i] * a;
-        fv += b.w_v[i] * a;
-      }
-      f[k] = static_cast<T>(fk);
-      if (J != nullptr) J[k] = static_cast<T>(fu), J[g.channels + k] = static_cast<T>(fv);
-    }
+    sample_features(b, g.channels, f, J);
   } else {
     detail::BilinearCells<T> c;
     if (!detail::bilinear_cells(g, u, v, c)) return false;

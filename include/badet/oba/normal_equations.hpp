@@ -93,7 +93,9 @@ struct NormalEquations {
   std::vector<double> size_keypoint_blocks; ///< B's size rows, 3 x 3 per keypoint (inside-box hinge)
   std::vector<double> projection_cache;     ///< per observation: camera-frame point, rho(s), rho', rho''
   std::vector<double> feature_residual;     ///< featuremetric: the whitened residual of one observation (C)
-  std::vector<double> feature_jacobian;     ///< featuremetric: dF/du, then dF/dv at one observation (2 C)
+  std::vector<QuadProducts> feature_products;  ///< featuremetric: per observation, its current quad's products
+  std::vector<double> feature_distances;    ///< featuremetric calibration: |f_i - F_t|^2 per observation
+  std::vector<double> feature_cells;        ///< featuremetric: one quad's four cells in double (4 C)
 
   /// Sizes every buffer for `pb` (no allocation once capacity suffices); A is zeroed (off its
   /// band it stays zero).
@@ -115,7 +117,9 @@ struct NormalEquations {
     pose_keypoint_blocks.resize(D * 3 * N);
     projection_cache.resize(6 * N);
     feature_residual.resize(static_cast<std::size_t>(pb.channels));
-    feature_jacobian.resize(2 * static_cast<std::size_t>(pb.channels));
+    feature_cells.resize(4 * static_cast<std::size_t>(pb.channels));
+    feature_products.resize(N);
+    feature_distances.resize(N);
   }
 
   /// Sets up the featuremetric residuals of `pb` at x (ObaOptions::featuremetric's formulas:
@@ -127,32 +131,28 @@ struct NormalEquations {
   bool calibrate_featuremetric(ObaProblem& pb, const Parameters& x, const FeaturemetricOptions& options) {
     pb.featuremetric = false;
     if (pb.feature_grids.empty() || pb.num_observations() == 0) return false;
+    const auto N = static_cast<std::size_t>(pb.num_observations());
     feature_residual.resize(static_cast<std::size_t>(pb.channels));
-    feature_jacobian.resize(2 * static_cast<std::size_t>(pb.channels));
+    feature_cells.resize(4 * static_cast<std::size_t>(pb.channels));
+    // Products of an earlier problem's features may sit at the same addresses: none is kept.
+    feature_products.assign(N, QuadProducts{});
+    feature_distances.resize(N);
     cache_poses<D>(pb, x);
-    const auto C = static_cast<std::size_t>(pb.channels);
     double information = 0, gradient_norm2 = 0;
-    std::vector<double> squared(static_cast<std::size_t>(pb.num_observations()));
     for (int i = 0; i < pb.num_points(); ++i) {
-      const double* ref = pb.references.data() + C * static_cast<std::size_t>(i);
       for (int j = pb.point_begin[static_cast<std::size_t>(i)]; j < pb.point_begin[static_cast<std::size_t>(i) + 1]; ++j) {
         const auto& o = pb.obs[static_cast<std::size_t>(j)];
-        const auto t = static_cast<std::size_t>(o.frame);
-        const Eigen::Vector3d p_cam = R_cam_obj_[t] * x.P[static_cast<std::size_t>(i)] + t_cam_obj_[t];
-        if (!(p_cam.z() > pb.min_depth) || !p_cam.allFinite()) return false;
-        const double u = pb.camera.fx * p_cam.x() / p_cam.z() + pb.camera.cx;
-        const double v = pb.camera.fy * p_cam.y() / p_cam.z() + pb.camera.cy;
-        if (!sample_features(pb.feature_grids[t], u, v, feature_residual.data(), feature_jacobian.data())) return false;
-        double s = 0;
-        for (std::size_t k = 0; k < C; ++k) s += (ref[k] - feature_residual[k]) * (ref[k] - feature_residual[k]);
-        for (std::size_t k = 0; k < 2 * C; ++k) gradient_norm2 += feature_jacobian[k] * feature_jacobian[k];
+        BilinearWeights bw;
+        if (!feature_sample<D>(pb, i, j, x.P[static_cast<std::size_t>(i)], bw)) return false;
+        const QuadProducts::Distance d = feature_products[static_cast<std::size_t>(j)].distance(bw);
+        gradient_norm2 += d.G_uu + d.G_vv;
         information += 2 * o.w * o.w;
-        squared[static_cast<std::size_t>(j)] = s;
+        feature_distances[static_cast<std::size_t>(j)] = d.s;
       }
     }
     if (!(gradient_norm2 > 0) || !std::isfinite(gradient_norm2)) return false;
-    const auto mid = squared.begin() + static_cast<std::ptrdiff_t>(squared.size() / 2);
-    std::nth_element(squared.begin(), mid, squared.end());
+    const auto mid = feature_distances.begin() + static_cast<std::ptrdiff_t>(N / 2);
+    std::nth_element(feature_distances.begin(), mid, feature_distances.end());
     pb.w_feature = std::sqrt(information / gradient_norm2);
     const double scale = options.loss_scale * pb.w_feature * std::sqrt(*mid);
     if (!(scale > 0) || !std::isfinite(scale)) return false;
@@ -192,10 +192,7 @@ struct NormalEquations {
     }
     if (x.size.minCoeff() <= 0 || !x.size.allFinite()) return false;
     const bool robust = pb.loss.kind != solver::LossKind::trivial;
-    if (pb.featuremetric) {
-      feature_residual.resize(static_cast<std::size_t>(pb.channels));
-      feature_jacobian.resize(2 * static_cast<std::size_t>(pb.channels));
-    }
+    if (pb.featuremetric) feature_residual.resize(static_cast<std::size_t>(pb.channels));
     // Reprojection (paper Eq. 7), or featuremetric (paper Eq. 9).
     for (int i = 0; i < M; ++i) {
       const Eigen::Vector3d& P = x.P[static_cast<std::size_t>(i)];
@@ -205,9 +202,7 @@ struct NormalEquations {
         const auto& o = pb.obs[static_cast<std::size_t>(j)];
         const auto t = static_cast<std::size_t>(o.frame);
         if (pb.featuremetric) {
-          double* pixel_cache =
-              cache_use == ProjectionCache::use ? projection_cache.data() + 6 * static_cast<std::size_t>(j) : nullptr;
-          if (!featuremetric_term<D, Jac>(pb, i, j, P, cost, residuals, A, ga, C, gc, pixel_cache)) return false;
+          if (!featuremetric_term<D, Jac>(pb, i, j, P, cost, residuals, A, ga, C, gc)) return false;
           continue;
         }
         double* cache =
@@ -485,6 +480,28 @@ struct NormalEquations {
     }
   }
 
+  // The bilinear weights of observation j of point i at P (through the cached poses), its quad's
+  // products made current in feature_products[j]. False for a point behind the camera or a pixel
+  // that overflows (a point just in front of min_depth 0).
+  template <int D>
+  bool feature_sample(const ObaProblem& pb, int i, int j, const Eigen::Vector3d& P, BilinearWeights& bw) {
+    const auto& o = pb.obs[static_cast<std::size_t>(j)];
+    const auto t = static_cast<std::size_t>(o.frame);
+    const Eigen::Vector3d p_cam = R_cam_obj_[t] * P + t_cam_obj_[t];
+    if (!(p_cam.z() > pb.min_depth) || !std::isfinite(p_cam.x()) || !std::isfinite(p_cam.y()) || !std::isfinite(p_cam.z())) {
+      return false;
+    }
+    const double u = pb.camera.fx * p_cam.x() / p_cam.z() + pb.camera.cx;
+    const double v = pb.camera.fy * p_cam.y() / p_cam.z() + pb.camera.cy;
+    if (!bilinear_weights(pb.feature_grids[t], u, v, bw)) return false;
+    QuadProducts& products = feature_products[static_cast<std::size_t>(j)];
+    if (!products.holds(bw)) {
+      products.compute(pb.references.data() + static_cast<std::size_t>(pb.channels) * static_cast<std::size_t>(i), bw,
+                       pb.channels, feature_cells);
+    }
+    return true;
+  }
+
   // The featuremetric residual of observation j of point i (paper Eq. 9),
   //   e = w_f (f_i - F_t(px)),  px = project(R_t P + t_t),
   // its cost 1/2 rho(|e|^2) and, with Jac, its normal equations. They go through the pixel: with
@@ -492,67 +509,46 @@ struct NormalEquations {
   //   J^T J = J_px^T G J_px,  J^T e = J_px^T q,  G = J_e_px^T J_e_px, q = J_e_px^T e (2 x 2, 2),
   // and the robust correction (solver::Corrector, k = alpha / s) keeps that form:
   //   G <- rho' (G - (2 k - k^2 s) q q^T),  q <- rho' q.
-  // With `cache` (ProjectionCache::use), a cost-only evaluation also stores G and q, and the
-  // Jacobian evaluation that follows at the same point reads them instead of sampling the C
-  // channels again.
+  // |e|^2, G and q come from the quad's products (QuadProducts), so the channels are read only
+  // when the pixel enters another quad, or for `residuals`.
   template <int D, bool Jac>
   bool featuremetric_term(const ObaProblem& pb, int i, int j, const Eigen::Vector3d& P, double& cost,
                           std::vector<double>* residuals, Eigen::Map<Eigen::MatrixXd>& A, Eigen::Map<Eigen::VectorXd>& ga,
-                          Eigen::Map<Eigen::Matrix3d>& C, Eigen::Map<Eigen::Vector3d>& gc, double* cache) {
+                          Eigen::Map<Eigen::Matrix3d>& C, Eigen::Map<Eigen::Vector3d>& gc) {
     const auto& o = pb.obs[static_cast<std::size_t>(j)];
     const auto t = static_cast<std::size_t>(o.frame);
-    const Eigen::Vector3d p_cam = R_cam_obj_[t] * P + t_cam_obj_[t];
-    if (!(p_cam.z() > pb.min_depth) || !std::isfinite(p_cam.x()) || !std::isfinite(p_cam.y()) || !std::isfinite(p_cam.z())) {
-      return false;
-    }
-    const double inv_z = 1.0 / p_cam.z();
-    const double xn = p_cam.x() * inv_z, yn = p_cam.y() * inv_z;
-    Eigen::Matrix2d G;
-    Eigen::Vector2d q;
-    if (Jac && cache != nullptr) {
-      G << cache[0], cache[1], cache[1], cache[2];
-      q << cache[3], cache[4];
-    } else {
+    BilinearWeights bw;
+    if (!feature_sample<D>(pb, i, j, P, bw)) return false;
+    const QuadProducts::Distance d = feature_products[static_cast<std::size_t>(j)].distance(bw);
+    const double w2 = pb.w_feature * pb.w_feature;
+    const double s = w2 * d.s;
+    if (residuals != nullptr) {
       const int nc = pb.channels;
-      BilinearWeights bw;
-      // A pixel that overflows (a point just in front of min_depth 0) is an invalid point.
-      if (!bilinear_weights(pb.feature_grids[t], pb.camera.fx * xn + pb.camera.cx, pb.camera.fy * yn + pb.camera.cy, bw)) {
-        return false;
-      }
-      // One vectorised pass per quantity over the channels (the sample fused into the residual).
-      using Cell = Eigen::Map<const Eigen::ArrayXf>;
-      const Cell a0(bw.cell[0], nc), a1(bw.cell[1], nc), a2(bw.cell[2], nc), a3(bw.cell[3], nc);
-      const Eigen::Map<const Eigen::ArrayXd> ref(pb.references.data() + static_cast<std::size_t>(nc) * static_cast<std::size_t>(i),
-                                                 nc);
-      Eigen::Map<Eigen::ArrayXd> e(feature_residual.data(), nc);
-      const double w = pb.w_feature;
-      e = w * (ref - (bw.w[0] * a0.cast<double>() + bw.w[1] * a1.cast<double>() + bw.w[2] * a2.cast<double>() +
-                      bw.w[3] * a3.cast<double>()));
-      const double s = e.matrix().squaredNorm();
-      if (residuals != nullptr) residuals->insert(residuals->end(), e.data(), e.data() + nc);
-      double rho[3] = {s, 1.0, 0.0};
-      const bool robust = pb.feature_loss.kind != solver::LossKind::trivial;
-      if (robust) pb.feature_loss.evaluate(s, rho);
-      cost += 0.5 * rho[0];
-      if (!Jac && cache == nullptr) return true;
-      Eigen::Map<Eigen::ArrayXd> f_u(feature_jacobian.data(), nc), f_v(feature_jacobian.data() + nc, nc);
-      f_u = bw.w_u[0] * a0.cast<double>() + bw.w_u[1] * a1.cast<double>() + bw.w_u[2] * a2.cast<double>() +
-            bw.w_u[3] * a3.cast<double>();
-      f_v = bw.w_v[0] * a0.cast<double>() + bw.w_v[1] * a1.cast<double>() + bw.w_v[2] * a2.cast<double>() +
-            bw.w_v[3] * a3.cast<double>();
-      G << f_u.matrix().squaredNorm(), f_u.matrix().dot(f_v.matrix()), 0, f_v.matrix().squaredNorm();
-      G(1, 0) = G(0, 1);
-      G *= w * w;
-      q << -w * f_u.matrix().dot(e.matrix()), -w * f_v.matrix().dot(e.matrix());
+      Eigen::Map<Eigen::VectorXd> e(feature_residual.data(), nc);
+      sample_features(bw, nc, e.data());
+      e = pb.w_feature * (Eigen::Map<const Eigen::VectorXd>(
+                              pb.references.data() + static_cast<std::size_t>(nc) * static_cast<std::size_t>(i), nc) -
+                          e);
+      residuals->insert(residuals->end(), e.data(), e.data() + nc);
+    }
+    double rho[3] = {s, 1.0, 0.0};
+    const bool robust = pb.feature_loss.kind != solver::LossKind::trivial;
+    if (robust) pb.feature_loss.evaluate(s, rho);
+    cost += 0.5 * rho[0];
+    if constexpr (Jac) {
+      Eigen::Matrix2d G;
+      G << d.G_uu, d.G_uv, d.G_uv, d.G_vv;
+      G *= w2;
+      Eigen::Vector2d q(-w2 * d.g_u, -w2 * d.g_v);
       if (robust) {
         const solver::Corrector corr(s, rho);
         const double k = corr.alpha_sq_norm;
         G = rho[1] * (G - (2 * k - k * k * s) * q * q.transpose());
         q *= rho[1];
       }
-      if (cache != nullptr) cache[0] = G(0, 0), cache[1] = G(0, 1), cache[2] = G(1, 1), cache[3] = q[0], cache[4] = q[1];
-    }
-    if constexpr (Jac) {
+      const Eigen::Vector3d p_cam = R_cam_obj_[t] * P + t_cam_obj_[t];
+      const double inv_z = 1.0 / p_cam.z();
+      const double xn = p_cam.x() * inv_z, yn = p_cam.y() * inv_z;
       Eigen::Matrix<double, 2, 3> J_px_pc;
       J_px_pc << pb.camera.fx * inv_z, 0, -pb.camera.fx * xn * inv_z, 0, pb.camera.fy * inv_z, -pb.camera.fy * yn * inv_z;
       Eigen::Matrix<double, 2, D> J_px_pose;

@@ -323,7 +323,8 @@ struct ObaProblem {
     const auto C = static_cast<std::size_t>(channels);
     references.assign(C * static_cast<std::size_t>(num_points()), 0.0);
     if (C == 0) return;
-    Eigen::ArrayXd mean(channels);
+    // In float, as the features are: the medoid is an argmin, and float keeps it vectorised.
+    Eigen::ArrayXf mean(channels);
     const auto cell_of = [&](const PointObservation& o) {
       return Eigen::Map<const Eigen::ArrayXf>(
           feature_grids[static_cast<std::size_t>(o.frame)].cell_at(o.px.x(), o.px.y()), channels);
@@ -331,12 +332,12 @@ struct ObaProblem {
     for (int i = 0; i < num_points(); ++i) {
       const int b = point_begin[static_cast<std::size_t>(i)], e = point_begin[static_cast<std::size_t>(i) + 1];
       mean.setZero();
-      for (int j = b; j < e; ++j) mean += cell_of(obs[static_cast<std::size_t>(j)]).cast<double>();
-      mean /= e - b;
+      for (int j = b; j < e; ++j) mean += cell_of(obs[static_cast<std::size_t>(j)]);
+      mean /= static_cast<float>(e - b);
       int best = b;
-      double best_d2 = 0;
+      float best_d2 = 0;
       for (int j = b; j < e; ++j) {
-        const double d2 = (cell_of(obs[static_cast<std::size_t>(j)]).cast<double>() - mean).matrix().squaredNorm();
+        const float d2 = (cell_of(obs[static_cast<std::size_t>(j)]) - mean).matrix().squaredNorm();
         if (j == b || d2 < best_d2) best = j, best_d2 = d2;
       }
       Eigen::Map<Eigen::ArrayXd>(references.data() + C * static_cast<std::size_t>(i), channels) =

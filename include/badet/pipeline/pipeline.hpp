@@ -776,7 +776,9 @@ class Pipeline {
   features::FeatureTrackBuilder builder_;
   PipelineStats stats_;
   bool has_poses_{false};
-  std::vector<TrackState> states_;  ///< indexed by track id
+  /// Indexed by track id. A deque: growing it never moves a state, where a vector would copy
+  /// every state with its features (std::deque, TrackState's member, has no noexcept move).
+  std::deque<TrackState> states_;
   std::vector<FrameRecord> frames_;
   // Scratch, reused across frames.
   std::vector<Box3D<double>> boxes_;
