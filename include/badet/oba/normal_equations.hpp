@@ -142,8 +142,9 @@ struct NormalEquations {
     for (int i = 0; i < pb.num_points(); ++i) {
       for (int j = pb.point_begin[static_cast<std::size_t>(i)]; j < pb.point_begin[static_cast<std::size_t>(i) + 1]; ++j) {
         const auto& o = pb.obs[static_cast<std::size_t>(j)];
+        Eigen::Vector3d p_cam;
         BilinearWeights bw;
-        if (!feature_sample<D>(pb, i, j, x.P[static_cast<std::size_t>(i)], bw)) return false;
+        if (!feature_sample<D>(pb, i, j, x.P[static_cast<std::size_t>(i)], p_cam, bw)) return false;
         const QuadProducts::Distance d = feature_products[static_cast<std::size_t>(j)].distance(bw);
         gradient_norm2 += d.G_uu + d.G_vv;
         information += 2 * o.w * o.w;
@@ -480,14 +481,15 @@ struct NormalEquations {
     }
   }
 
-  // The bilinear weights of observation j of point i at P (through the cached poses), its quad's
-  // products made current in feature_products[j]. False for a point behind the camera or a pixel
-  // that overflows (a point just in front of min_depth 0).
+  // The camera-frame point and the bilinear weights of observation j of point i at P (through the
+  // cached poses), its quad's products made current in feature_products[j]. False for a point
+  // behind the camera or a pixel that overflows (a point just in front of min_depth 0).
   template <int D>
-  bool feature_sample(const ObaProblem& pb, int i, int j, const Eigen::Vector3d& P, BilinearWeights& bw) {
+  bool feature_sample(const ObaProblem& pb, int i, int j, const Eigen::Vector3d& P, Eigen::Vector3d& p_cam,
+                      BilinearWeights& bw) {
     const auto& o = pb.obs[static_cast<std::size_t>(j)];
     const auto t = static_cast<std::size_t>(o.frame);
-    const Eigen::Vector3d p_cam = R_cam_obj_[t] * P + t_cam_obj_[t];
+    p_cam = R_cam_obj_[t] * P + t_cam_obj_[t];
     if (!(p_cam.z() > pb.min_depth) || !std::isfinite(p_cam.x()) || !std::isfinite(p_cam.y()) || !std::isfinite(p_cam.z())) {
       return false;
     }
@@ -517,8 +519,9 @@ struct NormalEquations {
                           Eigen::Map<Eigen::Matrix3d>& C, Eigen::Map<Eigen::Vector3d>& gc) {
     const auto& o = pb.obs[static_cast<std::size_t>(j)];
     const auto t = static_cast<std::size_t>(o.frame);
+    Eigen::Vector3d p_cam;
     BilinearWeights bw;
-    if (!feature_sample<D>(pb, i, j, P, bw)) return false;
+    if (!feature_sample<D>(pb, i, j, P, p_cam, bw)) return false;
     const QuadProducts::Distance d = feature_products[static_cast<std::size_t>(j)].distance(bw);
     const double w2 = pb.w_feature * pb.w_feature;
     const double s = w2 * d.s;
@@ -546,7 +549,6 @@ struct NormalEquations {
         G = rho[1] * (G - (2 * k - k * k * s) * q * q.transpose());
         q *= rho[1];
       }
-      const Eigen::Vector3d p_cam = R_cam_obj_[t] * P + t_cam_obj_[t];
       const double inv_z = 1.0 / p_cam.z();
       const double xn = p_cam.x() * inv_z, yn = p_cam.y() * inv_z;
       Eigen::Matrix<double, 2, 3> J_px_pc;
