@@ -54,13 +54,13 @@ double transfer_error_cells(const ObaResult& r, const FeaturemetricScene& sc, co
   int n = 0;
   for (int i = 0; i < pb.num_points(); ++i) {
     const int b = pb.point_begin[static_cast<std::size_t>(i)], e = pb.point_begin[static_cast<std::size_t>(i) + 1];
-    const double* ref = pb.references.data() + C * static_cast<std::size_t>(i);
+    const float* ref = pb.references.data() + C * static_cast<std::size_t>(i);
     int anchor = -1;
     for (int j = b; j < e && anchor < 0; ++j) {
       const auto& o = pb.obs[static_cast<std::size_t>(j)];
       const float* f = pb.feature_grids[static_cast<std::size_t>(o.frame)].cell_at(o.px.x(), o.px.y());
       bool same = true;
-      for (std::size_t k = 0; k < C; ++k) same = same && static_cast<double>(f[k]) == ref[k];
+      for (std::size_t k = 0; k < C; ++k) same = same && f[k] == ref[k];
       if (same) anchor = o.frame;
     }
     REQUIRE(anchor >= 0);

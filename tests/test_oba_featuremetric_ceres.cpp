@@ -50,8 +50,12 @@ TEST_CASE("native featuremetric OBA and Ceres reach the same final cost") {
       const auto& s = res.featuremetric_summary;
       CAPTURE(s.iterations);
       CAPTURE(summary.iterations.size());
-      CHECK(std::abs(summary.initial_cost - s.initial_cost) <= 1e-9 * s.initial_cost);
-      CHECK(std::abs(summary.final_cost - s.final_cost) <= 1e-6 * s.final_cost);
+      // The native cost comes from float inner products of the channels' differences
+      // (QuadProducts), Ceres's from the channels sampled in double: equal to the float rounding
+      // of those products, which is relative to the differences' squared norms (of the order of
+      // the initial cost), not to the small cost at a minimum where the samples nearly match.
+      CHECK(std::abs(summary.initial_cost - s.initial_cost) <= 1e-6 * s.initial_cost);
+      CHECK(std::abs(summary.final_cost - s.final_cost) <= 1e-6 * s.initial_cost);
       for (std::size_t t = 0; t < res.boxes.size(); ++t) {
         CHECK((ceres_oba.poses()[t].head<3>() - res.boxes[t].center).norm() < 1e-3);
       }

@@ -70,14 +70,14 @@ struct Reprojection {
 /// point (3). The grid and the reference belong to the problem.
 struct Featuremetric {
   const FeatureGridView* grid;
-  const double* reference;
+  const float* reference;
   double fx, fy, cx, cy, w, min_depth;
   template <class T>
   bool operator()(T const* const* parameters, T* r) const {
     T u, v;
     if (!project_yaw_pose(parameters[0], parameters[1], fx, fy, cx, cy, min_depth, u, v)) return false;
     if (!sample_features(*grid, u, v, r)) return false;
-    for (int k = 0; k < grid->channels; ++k) r[k] = T(w) * (T(reference[k]) - r[k]);
+    for (int k = 0; k < grid->channels; ++k) r[k] = T(w) * (T(static_cast<double>(reference[k])) - r[k]);
     return true;
   }
 };

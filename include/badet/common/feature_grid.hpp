@@ -110,36 +110,35 @@ inline bool bilinear_weights(const FeatureGridView& g, double u, double v, Bilin
   return true;
 }
 
-/// The channels' inner products of a reference feature f and the four cells of one bilinear quad
-/// (BilinearWeights::cell): gram[a][b] = cell_a . cell_b, ref_dot[a] = f . cell_a, ref_norm2 =
-/// f . f. With F(px) = sum_a w[a] cell_a, the squared distance |f - F|^2 and its pixel
-/// derivatives are quadratic forms in the weights over these 15 numbers (distance()), so the C
-/// channels are read once per quad, not once per sample: a featuremetric solver keeps them while
-/// a point's pixel moves inside one quad (the common case between iterations) and recomputes them
-/// (compute()) only when it crosses into another.
+/// The channels' inner products of the differences between the four cells of one bilinear quad
+/// (BilinearWeights::cell) and a reference feature f: gram[a][b] = d_a . d_b, d_a = cell_a - f.
+/// With F(px) = sum_a w[a] cell_a and the weights summing to 1 (their derivatives to 0),
+/// f - F = -sum_a w[a] d_a and dF/du = sum_a w_u[a] d_a, so the squared distance |f - F|^2 and
+/// its pixel derivatives are quadratic forms in the weights over these 10 numbers (distance()).
+/// The C channels are read once per quad, not once per sample: a featuremetric solver keeps them
+/// while a point's pixel moves inside one quad (the common case between iterations) and
+/// recomputes them (compute()) only when it crosses into another. The products are float, the
+/// features' own precision, at twice double's SIMD width: differences rather than the cells' own
+/// products keep their rounding to that of |d_a|^2, not of |f|^2 + |cell_a|^2 (the distance
+/// needs no |f|^2 - 2 f . F + |F|^2, which cancels when f is near the cells).
 struct QuadProducts {
   const float* first{nullptr};  ///< the quad they hold: its cell[0] and cell[3]; null: none
   const float* last{nullptr};
   double gram[4][4]{};
-  double ref_dot[4]{};
-  double ref_norm2{0};
 
   /// Whether these are the products of the quad of `b`.
   bool holds(const BilinearWeights& b) const { return first != nullptr && first == b.cell[0] && last == b.cell[3]; }
 
-  /// The products of reference `f` (`channels` values) and the quad of `b`, in double. `cells`
-  /// (4 channels values) receives the four cells in double, so that the products are vectorised
-  /// (Eigen does not vectorise a float-to-double cast inside a reduction).
-  void compute(const double* f, const BilinearWeights& b, int channels, std::span<double> cells) {
-    Eigen::Map<Eigen::MatrixXd> X(cells.data(), channels, 4);
-    for (int a = 0; a < 4; ++a) X.col(a) = Eigen::Map<const Eigen::VectorXf>(b.cell[a], channels).cast<double>();
-    const Eigen::Map<const Eigen::VectorXd> ref(f, channels);
-    // Dots rather than X^T X: a GEMM's packing costs more than these 14 products of one quad.
+  /// The products of reference `f` (`channels` values) and the quad of `b`; `differences`
+  /// (4 channels values) is scratch for the four d_a.
+  void compute(const float* f, const BilinearWeights& b, int channels, std::span<float> differences) {
+    Eigen::Map<Eigen::MatrixXf> X(differences.data(), channels, 4);
+    const Eigen::Map<const Eigen::VectorXf> ref(f, channels);
+    for (int a = 0; a < 4; ++a) X.col(a) = Eigen::Map<const Eigen::VectorXf>(b.cell[a], channels) - ref;
+    // Dots rather than X^T X: a GEMM's packing costs more than these 10 products of one quad.
     for (int a = 0; a < 4; ++a) {
-      ref_dot[a] = X.col(a).dot(ref);
-      for (int c = a; c < 4; ++c) gram[a][c] = gram[c][a] = X.col(a).dot(X.col(c));
+      for (int c = a; c < 4; ++c) gram[a][c] = gram[c][a] = static_cast<double>(X.col(a).dot(X.col(c)));
     }
-    ref_norm2 = ref.squaredNorm();
     first = b.cell[0], last = b.cell[3];
   }
 
@@ -158,14 +157,14 @@ struct QuadProducts {
         Kv[a] += gram[a][c] * b.w_v[c];
       }
     }
-    Distance d{ref_norm2, 0, 0, 0, 0, 0};
+    Distance d{0, 0, 0, 0, 0, 0};
     for (int a = 0; a < 4; ++a) {
-      d.s += b.w[a] * (Kw[a] - 2 * ref_dot[a]);
+      d.s += b.w[a] * Kw[a];
       d.G_uu += b.w_u[a] * Ku[a];
       d.G_uv += b.w_u[a] * Kv[a];
       d.G_vv += b.w_v[a] * Kv[a];
-      d.g_u += b.w_u[a] * (ref_dot[a] - Kw[a]);
-      d.g_v += b.w_v[a] * (ref_dot[a] - Kw[a]);
+      d.g_u -= b.w_u[a] * Kw[a];
+      d.g_v -= b.w_v[a] * Kw[a];
     }
     d.s = std::max(d.s, 0.0);
     return d;

@@ -95,7 +95,7 @@ struct NormalEquations {
   std::vector<double> feature_residual;     ///< featuremetric: the whitened residual of one observation (C)
   std::vector<QuadProducts> feature_products;  ///< featuremetric: per observation, its current quad's products
   std::vector<double> feature_distances;    ///< featuremetric calibration: |f_i - F_t|^2 per observation
-  std::vector<double> feature_cells;        ///< featuremetric: one quad's four cells in double (4 C)
+  std::vector<float> feature_differences;   ///< featuremetric: one quad's cells less the reference (4 C)
 
   /// Sizes every buffer for `pb` (no allocation once capacity suffices); A is zeroed (off its
   /// band it stays zero).
@@ -117,7 +117,7 @@ struct NormalEquations {
     pose_keypoint_blocks.resize(D * 3 * N);
     projection_cache.resize(6 * N);
     feature_residual.resize(static_cast<std::size_t>(pb.channels));
-    feature_cells.resize(4 * static_cast<std::size_t>(pb.channels));
+    feature_differences.resize(4 * static_cast<std::size_t>(pb.channels));
     feature_products.resize(N);
     feature_distances.resize(N);
   }
@@ -133,7 +133,7 @@ struct NormalEquations {
     if (pb.feature_grids.empty() || pb.num_observations() == 0) return false;
     const auto N = static_cast<std::size_t>(pb.num_observations());
     feature_residual.resize(static_cast<std::size_t>(pb.channels));
-    feature_cells.resize(4 * static_cast<std::size_t>(pb.channels));
+    feature_differences.resize(4 * static_cast<std::size_t>(pb.channels));
     // Products of an earlier problem's features may sit at the same addresses: none is kept.
     feature_products.assign(N, QuadProducts{});
     feature_distances.resize(N);
@@ -499,7 +499,7 @@ struct NormalEquations {
     QuadProducts& products = feature_products[static_cast<std::size_t>(j)];
     if (!products.holds(bw)) {
       products.compute(pb.references.data() + static_cast<std::size_t>(pb.channels) * static_cast<std::size_t>(i), bw,
-                       pb.channels, feature_cells);
+                       pb.channels, feature_differences);
     }
     return true;
   }
@@ -529,8 +529,9 @@ struct NormalEquations {
       const int nc = pb.channels;
       Eigen::Map<Eigen::VectorXd> e(feature_residual.data(), nc);
       sample_features(bw, nc, e.data());
-      e = pb.w_feature * (Eigen::Map<const Eigen::VectorXd>(
-                              pb.references.data() + static_cast<std::size_t>(nc) * static_cast<std::size_t>(i), nc) -
+      e = pb.w_feature * (Eigen::Map<const Eigen::VectorXf>(
+                              pb.references.data() + static_cast<std::size_t>(nc) * static_cast<std::size_t>(i), nc)
+                              .cast<double>() -
                           e);
       residuals->insert(residuals->end(), e.data(), e.data() + nc);
     }

@@ -116,7 +116,7 @@ struct ObaProblem {
   /// (set by the solver once w_f and the loss are calibrated).
   std::vector<FeatureGridView> feature_grids;
   int channels{0};
-  std::vector<double> references;
+  std::vector<float> references;
   bool featuremetric{false};
   double w_feature{1};
   solver::Loss feature_loss{};
@@ -321,7 +321,7 @@ struct ObaProblem {
   void compute_references() {
     channels = feature_grids.empty() ? 0 : feature_grids[0].channels;
     const auto C = static_cast<std::size_t>(channels);
-    references.assign(C * static_cast<std::size_t>(num_points()), 0.0);
+    references.assign(C * static_cast<std::size_t>(num_points()), 0.0f);
     if (C == 0) return;
     // In float, as the features are: the medoid is an argmin, and float keeps it vectorised.
     Eigen::ArrayXf mean(channels);
@@ -340,8 +340,8 @@ struct ObaProblem {
         const float d2 = (cell_of(obs[static_cast<std::size_t>(j)]) - mean).matrix().squaredNorm();
         if (j == b || d2 < best_d2) best = j, best_d2 = d2;
       }
-      Eigen::Map<Eigen::ArrayXd>(references.data() + C * static_cast<std::size_t>(i), channels) =
-          cell_of(obs[static_cast<std::size_t>(best)]).cast<double>();
+      Eigen::Map<Eigen::ArrayXf>(references.data() + C * static_cast<std::size_t>(i), channels) =
+          cell_of(obs[static_cast<std::size_t>(best)]);
     }
   }
 
