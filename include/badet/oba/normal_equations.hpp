@@ -48,11 +48,7 @@ inline void rot_y(double yaw, Eigen::Matrix3d& R, Eigen::Matrix3d* dR = nullptr)
 /// camera (z <= min_depth) or not finite.
 inline bool reprojection(const PinholeCamera<double>& cam, const Eigen::Vector3d& p_cam, const Eigen::Vector2d& px,
                          double w, double min_depth, Eigen::Vector2d& r, Eigen::Matrix<double, 2, 3>* J_r_pc) {
-  // Three scalar tests: Eigen's allFinite (x - x == x - x) is not inlined here, and this runs
-  // once per observation and evaluation.
-  if (!(p_cam.z() > min_depth) || !std::isfinite(p_cam.x()) || !std::isfinite(p_cam.y()) || !std::isfinite(p_cam.z())) {
-    return false;
-  }
+  if (!in_front_of_camera(p_cam, min_depth)) return false;
   const double inv_z = 1.0 / p_cam.z();
   const double xn = p_cam.x() * inv_z, yn = p_cam.y() * inv_z;
   r << w * (px.x() - cam.fx * xn - cam.cx), w * (px.y() - cam.fy * yn - cam.cy);
@@ -490,9 +486,7 @@ struct NormalEquations {
     const auto& o = pb.obs[static_cast<std::size_t>(j)];
     const auto t = static_cast<std::size_t>(o.frame);
     p_cam = R_cam_obj_[t] * P + t_cam_obj_[t];
-    if (!(p_cam.z() > pb.min_depth) || !std::isfinite(p_cam.x()) || !std::isfinite(p_cam.y()) || !std::isfinite(p_cam.z())) {
-      return false;
-    }
+    if (!in_front_of_camera(p_cam, pb.min_depth)) return false;
     const double u = pb.camera.fx * p_cam.x() / p_cam.z() + pb.camera.cx;
     const double v = pb.camera.fy * p_cam.y() / p_cam.z() + pb.camera.cy;
     if (!bilinear_weights(pb.feature_grids[t], u, v, bw)) return false;

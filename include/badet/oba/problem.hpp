@@ -24,6 +24,14 @@
 
 namespace badet::oba {
 
+/// Whether a camera-frame point is finite and in front of the camera (z > min_depth): the test of
+/// every residual through the projection and of the keypoints' starts. Three scalar tests:
+/// Eigen's allFinite (x - x == x - x) is not inlined in the residuals' loops, where this runs once
+/// per observation and evaluation.
+inline bool in_front_of_camera(const Eigen::Vector3d& p_cam, double min_depth) {
+  return p_cam.z() > min_depth && std::isfinite(p_cam.x()) && std::isfinite(p_cam.y()) && std::isfinite(p_cam.z());
+}
+
 /// The whitened first-stage prior of one frame: residuals w .* (value - detected). The paper's
 /// Eq. 7 has no such term; it anchors OBA's gauge and scale to the detections
 /// (../shared/docs/oba-design-notes.md). Its residuals are written here once, templated on the
@@ -284,7 +292,7 @@ struct ObaProblem {
         for (std::size_t k = j; k < e; ++k) {
           const auto& o = observations[static_cast<std::size_t>(order[k])];
           const Eigen::Vector3d p_cam = T_cam_obj0[static_cast<std::size_t>(o.frame)] * P;
-          if (!(p_cam.z() > min_depth) || !p_cam.allFinite()) {
+          if (!in_front_of_camera(p_cam, min_depth)) {
             detail::require(false, where,
                             "observations[" + std::to_string(order[k]) + "]: its keypoint starts behind the camera in frame " +
                                 std::to_string(o.frame) + " and cannot be initialised");
