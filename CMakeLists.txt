@@ -51,7 +51,38 @@ if(BADET_NLOPT_TARGET)
   set_target_properties(badet_nlopt PROPERTIES EXPORT_NAME nlopt)
   target_link_libraries(badet_nlopt INTERFACE badet ${BADET_NLOPT_TARGET})
 endif()
-message(STATUS "badet: Ceres backend ${Ceres_FOUND}, NLopt backend ${NLopt_FOUND}")
+# Learned RoI features through libtorch (Debian's libtorch-dev, or any Torch CMake package): the
+# TorchScript extractor that badet.learned exports (include/badet/torch/roi_features.hpp).
+# libtorch 1.13's headers are not valid C++20 (std::vector of the incomplete c10::IValue, fixed in
+# PyTorch 2.1): GCC 12 accepts them, Clang 14 does not. The backend is built only where a C++20
+# program including them compiles.
+find_package(Torch QUIET)
+if(TARGET torch)
+  include(CheckCXXSourceCompiles)
+  set(CMAKE_REQUIRED_LIBRARIES torch)
+  set(CMAKE_REQUIRED_FLAGS "-std=c++20")
+  set(CMAKE_REQUIRED_QUIET ON)
+  check_cxx_source_compiles("#include <torch/script.h>\nint main() { return torch::ones({1}).size(0) == 1 ? 0 : 1; }"
+                            BADET_TORCH_COMPILES_CXX20)
+  unset(CMAKE_REQUIRED_LIBRARIES)
+  unset(CMAKE_REQUIRED_FLAGS)
+  unset(CMAKE_REQUIRED_QUIET)
+  if(NOT BADET_TORCH_COMPILES_CXX20)
+    message(STATUS "badet: Torch found, but its headers do not compile as C++20 with this compiler: no badet::torch")
+  endif()
+endif()
+if(TARGET torch AND BADET_TORCH_COMPILES_CXX20)
+  add_library(badet_torch INTERFACE)
+  add_library(badet::torch ALIAS badet_torch)
+  set_target_properties(badet_torch PROPERTIES EXPORT_NAME torch)
+  target_link_libraries(badet_torch INTERFACE badet torch)
+endif()
+if(TARGET badet_torch)
+  set(BADET_TORCH_BACKEND 1)
+else()
+  set(BADET_TORCH_BACKEND 0)
+endif()
+message(STATUS "badet: Ceres backend ${Ceres_FOUND}, NLopt backend ${NLopt_FOUND}, Torch backend ${BADET_TORCH_BACKEND}")
 
 # Warnings and sanitizers for badet's own executables only; consumers' flags are never touched.
 add_library(badet_dev_flags INTERFACE)
@@ -97,7 +128,7 @@ if(BADET_INSTALL)
   install(TARGETS badet EXPORT badetTargets)
   install(EXPORT badetTargets NAMESPACE badet:: DESTINATION ${BADET_CMAKE_DIR})
   # Each backend in its own export set, loaded by the config file only when asked for.
-  foreach(backend IN ITEMS ceres nlopt)
+  foreach(backend IN ITEMS ceres nlopt torch)
     if(TARGET badet_${backend})
       install(TARGETS badet_${backend} EXPORT badet-${backend}-targets)
       install(EXPORT badet-${backend}-targets NAMESPACE badet:: DESTINATION ${BADET_CMAKE_DIR})

@@ -20,6 +20,7 @@ set(layer_eval 3)
 set(layer_pipeline 4)
 set(layer_ceres 5)
 set(layer_nlopt 5)
+set(layer_torch 5)
 
 file(GLOB_RECURSE headers RELATIVE "${BADET_INCLUDE_DIR}/badet" "${BADET_INCLUDE_DIR}/badet/*.hpp")
 if(NOT headers)

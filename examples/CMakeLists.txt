@@ -8,7 +8,8 @@ target_include_directories(badet_stb SYSTEM INTERFACE ${BADET_STB_INCLUDE_DIR})
 target_link_libraries(badet_stb INTERFACE ${BADET_STB_LIBRARY})
 
 # One program per examples/*.cpp, with CLI11 for options and nlohmann-json for --json output.
-# A name containing "_ceres" or "_nlopt" links that backend. Subfolders with their own
+# A name containing "_ceres", "_nlopt" or "_torch" links that backend ("_torch" ones default to
+# the committed TorchScript extractor, python/badet/data/). Subfolders with their own
 # CMakeLists.txt (examples with other dependencies) are added too; consumer/ is a separate
 # project built against the installed package.
 file(GLOB badet_example_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
@@ -23,6 +24,10 @@ foreach(src IN LISTS badet_example_sources)
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE badet::badet badet_fixtures CLI11::CLI11 nlohmann_json::nlohmann_json badet_stb badet_dev_flags
                                         ${extra})
+  if(name MATCHES "_torch")
+    target_compile_definitions(${name} PRIVATE
+      BADET_EXTRACTOR_FILE="${PROJECT_SOURCE_DIR}/python/badet/data/roi_features.torchscript.pt")
+  endif()
 endforeach()
 
 file(GLOB badet_example_dirs LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)

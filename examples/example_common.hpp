@@ -3,10 +3,13 @@
 // results.
 #pragma once
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <iostream>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -51,6 +54,26 @@ class SeedProgress {
   int frames_;
   bool quiet_, terminal_;
 };
+
+/// The median of `v` (the mean of the two middle values for an even count; NaN when empty).
+inline double median(std::vector<double> v) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+/// The median wall time of `repeats` calls of `f`, in milliseconds.
+template <class F>
+double median_ms(int repeats, F&& f) {
+  std::vector<double> t;
+  for (int k = 0; k < repeats; ++k) {
+    const auto t0 = std::chrono::steady_clock::now();
+    f();
+    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  return median(t);
+}
 
 /// Parses "A-B" (inclusive) or "A"; false unless A <= B.
 inline bool parse_range(const std::string& text, std::uint64_t& a, std::uint64_t& b) {

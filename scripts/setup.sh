@@ -10,6 +10,10 @@ say() { printf 'badet setup: %s\n' "$*"; }
 
 apt_packages=(build-essential cmake git libeigen3-dev libceres-dev libnlopt-cxx-dev doctest-dev
               libbenchmark-dev pybind11-dev libcli11-dev nlohmann-json3-dev libstb-dev)
+# libtorch-dev and python3-torch (PyTorch 1.13, CPU): the learned RoI features (badet.learned, the
+# badet::torch backend); python3-venv for the venv below that sees Debian's torch. Installed
+# without their recommended packages (a hundred more, none of which badet uses).
+torch_packages=(libtorch-dev python3-torch python3-venv)
 # A Python with its headers is needed; Debian's own only when there is none on PATH.
 if ! command -v python3 >/dev/null 2>&1 ||
    ! python3 -c 'import os, sysconfig, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' 2>/dev/null; then
@@ -22,12 +26,21 @@ missing=()
 for p in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
-if ((${#missing[@]})); then
-  say "installing Debian packages: ${missing[*]}"
+missing_torch=()
+for p in "${torch_packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing_torch+=("$p")
+done
+if ((${#missing[@]} + ${#missing_torch[@]})); then
+  say "installing Debian packages: ${missing[*]} ${missing_torch[*]}"
   SUDO=""
   if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
   $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+  if ((${#missing[@]})); then
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+  fi
+  if ((${#missing_torch[@]})); then
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing_torch[@]}" >/dev/null
+  fi
 else
   say "Debian packages already installed"
 fi
@@ -63,6 +76,24 @@ if ! "$PYTHON" -c 'import dask.distributed' 2>/dev/null; then
   say "installing Python packages: dask[distributed]"
   "$PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore "dask[distributed]"
 fi
+
+# badet.learned needs torch. Debian's python3-torch is for Debian's own Python (/usr/bin/python3):
+# when $PYTHON cannot import it, a venv of Debian's Python that sees Debian's packages
+# (--system-site-packages) runs the torch parts (TORCH_PYTHON; scripts/test.sh installs the same
+# badet wheel into both).
+TORCH_PYTHON="$PYTHON"
+if ! "$PYTHON" -c 'import torch' 2>/dev/null; then
+  if [ ! -x "$BADET_ROOT/.venv-torch/bin/python" ]; then
+    say "$PYTHON has no torch: creating $BADET_ROOT/.venv-torch from /usr/bin/python3 (Debian's python3-torch)"
+    /usr/bin/python3 -m venv --system-site-packages "$BADET_ROOT/.venv-torch"
+  fi
+  TORCH_PYTHON="$BADET_ROOT/.venv-torch/bin/python"
+  if ! "$TORCH_PYTHON" -c 'import torch, numpy, pytest' 2>/dev/null; then
+    say "installing Python packages into .venv-torch: pytest"
+    "$TORCH_PYTHON" -m pip install -q --disable-pip-version-check --root-user-action=ignore pytest
+  fi
+fi
+export TORCH_PYTHON
 
 # Real data: ../shared/data beside the clone unless BADET_DATA_DIR says otherwise.
 if [ -z "${BADET_DATA_DIR:-}" ] && [ -d "$BADET_ROOT/../shared/data" ]; then

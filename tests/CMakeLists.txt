@@ -10,14 +10,19 @@ function(badet_add_test name)
   set_tests_properties(${name} PROPERTIES ENVIRONMENT "BADET_DATA_DIR_DEFAULT=${BADET_DATA_DIR}")
 endfunction()
 
-# One executable per tests/test_*.cpp. A name containing "_ceres" or "_nlopt" links that
-# backend and is skipped when the backend is not available.
+# One executable per tests/test_*.cpp. A name containing "_ceres", "_nlopt" or "_torch" links
+# that backend and is skipped when the backend is not available; "_torch" tests read the committed
+# TorchScript extractor (python/badet/data/).
 file(GLOB badet_test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 foreach(src IN LISTS badet_test_sources)
   get_filename_component(name ${src} NAME_WE)
   badet_backends_of(${name} extra available)
   if(available)
     badet_add_test(${name} ${extra})
+    if(name MATCHES "_torch")
+      target_compile_definitions(${name} PRIVATE
+        BADET_EXTRACTOR_FILE="${PROJECT_SOURCE_DIR}/python/badet/data/roi_features.torchscript.pt")
+    endif()
   else()
     message(STATUS "badet: ${name} skipped (needs ${extra})")
   endif()

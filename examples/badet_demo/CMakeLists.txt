@@ -1,5 +1,13 @@
 # badet_demo, the project's main job (README quick start, `cmake --build <dir> --target demo`).
-add_executable(badet_demo badet_demo.cpp)
+# --features learned runs the TorchScript extractor through badet::torch when it is built.
+if(TARGET badet::torch)
+  add_executable(badet_demo badet_demo.cpp learned_features_torch.cpp)
+  target_link_libraries(badet_demo PRIVATE badet::torch)
+  target_compile_definitions(badet_demo PRIVATE
+    BADET_EXTRACTOR_FILE="${PROJECT_SOURCE_DIR}/python/badet/data/roi_features.torchscript.pt")
+else()
+  add_executable(badet_demo badet_demo.cpp learned_features_none.cpp)
+endif()
 target_link_libraries(badet_demo PRIVATE badet::badet CLI11::CLI11
                                          nlohmann_json::nlohmann_json badet_dev_flags)
 add_custom_target(demo COMMAND badet_demo --json ${CMAKE_BINARY_DIR}/badet_demo.json --out ${CMAKE_BINARY_DIR}/demo
@@ -17,6 +25,12 @@ if(BADET_BUILD_TESTS)
   set_tests_properties(example_badet_demo_convergence PROPERTIES PASS_REGULAR_EXPRESSION
                        "converged solutions \\(--check-convergence\\): [1-9][0-9]* tracklets"
                        FAIL_REGULAR_EXPRESSION "error: ")
+  if(TARGET badet::torch)
+    # The learned RoI features run the pipeline (badet_demo --features learned, libtorch).
+    add_test(NAME example_badet_demo_learned COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --features learned)
+    set_tests_properties(example_badet_demo_learned PROPERTIES PASS_REGULAR_EXPRESSION
+                         "RoI features +[0-9.]+ +\\(learned network, libtorch\\)" FAIL_REGULAR_EXPRESSION "error: ")
+  endif()
   # The two figures are written (the bird's-eye view needs a refined tracklet in the first seed).
   add_test(NAME example_badet_demo_pictures
            COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --out ${CMAKE_CURRENT_BINARY_DIR}/pictures)

@@ -2,8 +2,10 @@
 // ablation (Table 4): first stage; + 3D tracking; + OBA; + rescoring; + interpolation.
 //
 // Per seed it renders a sequence (include/badet/sim/), runs the reference detector (the
-// SimulatedMonocularDetector's boxes and the default dense descriptor, pipeline/reference_detector.hpp)
-// through badet::Pipeline, and evaluates every stage with 3D AP / APH (KITTI 40-point rule) by
+// SimulatedMonocularDetector's boxes and the default dense descriptor,
+// pipeline/reference_detector.hpp; with --features learned, the learned RoI features of
+// badet.learned's TorchScript extractor through libtorch, badet/torch/roi_features.hpp) through
+// badet::Pipeline, and evaluates every stage with 3D AP / APH (KITTI 40-point rule) by
 // distance band and CLEAR-MOT. It prints the ablation table, the pose errors, the mean
 // keypoint-track length and the time of every stage per frame; --json writes every figure, --out
 // two SVG figures: a bird's-eye view of a few tracklets (ground truth, first stage, tracking, OBA,
@@ -32,6 +34,7 @@
 
 #include "../example_common.hpp"
 #include "../svg_figure.hpp"
+#include "learned_features.hpp"
 #include "badet/eval/ap3d.hpp"
 #include "badet/eval/clear_mot.hpp"
 #include "badet/geometry/ray_box.hpp"
@@ -46,6 +49,24 @@ using badet::PipelineStage;
 using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+/// The reference detector's boxes with its dense-descriptor features, or the learned RoI features
+/// when `learned` is set (--features learned): one detector type, so one Pipeline is compiled.
+template <class Source>
+struct DemoDetector {
+  badet::ReferenceDetector<Source> reference;
+  const badet::examples::RoiFeatureFunction* learned{nullptr};
+
+  badet::FrameDetections detect(const badet::PipelineFrame& f) { return reference.detect(f); }
+  void roi_features(const badet::PipelineFrame& f, std::span<const badet::Box2D<double>> boxes,
+                    std::vector<badet::RoiFeatures>& out) {
+    if (learned != nullptr) {
+      (*learned)(f, boxes, out);
+    } else {
+      reference.roi_features(f, boxes, out);
+    }
+  }
+};
 
 constexpr std::size_t kStages = badet::kNumPipelineStages;
 
@@ -546,6 +567,15 @@ int main(int argc, char** argv) {
                  "write the pictures into this folder: bev_tracklets.svg (bird's-eye view of the longest refined "
                  "tracklets) and pr_curves.svg (precision-recall by distance band, every stage)");
   app.add_option("--pictures", pictures, "tracklets in the picture")->check(CLI::Range(1, 16));
+  std::string features_kind = "classical", extractor_file;
+  app.add_option("--features", features_kind,
+                 "RoI features: the classical dense descriptor, or the learned network (badet.learned's TorchScript "
+                 "extractor through libtorch)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"classical", "learned"}));
+  app.add_option("--extractor", extractor_file,
+                 "with --features learned: the TorchScript extractor (default: the committed "
+                 "python/badet/data/roi_features.torchscript.pt)");
   app.add_option("--grid-rows", ref_options.rows, "RoI grid rows of the reference features")->check(CLI::Range(2, 128));
   app.add_option("--grid-cols", ref_options.cols, "RoI grid columns")->check(CLI::Range(2, 128));
   app.add_option("--tau", options.tracks.tau, "also match tracklet entries k and k + tau")->check(CLI::Range(1, 100));
@@ -686,6 +716,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   try {
+    std::optional<badet::examples::RoiFeatureFunction> learned_features;
+    if (features_kind == "learned") learned_features = badet::examples::learned_roi_features(extractor_file);
     badet::sim::SequenceOptions so;
     so.num_frames = frames;
     const badet::sim::SimulatedMonocularDetector sim_detector(reduced_detector_errors(detector_errors));
@@ -747,7 +779,8 @@ int main(int argc, char** argv) {
                                              std::span<const badet::oba::Observation> o,
                                              const badet::PinholeCamera<double>& c) { convergence.add(f, o, c); };
       }
-      badet::ReferenceDetector detector(source, ref_options);
+      DemoDetector<decltype(source)> detector{badet::ReferenceDetector(source, ref_options),
+                                              learned_features ? &*learned_features : nullptr};
       badet::Pipeline pipeline(detector, scene.camera, seq_options);
       std::vector<badet::SE3<double>> poses;
       badet::eval::MotSequence truth;
@@ -1087,7 +1120,8 @@ int main(int argc, char** argv) {
                 static_cast<double>(total.detections) / nfr);
     std::printf("  render (simulator)        %8.3f\n", 1e3 * render_s / nfr);
     std::printf("  network: boxes            %8.3f   (SimulatedMonocularDetector)\n", 1e3 * total.detect_s / nfr);
-    std::printf("  network: RoI features     %8.3f   (dense descriptor)\n", 1e3 * total.features_s / nfr);
+    std::printf("  network: RoI features     %8.3f   (%s)\n", 1e3 * total.features_s / nfr,
+                learned_features ? "learned network, libtorch" : "dense descriptor");
     std::printf("  3D tracking               %8.3f\n", 1e3 * total.tracking_s / nfr);
     std::printf("  matching + RANSAC         %8.3f\n", 1e3 * total.matching_s / nfr);
     std::printf("  feature tracks            %8.3f\n", 1e3 * total.tracks_s / nfr);
@@ -1135,6 +1169,7 @@ int main(int argc, char** argv) {
                      {"pairs_none", total.pairs_by_model[0]}};
       j["keypoint_tracks"] = total.keypoint_tracks;
       j["mean_keypoint_track_length"] = total.mean_keypoint_track_length;
+      j["features"] = features_kind;
       if (check_observations) {
         j["observation_check"] = nlohmann::json::array();
         for (std::size_t b = 0; b < kBands; ++b) {

@@ -24,11 +24,14 @@
 #include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
+#include "../example_common.hpp"
 #include "badet/ransac/fundamental.hpp"
 #include "badet/ransac/homography.hpp"
 #include "peers.hpp"
 
 namespace fs = std::filesystem;
+using badet::examples::median;
+using badet::examples::median_ms;
 using Vec2 = Eigen::Vector2d;
 
 namespace {
@@ -48,13 +51,6 @@ struct MethodResult {
   int iterations = -1;  // -1 where the peer does not report it
   double ms_per_call = 0;
 };
-
-double median(std::vector<double> v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
 
 double mean(const std::vector<double>& v) {
   if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
@@ -128,16 +124,6 @@ double gt_error(const Pair& p, const Eigen::Matrix3d& M, bool homography) {
   return mean(e);
 }
 
-template <class F>
-double median_ms(int repeats, F&& f) {
-  std::vector<double> t;
-  for (int k = 0; k < repeats; ++k) {
-    const auto t0 = std::chrono::steady_clock::now();
-    f();
-    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-  }
-  return median(t);
-}
 
 // badet's error on a pair is the mean over `seeds` sampler seeds (opt.seed, opt.seed + 1, ...): one
 // seed's result on a pair with several near-equal optima is a draw, not a property of the method.

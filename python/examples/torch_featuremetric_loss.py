@@ -1,9 +1,11 @@
-"""Wrapping badet's featuremetric OBA loss (paper Eq. 12) in a ``torch.autograd.Function``.
+"""badet's featuremetric OBA loss (paper Eq. 12) as a ``torch.autograd.Function``:
+``badet.learned.FeaturemetricObaLoss``.
 
 The loss of one frame pair is ``-sum_i log softmax(C[i, :])[target[i]]`` over the rows with a
 ground-truth partner (``target[i] >= 0``); badet computes it and its gradient dL/dC in C++ over
-numpy arrays, and the Function below hands that gradient to autograd, so a network producing the
-correspondence logits C (paper Eq. 5, the inner products of its RoI features) trains through it::
+numpy arrays, and the Function hands that gradient to autograd, so a network producing the
+correspondence logits C (paper Eq. 5, the inner products of its RoI features) trains through it
+(``train_roi_features.py`` does)::
 
     logits = feats_t @ feats_t2.T / temperature      # (HW, HW') torch tensor with grad
     target = badet.features.ground_truth_correspondences(box_t, H, W, box_t2, H, W, K,
@@ -11,35 +13,16 @@ correspondence logits C (paper Eq. 5, the inner products of its RoI features) tr
     loss = FeaturemetricObaLoss.apply(logits, torch.from_numpy(target))
     loss.backward()
 
-Run this file to check the gradient against torch's own log-softmax (needs torch).
+Run this file to check the loss and its gradient against torch's own log-softmax (needs torch).
 """
 
 import numpy as np
 
-from badet import features
-
 try:
     import torch
+    from badet.learned import FeaturemetricObaLoss
 except ImportError:  # torch is optional
     torch = None
-
-
-if torch is not None:
-
-    class FeaturemetricObaLoss(torch.autograd.Function):
-        """Loss of one pair; forward(logits (N, M) float tensor, target (N,) int tensor) -> scalar."""
-
-        @staticmethod
-        def forward(ctx, logits, target):
-            C = logits.detach().to("cpu", torch.float64).numpy()
-            loss, grad, _ = features.correspondence_loss(C, target.detach().cpu().numpy().astype(np.int64))
-            ctx.save_for_backward(torch.from_numpy(grad).to(logits.device, logits.dtype))
-            return logits.new_tensor(loss)
-
-        @staticmethod
-        def backward(ctx, grad_output):
-            (grad,) = ctx.saved_tensors
-            return grad_output * grad, None
 
 
 def main():

@@ -1,5 +1,7 @@
 """Every script in python/examples/ runs as a test (a new script is picked up by itself); a script
-whose optional engine is not installed is skipped. The Dask example's table must equal one
+whose optional engine is not installed is skipped (scripts/test.sh runs this file under a Python
+with torch too, so that no script is skipped there). The training script's --mini run exits 1
+unless its validation loss falls by 25 %. The Dask example's table must equal one
 process's run of badet.batch over the same seeds."""
 
 import json
@@ -15,6 +17,8 @@ EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 # Per script: the modules it needs (skipped without them) and fast arguments for the test.
 NEEDS = {
     "torch_featuremetric_loss.py": (["torch"], []),
+    "train_roi_features.py": (["torch"], ["--mini", "--threads", "1"]),
+    "learned_vs_classical.py": (["torch"], ["--seeds", "3", "--frames", "30"]),
     "distributed_dask.py": (["dask", "distributed"], ["--seeds", "0-3", "--frames", "10", "--workers", "2"]),
 }
 

@@ -1,9 +1,7 @@
 """Tests of the features bindings: matching, track building, the loss and its gradient, the
 ground-truth correspondences and the descriptor, with hand-worked values and bad input."""
 
-import importlib.util
 import math
-import pathlib
 
 import numpy as np
 import pytest
@@ -112,15 +110,6 @@ def test_dense_descriptor_unit_rows_and_matches_itself():
         features.dense_descriptor(img, np.array([20.0, 15, 10, 65]), 8, 12)
     with pytest.raises(ValueError, match="image"):
         features.dense_descriptor(img[0], box, 8, 12)
-
-
-@pytest.mark.skipif(importlib.util.find_spec("torch") is None, reason="torch is not installed")
-def test_torch_example_gradients_agree():
-    path = pathlib.Path(__file__).resolve().parents[1] / "examples" / "torch_featuremetric_loss.py"
-    spec = importlib.util.spec_from_file_location("torch_featuremetric_loss", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    assert mod.main() == 0
 
 
 def test_roi_features_speak_the_detector_interface():
