@@ -64,20 +64,26 @@ def on_object(p_obj, box, margin=0.05):
         return np.all(np.abs(p_obj) <= half, axis=1)
 
 
+def lifted_entry(patch, box2d, box3d, depth, K, rows, cols):
+    """What a pair's targets need of one detection, computed once however many pairs it is in: its
+    patch index, 2D box, pose T_cam_obj, the cells' depths (NaN off the object) and points in the
+    object frame, and which of those points lie on the object's box."""
+    T = pose_matrix(box3d)
+    z, p_obj = lift_cells(box2d, depth, K, T, rows, cols)
+    on = on_object(p_obj, box3d)
+    return {"patch": patch, "box2d": box2d, "T": T, "z": z, "p_obj": p_obj, "on": on,
+            "depth_on": np.where(on, z, np.nan)}
+
+
 def pair_target(a, b, K, rows, cols):
-    """Ground-truth cell of box b for every cell of box a (-1: none); a, b: dicts of box2d, box3d,
-    depth."""
-    T_a, T_b = pose_matrix(a["box3d"]), pose_matrix(b["box3d"])
-    z_a, p_a = lift_cells(a["box2d"], a["depth"], K, T_a, rows, cols)
-    z_b, p_b = lift_cells(b["box2d"], b["depth"], K, T_b, rows, cols)
-    depth_a = np.where(on_object(p_a, a["box3d"]), z_a, np.nan)
+    """Ground-truth cell of box b for every cell of box a (-1: none); a, b: lifted_entry dicts."""
     target = badet.features.ground_truth_correspondences(
-        a["box2d"], rows, cols, b["box2d"], rows, cols, K, T_a, T_b, depth_a)
+        a["box2d"], rows, cols, b["box2d"], rows, cols, K, a["T"], b["T"], a["depth_on"])
     ok = target >= 0
     j = np.where(ok, target, 0)
-    cell_m = z_b[j] * max((b["box2d"][2] - b["box2d"][0]) / cols, (b["box2d"][3] - b["box2d"][1]) / rows) / K[0, 0]
+    cell_m = b["z"][j] * max((b["box2d"][2] - b["box2d"][0]) / cols, (b["box2d"][3] - b["box2d"][1]) / rows) / K[0, 0]
     with np.errstate(invalid="ignore"):
-        same = on_object(p_b, b["box3d"])[j] & (np.linalg.norm(p_b[j] - p_a, axis=1) <= cell_m)
+        same = b["on"][j] & (np.linalg.norm(b["p_obj"][j] - a["p_obj"], axis=1) <= cell_m)
     return np.where(ok & same, target, -1)
 
 
@@ -107,7 +113,7 @@ def build_set(seeds, anchors, gaps, rows, cols, min_targets, log, describe=None)
                 described.extend(torch.from_numpy(np.asarray(describe(seq["images"][k], boxes))))
             for q, box, crop in zip(keep, boxes, crops):
                 g = int(d["gt_id"][q])
-                entries[(f, g)] = {"patch": len(patches), "box2d": box, "box3d": box_of[g], "depth": seq["depth"][k]}
+                entries[(f, g)] = lifted_entry(len(patches), box, box_of[g], seq["depth"][k], K, rows, cols)
                 patches.append(crop)
         for s in starts:
             for g in gaps:
