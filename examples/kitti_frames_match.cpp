@@ -14,6 +14,8 @@
 // other cars' median motion. Also the image area, in each frame, of the box surface that faces
 // the camera and falls inside both images under the car's own label motion (occlusion by other
 // objects is not modelled).
+// With --features learned, the RoI features are badet.learned's trained network (the committed
+// TorchScript extractor through libtorch, on the same per-box grids) instead of the descriptor.
 // Exit code 2 when the data folder is missing.
 // ctest: ../shared/data/kitti-frames/0001
 #include <algorithm>
@@ -26,6 +28,8 @@
 #include <map>
 #include <numbers>
 #include <optional>
+#include <span>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -38,6 +42,7 @@
 #include "badet/features/descriptor.hpp"
 #include "badet/features/matching.hpp"
 #include "badet/features/tracklet_tracks.hpp"
+#include "feature_source.hpp"
 
 namespace fs = std::filesystem;
 namespace bf = badet::features;
@@ -197,9 +202,20 @@ int main(int argc, char** argv) {
   app.add_option("--top-k-after-ransac", top_k_after, "apply k to the RANSAC inliers (else to the matches)");
   bool no_subcell = false;
   app.add_flag("--no-subcell", no_subcell, "score matches at the cell centres (default: with their sub-cell offsets)");
+  bool no_continuation = false;
+  app.add_flag("--no-track-continuation", no_continuation,
+               "rank the top k by similarity alone (default: matches that continue a track first)");
   bool no_upright = false;
   app.add_flag("--no-upright", no_upright, "RANSAC with the 5-point essential matrix (default: 3-point upright)");
   app.add_option("--min-height", min_height, "box height in pixels (both frames) for a pair to count in the target");
+  std::string features_kind = "classical", extractor_file;
+  app.add_option("--features", features_kind,
+                 "RoI features: the classical dense descriptor, or the learned network (badet.learned's TorchScript "
+                 "extractor through libtorch)")
+      ->check(CLI::IsMember({"classical", "learned"}));
+  app.add_option("--extractor", extractor_file,
+                 "with --features learned: the TorchScript extractor (default: the committed "
+                 "python/badet/data/roi_features.torchscript.pt)");
   CLI11_PARSE(app, argc, argv);
 
   const fs::path root(dir);
@@ -228,10 +244,14 @@ int main(int argc, char** argv) {
     if (normalization == "global") dopt.normalization = bf::DescriptorNormalization::global;
     else if (normalization != "per_point") throw std::invalid_argument("--normalization: expected per_point or global");
 
+    const bool learned = features_kind == "learned";
+    const auto learned_features =
+        learned ? badet::examples::learned_roi_features(extractor_file) : badet::examples::RoiFeatureFunction{};
     auto t0 = Clock::now();
-    std::vector<bf::GradientPyramid> pyramids(frame_ids.size());
-    for (std::size_t f = 0; f < frame_ids.size(); ++f) pyramids[f].build(images[f], orientations);
+    std::vector<bf::GradientPyramid> pyramids(learned ? 0 : frame_ids.size());
+    for (std::size_t f = 0; f < pyramids.size(); ++f) pyramids[f].build(images[f], orientations);
     const double pyramid_ms = 1e3 * seconds_since(t0) / static_cast<double>(frame_ids.size());
+    std::vector<badet::RoiFeatures> learned_roi;
 
     // Cars by track id, seen in >= 2 frames.
     std::map<int, std::vector<CarFrame>> cars;
@@ -250,6 +270,7 @@ int main(int argc, char** argv) {
     topt.top_k_after_ransac = top_k_after;
     topt.keep_matches = true;
     topt.subcell = !no_subcell;
+    topt.continue_tracks = !no_continuation;
     topt.filter.upright = !no_upright;
     topt.tau = tau > 0 ? tau : static_cast<int>(frame_ids.size()) - 1;
     bf::TrackletTrackBuilder builder(topt);
@@ -261,8 +282,13 @@ int main(int argc, char** argv) {
     int rois = 0, target_min_accepted = 1 << 30;
     double target_worst_median = 0;
     if (!json) {
-      std::printf("kitti_frames_match: %s, camera fx %.1f, descriptor C=%d (R = %.2f cells, %s)\n", root.string().c_str(),
-                  camera.fx, dopt.dimension(), radius_cells, normalization.c_str());
+      if (learned) {
+        std::printf("kitti_frames_match: %s, camera fx %.1f, learned features (%s)\n", root.string().c_str(), camera.fx,
+                    extractor_file.empty() ? "the committed extractor" : extractor_file.c_str());
+      } else {
+        std::printf("kitti_frames_match: %s, camera fx %.1f, descriptor C=%d (R = %.2f cells, %s)\n",
+                    root.string().c_str(), camera.fx, dopt.dimension(), radius_cells, normalization.c_str());
+      }
       std::printf("%5s %9s %10s %7s %8s %7s %8s %6s %11s %11s %9s %8s %10s %9s %10s %15s\n", "car", "pair", "heights",
                   "grid", "matches", "ransac", "accepted", "model", "median epi", "frac<2px", "target", "F check",
                   "others epi", "label dev", "ref spread", "covis area a/b");
@@ -275,12 +301,22 @@ int main(int argc, char** argv) {
         const auto& b = seen[i].label->box2d;
         const int r = rows > 0 ? rows : std::clamp(static_cast<int>(std::lround(b.height() / cell_px)), 8, 60);
         const int c = cols > 0 ? cols : std::clamp(static_cast<int>(std::lround(b.width() / cell_px)), 8, 80);
-        frames[i].grid = bf::RoiGrid(b, r, c);
         frames[i].frame = frame_ids[static_cast<std::size_t>(seen[i].frame_index)];
-        bf::DenseDescriptorOptions d = dopt;
-        if (radius_m > 0) d.radius_px = radius_m * camera.fx / seen[i].label->box3d.center.z();
+        const auto frame_index = static_cast<std::size_t>(seen[i].frame_index);
         const auto td = Clock::now();
-        bf::dense_descriptor(pyramids[static_cast<std::size_t>(seen[i].frame_index)], frames[i].grid, d, feats[i]);
+        if (learned) {
+          // The network pools its features on the box clipped to the image (clip_roi_box); the
+          // grid is the one it pooled on. Its rows need not be unit vectors, the matcher's do.
+          learned_features(images[frame_index], std::span(&b, 1), learned_roi, r, c);
+          frames[i].grid = learned_roi[0].grid;
+          feats[i] = std::move(learned_roi[0].features);
+          if (!bf::normalise_rows(feats[i])) throw std::invalid_argument("the network gave non-finite features");
+        } else {
+          frames[i].grid = bf::RoiGrid(b, r, c);
+          bf::DenseDescriptorOptions d = dopt;
+          if (radius_m > 0) d.radius_px = radius_m * camera.fx / seen[i].label->box3d.center.z();
+          bf::dense_descriptor(pyramids[frame_index], frames[i].grid, d, feats[i]);
+        }
         descriptor_ms += 1e3 * seconds_since(td);
         ++rois;
         frames[i].features = &feats[i];
@@ -400,6 +436,7 @@ int main(int argc, char** argv) {
                        {"target_pairs_ok", target_pairs_ok},
                        {"target_median_epipolar_px", median(target_err)},
                        {"target_reached", target},
+                       {"features", features_kind},
                        {"descriptor_ms_per_roi", descriptor_ms / std::max(rois, 1)},
                        {"pyramid_ms_per_frame", pyramid_ms},
                        {"tracklet_ms", run_ms}};
@@ -411,8 +448,8 @@ int main(int argc, char** argv) {
                   "(fewest accepted %d, worst median %.2f px (inf: a pair without matches), pooled median %.2f px): %s\n",
                   min_height, target_pairs_ok, target_pairs, target_pairs > 0 ? target_min_accepted : 0, target_worst_median,
                   median(target_err), target ? "reached" : "NOT reached");
-      std::printf("time: pyramid %.1f ms per frame, descriptor %.3f ms per RoI, matching + RANSAC + tracks %.1f ms in all\n",
-                  pyramid_ms, descriptor_ms / std::max(rois, 1), run_ms);
+      std::printf("time: pyramid %.1f ms per frame, %s %.3f ms per RoI, matching + RANSAC + tracks %.1f ms in all\n",
+                  pyramid_ms, learned ? "network" : "descriptor", descriptor_ms / std::max(rois, 1), run_ms);
     }
   } catch (const std::exception& e) {
     std::cerr << "kitti_frames_match: " << e.what() << "\n";

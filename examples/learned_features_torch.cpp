@@ -23,7 +23,7 @@
 int main(int argc, char** argv) {
   CLI::App app{"learned_features_torch: the TorchScript RoI feature extractor on one simulated frame"};
   std::uint64_t seed = 0;
-  int frame = 30, frames = 150, repeat = 5;
+  int frame = 30, frames = 150, repeat = 5, rows = 0, cols = 0;
   std::string extractor_file = BADET_EXTRACTOR_FILE, json_path;
   app.add_option("--seed", seed, "simulated sequence");
   app.add_option("--frame", frame, "frame of the sequence")->check(CLI::Range(0, 100000));
@@ -31,6 +31,9 @@ int main(int argc, char** argv) {
   app.add_option("--extractor", extractor_file, "TorchScript extractor (python/examples/train_roi_features.py)");
   app.add_option("--repeat", repeat, "timed calls of each feature source")->check(CLI::Range(1, 1000));
   app.add_option("--json", json_path, "write the boxes and features here");
+  app.add_option("--rows", rows, "learned features' grid rows (0 with --cols 0: the extractor's grid)")
+      ->check(CLI::Range(0, 1000));
+  app.add_option("--cols", cols, "learned features' grid columns")->check(CLI::Range(0, 1000));
   CLI11_PARSE(app, argc, argv);
   try {
     at::set_num_threads(1);
@@ -42,10 +45,11 @@ int main(int argc, char** argv) {
     for (const auto& d : badet::sim::SimulatedMonocularDetector().detect(scene, rendered)) boxes.push_back(d.det.box2d);
     badet::torch_backend::TorchRoiFeatures extractor(extractor_file);
     std::vector<badet::RoiFeatures> learned;
-    extractor.compute(rendered.image, boxes, learned);  // untimed: TorchScript optimises its graph on the first calls
-    extractor.compute(rendered.image, boxes, learned);
+    // Untimed: TorchScript optimises its graph on the first calls.
+    extractor.compute(rendered.image, boxes, learned, rows, cols);
+    extractor.compute(rendered.image, boxes, learned, rows, cols);
     using badet::examples::median_ms;
-    const double learned_ms = median_ms(repeat, [&] { extractor.compute(rendered.image, boxes, learned); });
+    const double learned_ms = median_ms(repeat, [&] { extractor.compute(rendered.image, boxes, learned, rows, cols); });
     auto source = [](const badet::PipelineFrame&) { return badet::FrameDetections{}; };
     badet::ReferenceDetector reference(source);
     std::vector<badet::RoiFeatures> classical;

@@ -9,6 +9,7 @@
 #include <numeric>
 #include <random>
 #include <set>
+#include <span>
 #include <vector>
 
 #include <Eigen/QR>
@@ -26,6 +27,16 @@ struct E {
   int fa, ca, fb, cb;
   double w;
 };
+
+/// `n` random unit feature rows of `C` channels.
+bf::FeatureMatrix random_unit_rows(int n, int C, std::mt19937& rng, std::normal_distribution<float>& g) {
+  bf::FeatureMatrix f(n, C);
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < C; ++j) f(i, j) = g(rng);
+    f.row(i).normalize();
+  }
+  return f;
+}
 
 // The greedy partition done the slow way: components as explicit vertex sets.
 std::vector<std::vector<bf::TrackNode>> oracle(const std::vector<int>& cells, std::vector<E> edges, int min_length) {
@@ -225,6 +236,70 @@ TEST_CASE("track offsets: the minimum-norm least-squares fit of the offsets of t
   CHECK_THROWS_AS(b.add_edge(0, 0, 1, 0, 0.5, Eigen::Vector2f(std::nanf(""), 0.0f)), std::invalid_argument);
 }
 
+TEST_CASE("tracklet tracks: the top k continues the tracks it has (continue_tracks)") {
+  // The translating object of the test below over 5 frames, each frame's features the object's
+  // plus its own noise, so that which cells are the k most similar changes from pair to pair.
+  // Ranking the matches that continue a track first keeps following the first pair's k cells:
+  // k tracks through every frame. By similarity alone the kept cells change, and so do the tracks.
+  const badet::PinholeCamera<double> cam(700, 700, 320, 240);
+  const int rows = 4, cols = 6, C = 16, n = 5, k = 8;
+  std::mt19937 rng(5);
+  std::normal_distribution<float> g;
+  const bf::FeatureMatrix feat = random_unit_rows(rows * cols, C, rng, g);
+  std::vector<bf::FeatureMatrix> feats(n, feat);
+  std::vector<bf::RoiFrame> frames(n);
+  for (int t = 0; t < n; ++t) {
+    auto& f = feats[static_cast<std::size_t>(t)];
+    for (int i = 0; i < f.rows(); ++i) {
+      for (int j = 0; j < C; ++j) f(i, j) += 0.05f * g(rng);
+      f.row(i).normalize();
+    }
+    const auto image_of = [&](double u, double v) {
+      const double X = (u - cam.cx) * 10 / cam.fx, Y = (v - cam.cy) * 10 / cam.fy, Z = 10 - 0.5 * t;
+      return Eigen::Vector2d(cam.cx + cam.fx * (X + 0.2 * t) / Z, cam.cy + cam.fy * Y / Z);
+    };
+    const Eigen::Vector2d lo = image_of(200, 150), hi = image_of(260, 190);
+    frames[static_cast<std::size_t>(t)] = {t, bf::RoiGrid(badet::Box2D<double>{lo.x(), lo.y(), hi.x(), hi.y()}, rows, cols), &f};
+  }
+  bf::TrackletTrackOptions opt;
+  opt.tau = 1;
+  opt.match.k = k;
+  bf::TrackletTrackBuilder continuing(opt);
+  const auto r = continuing.run(frames, cam);
+  REQUIRE(r.stats.pairs == n - 1);
+  for (const auto& p : r.stats.per_pair) REQUIRE(p.ransac_inliers == rows * cols);  // every cell a true match
+  CHECK(r.stats.num_tracks == k);
+  CHECK(r.stats.mean_length == doctest::Approx(n));
+  for (const auto& tr : r.tracks) {
+    REQUIRE(tr.size() == static_cast<std::size_t>(n));
+    for (const auto& o : tr) CHECK(o.cell == tr.front().cell);
+  }
+  opt.continue_tracks = false;
+  const auto s = bf::TrackletTrackBuilder(opt).run(frames, cam);
+  CHECK(s.stats.inliers == r.stats.inliers);
+  CHECK(s.stats.num_tracks > k);
+  CHECK(s.stats.mean_length < n - 0.5);
+
+  // match_frames reads and sets the caller's flags: cell c of the first frame flagged, the match
+  // (c, c) is kept among k = 1 though it is not the most similar; both its cells are flagged after.
+  opt.continue_tracks = true;
+  opt.match.k = 1;
+  bf::TrackletTrackBuilder one(opt);
+  std::vector<bf::FeatureMatch> accepted;
+  one.match_frames(frames[0], frames[1], cam, accepted);
+  REQUIRE(accepted.size() == 1);
+  const int best = accepted[0].cell_a, other = (best + 1) % (rows * cols);
+  std::vector<std::uint8_t> on_a(rows * cols, 0), on_b(rows * cols, 0);
+  on_a[static_cast<std::size_t>(other)] = 1;
+  one.match_frames(frames[0], frames[1], cam, accepted, {}, {}, on_a, on_b);
+  REQUIRE(accepted.size() == 1);
+  CHECK(accepted[0].cell_a == other);
+  CHECK(on_b[static_cast<std::size_t>(accepted[0].cell_b)] == 1);
+  CHECK(std::count(on_b.begin(), on_b.end(), 1) == 1);
+  CHECK_THROWS_AS(one.match_frames(frames[0], frames[1], cam, accepted, {}, {}, on_a, std::span(on_b).first(3)),
+                  std::invalid_argument);
+}
+
 TEST_CASE("tracklet tracks of a translating object: every cell tracked through all frames") {
   // A fronto-parallel object 10 m ahead moving right by 0.2 m and closer by 0.5 m per frame: its
   // image is scaled about the principal point and shifted, so the RoI grid maps cell centres onto
@@ -233,11 +308,7 @@ TEST_CASE("tracklet tracks of a translating object: every cell tracked through a
   const int rows = 4, cols = 6, C = 16;
   std::mt19937 rng(2);
   std::normal_distribution<float> g;
-  bf::FeatureMatrix feat(rows * cols, C);
-  for (int i = 0; i < feat.rows(); ++i) {
-    for (int j = 0; j < C; ++j) feat(i, j) = g(rng);
-    feat.row(i).normalize();
-  }
+  const bf::FeatureMatrix feat = random_unit_rows(rows * cols, C, rng, g);
   std::vector<bf::FeatureMatrix> feats(3, feat);
   std::vector<bf::RoiFrame> frames(3);
   auto image_of = [&](double u, double v, int t) {

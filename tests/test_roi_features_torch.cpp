@@ -72,6 +72,21 @@ TEST_CASE("the committed extractor gives a block of features per box on the clip
   std::vector<badet::RoiFeatures> none(3);
   extractor.compute(s.frame.image, {}, none);
   CHECK(none.empty());
+  // Another grid (features_on_grid): the same boxes, rows * cols cells each; the module's own
+  // grid asked for explicitly is the default call.
+  REQUIRE(extractor.any_grid());
+  std::vector<badet::RoiFeatures> fine, own;
+  extractor.compute(s.frame.image, s.boxes, fine, 30, 7);
+  extractor.compute(s.frame.image, s.boxes, own, 12, 16);
+  REQUIRE(fine.size() == s.boxes.size());
+  for (std::size_t k = 0; k < fine.size(); ++k) {
+    CHECK(fine[k].grid.rows == 30);
+    CHECK(fine[k].grid.cols == 7);
+    CHECK(fine[k].grid.box.x1 == all[k].grid.box.x1);
+    REQUIRE(fine[k].features.rows() == 30 * 7);
+    CHECK(fine[k].features.allFinite());
+    CHECK(own[k].features == all[k].features);
+  }
 }
 
 TEST_CASE("bad input and unloadable files give clear errors") {
@@ -103,6 +118,8 @@ TEST_CASE("bad input and unloadable files give clear errors") {
   CHECK(message_of([&] { extractor.compute(image, bad, out); }).find("boxes[0]") != std::string::npos);
   extractor.compute(image, boxes, out);  // a flat image is valid input
   CHECK(out.at(0).features.allFinite());
+  CHECK(message_of([&] { extractor.compute(image, boxes, out, 5, 0); }).find("both positive") != std::string::npos);
+  CHECK(message_of([&] { extractor.compute(image, boxes, out, -1, -1); }).find("both positive") != std::string::npos);
 
   auto source = [](const badet::PipelineFrame&) { return badet::FrameDetections{}; };
   badet::torch_backend::LearnedDetector detector(source, TorchRoiFeatures(BADET_EXTRACTOR_FILE));

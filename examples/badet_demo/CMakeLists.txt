@@ -1,14 +1,8 @@
 # badet_demo, the project's main job (README quick start, `cmake --build <dir> --target demo`).
-# --features learned runs the TorchScript extractor through badet::torch when it is built.
-if(TARGET badet::torch)
-  add_executable(badet_demo badet_demo.cpp learned_features_torch.cpp)
-  target_link_libraries(badet_demo PRIVATE badet::torch)
-  target_compile_definitions(badet_demo PRIVATE
-    BADET_EXTRACTOR_FILE="${PROJECT_SOURCE_DIR}/python/badet/data/roi_features.torchscript.pt")
-else()
-  add_executable(badet_demo badet_demo.cpp learned_features_none.cpp)
-endif()
-target_link_libraries(badet_demo PRIVATE badet::badet CLI11::CLI11
+# --features learned runs the TorchScript extractor through badet::torch when it is built
+# (badet_feature_source, ../CMakeLists.txt).
+add_executable(badet_demo badet_demo.cpp)
+target_link_libraries(badet_demo PRIVATE badet::badet badet_feature_source CLI11::CLI11
                                          nlohmann_json::nlohmann_json badet_dev_flags)
 add_custom_target(demo COMMAND badet_demo --json ${CMAKE_BINARY_DIR}/badet_demo.json --out ${CMAKE_BINARY_DIR}/demo
                   USES_TERMINAL COMMENT "badet_demo on the fixed simulated benchmark")

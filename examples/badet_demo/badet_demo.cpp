@@ -34,7 +34,7 @@
 
 #include "../example_common.hpp"
 #include "../svg_figure.hpp"
-#include "learned_features.hpp"
+#include "feature_source.hpp"
 #include "badet/eval/ap3d.hpp"
 #include "badet/eval/clear_mot.hpp"
 #include "badet/geometry/ray_box.hpp"
@@ -61,7 +61,8 @@ struct DemoDetector {
   void roi_features(const badet::PipelineFrame& f, std::span<const badet::Box2D<double>> boxes,
                     std::vector<badet::RoiFeatures>& out) {
     if (learned != nullptr) {
-      (*learned)(f, boxes, out);
+      badet::detail::require(f.image != nullptr, "DemoDetector::roi_features", "the learned features need the image");
+      (*learned)(*f.image, boxes, out, 0, 0);
     } else {
       reference.roi_features(f, boxes, out);
     }
@@ -623,6 +624,11 @@ int main(int argc, char** argv) {
   app.add_flag("--equal-spacing", no_frame_times, "velocity prior as if a tracklet's frames were equally spaced");
   bool no_occlusion_mask = false, no_subcell = false;
   app.add_flag("--no-subcell", no_subcell, "observations at the matched cells' centres (no sub-cell peaks)");
+  app.add_option("--top-k", options.tracks.match.k, "keep the k most similar RANSAC inliers per frame pair (0: all)")
+      ->check(CLI::NonNegativeNumber);
+  bool no_continuation = false;
+  app.add_flag("--no-track-continuation", no_continuation,
+               "rank the top k by similarity alone (default: matches that continue a track first)");
   bool no_featuremetric = false;
   app.add_flag("--no-featuremetric", no_featuremetric,
                "OBA's reprojection solution alone (no featuremetric refinement on the RoI features, paper Eq. 9)");
@@ -699,6 +705,7 @@ int main(int argc, char** argv) {
   options.oba_frame_times = !no_frame_times;
   options.mask_occluded = !no_occlusion_mask;
   options.tracks.subcell = !no_subcell;
+  options.tracks.continue_tracks = !no_continuation;
   options.oba.featuremetric.enabled = !no_featuremetric;
   options.tracks.filter.upright = !no_upright;
   options.tracks.filter.ransac.final_refinement = !no_final_refinement;

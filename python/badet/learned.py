@@ -198,8 +198,11 @@ if torch is not None:
     class RoiFeatureExtractor(nn.Module):
         """The whole feature source as one module, the one TorchScript exports for C++:
         ``forward(image (H, W) float32, boxes2d (M, 4) float64) -> (features (M, C, rows, cols)
-        float32, boxes clipped as badet::clip_roi_box)``. Inputs are not checked here; the Python
-        and C++ callers check them."""
+        float32, boxes clipped as badet::clip_roi_box)`` on the grid it was trained for, and
+        ``features_on_grid(image, boxes2d, rows, cols)`` the same on another grid (the network is
+        convolutional: a grid of other cell sizes resamples the box at 2 samples per cell, so the
+        features stand for cells of that size). Inputs are not checked here; the Python and C++
+        callers check them."""
 
         def __init__(self, net, rows=ROWS, cols=COLS):
             super().__init__()
@@ -208,8 +211,13 @@ if torch is not None:
             self.samples, self.margin = int(net.samples), int(net.margin)
 
         def forward(self, image: torch.Tensor, boxes2d: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+            return self.features_on_grid(image, boxes2d, self.rows, self.cols)
+
+        @torch.jit.export
+        def features_on_grid(self, image: torch.Tensor, boxes2d: torch.Tensor, rows: int,
+                             cols: int) -> Tuple[torch.Tensor, torch.Tensor]:
             boxes = _clip_boxes(boxes2d, float(image.shape[1]), float(image.shape[0]))
-            patches = _crop(_pyramid(image), boxes, self.rows, self.cols, self.samples, self.margin)
+            patches = _crop(_pyramid(image), boxes, rows, cols, self.samples, self.margin)
             return self.net(patches), boxes
 
 
@@ -254,11 +262,13 @@ def load_extractor(path=None):
     return module.eval()
 
 
-def roi_features(extractor, image, boxes2d):
+def roi_features(extractor, image, boxes2d, grid=None):
     """The features of every box of a frame in the detector interface's shapes: ``{"features":
     (M, C, rows, cols) float32, "boxes2d": (M, 4) the clipped boxes they were pooled on}``.
-    ``extractor``: a ``RoiFeatureExtractor`` or the module ``load_extractor`` gives."""
+    ``extractor``: a ``RoiFeatureExtractor`` or the module ``load_extractor`` gives. ``grid``:
+    ``(rows, cols)`` of every box's RoI grid (default: the extractor's ``rows`` and ``cols``)."""
     _require_torch()
+    rows, cols = (int(extractor.rows), int(extractor.cols)) if grid is None else _grid_size(grid)
     img = _as_image_tensor(image)
     boxes = np.asarray(boxes2d, dtype=np.float64)
     if boxes.ndim != 2 or boxes.shape[1] != 4:
@@ -266,11 +276,27 @@ def roi_features(extractor, image, boxes2d):
     if not np.all(np.isfinite(boxes)):
         raise ValueError("boxes2d: has non-finite values")
     if len(boxes) == 0:
-        return {"features": np.zeros((0, extractor.channels, extractor.rows, extractor.cols), np.float32),
-                "boxes2d": boxes.copy()}
+        return {"features": np.zeros((0, extractor.channels, rows, cols), np.float32), "boxes2d": boxes.copy()}
+    boxes_t = torch.from_numpy(np.ascontiguousarray(boxes))
     with torch.no_grad():
-        f, clipped = extractor(img, torch.from_numpy(np.ascontiguousarray(boxes)))
+        if grid is None:
+            f, clipped = extractor(img, boxes_t)
+        elif hasattr(extractor, "features_on_grid"):
+            f, clipped = extractor.features_on_grid(img, boxes_t, rows, cols)
+        else:
+            raise ValueError("roi_features: this extractor has no features_on_grid (export it again to use a grid)")
     return {"features": f.numpy(), "boxes2d": clipped.numpy()}
+
+
+def _grid_size(grid):
+    """``grid`` as (rows, cols) of positive integers, or ValueError."""
+    try:
+        rows, cols = grid
+    except (TypeError, ValueError):
+        raise ValueError(f"grid: expected (rows, cols), got {grid!r}") from None
+    if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1 for v in (rows, cols)):
+        raise ValueError(f"grid: rows and cols must be positive integers, got {grid!r}")
+    return int(rows), int(cols)
 
 
 class LearnedDetector(ReferenceDetector):

@@ -186,7 +186,7 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
                                               "acceptance_chi2", "mask_occluded", "cell_quantisation_weights",
                                               "subcell", "constant_yaw_rate", "online", "upright",
                                               "rescore", "rescore_half_window", "oba_function_tolerance",
-                                              "confidence", "featuremetric"};
+                                              "confidence", "featuremetric", "continue_tracks"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -238,6 +238,8 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.online = get_as<bool>(v, name);
     } else if (name == "subcell") {
       o.tracks.subcell = get_as<bool>(v, name);
+    } else if (name == "continue_tracks") {
+      o.tracks.continue_tracks = get_as<bool>(v, name);
     } else if (name == "constant_yaw_rate") {
       o.oba.constant_yaw_rate = get_as<bool>(v, name);
     } else if (name == "upright") {
@@ -423,7 +425,7 @@ void bind_pipeline(py::module_& m) {
            }),
            py::arg("detector"), py::arg("camera"), py::arg("options") = py::none(),
            "Pipeline(detector, camera=(fx, fy, cx, cy), options=None, **options). Options: tau, k, "
-           "min_track_length, refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
+           "min_track_length, continue_tracks (the top k ranks the matches that continue a track first; default true), refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
            "oba_max_iterations, oba_function_tolerance (default 1e-2), pixel_sigma, acceptance_chi2, featuremetric (refine "
            "OBA's solution on the RoI features, paper Eq. 9; default false), mask_occluded, cell_quantisation_weights, subcell, "
            "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "

@@ -78,6 +78,15 @@ def test_extractor_shapes_and_torchscript_equal_to_python(frame, tmp_path):
     np.testing.assert_array_equal(a["boxes2d"], learned.clip_roi_boxes(boxes, image.shape[1], image.shape[0]))
     empty = learned.roi_features(scripted, image, np.zeros((0, 4)))
     assert empty["features"].shape == (0, 8, learned.ROWS, learned.COLS)
+    # Another grid: the same network on (rows, cols) cells of the box; the own grid through
+    # features_on_grid is forward itself.
+    own = learned.roi_features(scripted, image, boxes, grid=(learned.ROWS, learned.COLS))
+    np.testing.assert_array_equal(own["features"], a["features"])
+    fine = learned.roi_features(scripted, image, boxes, grid=(30, 7))
+    assert fine["features"].shape == (len(boxes), 8, 30, 7)
+    np.testing.assert_allclose(fine["features"], learned.roi_features(learned.RoiFeatureExtractor(net), image, boxes,
+                                                                      grid=(30, 7))["features"], atol=1e-6)
+    assert learned.roi_features(scripted, image, np.zeros((0, 4)), grid=(5, 6))["features"].shape == (0, 8, 5, 6)
 
 
 def test_bad_input_gives_clear_errors(frame, tmp_path):
@@ -95,6 +104,22 @@ def test_bad_input_gives_clear_errors(frame, tmp_path):
         learned.roi_features(ex, image, boxes[:, :3])
     with pytest.raises(ValueError, match="non-finite"):
         learned.roi_features(ex, image, np.array([[0.0, 0, np.inf, 5]]))
+    for grid in ((0, 5), (3,), (2.5, 4), "12x16", (True, 4)):
+        with pytest.raises(ValueError, match="grid"):
+            learned.roi_features(ex, image, boxes, grid=grid)
+
+    class OwnGridOnly(torch.nn.Module):  # an extractor exported without features_on_grid
+        def __init__(self):
+            super().__init__()
+            self.rows, self.cols, self.channels = 2, 2, 1
+
+        def forward(self, image: torch.Tensor, boxes2d: torch.Tensor):
+            return torch.zeros(boxes2d.shape[0], 1, 2, 2), boxes2d
+
+    old = torch.jit.script(OwnGridOnly())
+    assert learned.roi_features(old, image, boxes)["features"].shape == (len(boxes), 1, 2, 2)
+    with pytest.raises(ValueError, match="features_on_grid"):
+        learned.roi_features(old, image, boxes, grid=(3, 3))
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a model")
     with pytest.raises(ValueError, match="junk.pt"):
@@ -112,14 +137,21 @@ def test_learned_detector_runs_the_pipeline():
              "classes": np.array([CLASS_CODES[c] for c in d["cls"]], dtype=np.int64)}
             for d in badet.sim.simulate_detections(seed, num_frames=frames)]
     K = seq["camera"]["K"]
-    p = badet.Pipeline(learned.LearnedDetector(dets), camera=(K[0][0], K[1][1], K[0][2], K[1][2]))
-    for image, T in zip(seq["images"], seq["T_world_cam"]):
-        p.push(image, T)
-    r = p.finish()
-    assert r["stats"]["keypoint_tracks"] > 0
-    assert r["stats"]["mean_keypoint_track_length"] > 2
-    assert r["stats"]["refined_tracklets"] > 0
-    assert all(len(stage) == frames for stage in r["stages"])
+    lengths = {}
+    for continue_tracks in (True, False):
+        p = badet.Pipeline(learned.LearnedDetector(dets), camera=(K[0][0], K[1][1], K[0][2], K[1][2]),
+                           continue_tracks=continue_tracks)
+        for image, T in zip(seq["images"], seq["T_world_cam"]):
+            p.push(image, T)
+        r = p.finish()
+        assert r["stats"]["keypoint_tracks"] > 0
+        assert r["stats"]["mean_keypoint_track_length"] > 2
+        assert r["stats"]["refined_tracklets"] > 0
+        assert all(len(stage) == frames for stage in r["stages"])
+        lengths[continue_tracks] = r["stats"]["mean_keypoint_track_length"]
+    # The top k spent on the cells the tracklet already follows gives longer tracks
+    # (docs/features.md, "Track continuation").
+    assert lengths[True] > 1.1 * lengths[False]
 
 
 def test_committed_extractor_finds_more_true_correspondences_than_the_descriptor():
@@ -152,19 +184,23 @@ def test_cpp_features_equal_the_python_ones(tmp_path):
     if not build or not exe.exists():
         pytest.skip("set BADET_BUILD_DIR to a build folder with examples/learned_features_torch (scripts/test.sh does)")
     out = tmp_path / "features.json"
-    r = subprocess.run([str(exe), "--seed", "0", "--frame", "30", "--repeat", "1", "--json", str(out)],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stdout + r.stderr
-    cpp = json.loads(out.read_text())
     seq = badet.sim.generate_sequence(0, frames=[30])
     dets = badet.sim.simulate_detections(0, frames=[30])[0]
-    np.testing.assert_array_equal(np.array(cpp["boxes2d"]), dets["box2d"])
-    py = learned.roi_features(learned.load_extractor(), seq["images"][0], dets["box2d"])
-    np.testing.assert_array_equal(np.array(cpp["clipped"]), py["boxes2d"])
-    M, C, R, S = py["features"].shape
-    cpp_features = np.array(cpp["features"], dtype=np.float32).reshape(M, R * S, C)
-    py_rows = py["features"].reshape(M, C, R * S).transpose(0, 2, 1)
-    np.testing.assert_allclose(cpp_features, py_rows, rtol=0, atol=1e-5)
+    # The extractor's own grid and another one (features_on_grid, as kitti_frames_match uses it).
+    for grid in (None, (20, 30)):
+        args = [] if grid is None else ["--rows", str(grid[0]), "--cols", str(grid[1])]
+        r = subprocess.run([str(exe), "--seed", "0", "--frame", "30", "--repeat", "1", "--json", str(out), *args],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stdout + r.stderr
+        cpp = json.loads(out.read_text())
+        np.testing.assert_array_equal(np.array(cpp["boxes2d"]), dets["box2d"])
+        py = learned.roi_features(learned.load_extractor(), seq["images"][0], dets["box2d"], grid=grid)
+        np.testing.assert_array_equal(np.array(cpp["clipped"]), py["boxes2d"])
+        M, C, R, S = py["features"].shape
+        assert (R, S) == (grid or (learned.ROWS, learned.COLS))
+        cpp_features = np.array(cpp["features"], dtype=np.float32).reshape(M, R * S, C)
+        py_rows = py["features"].reshape(M, C, R * S).transpose(0, 2, 1)
+        np.testing.assert_allclose(cpp_features, py_rows, rtol=0, atol=1e-5)
 
 
 def test_public_names_have_docstrings():

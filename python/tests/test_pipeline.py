@@ -308,6 +308,8 @@ def test_feature_rows_need_not_be_unit_vectors(sim_sequence):
     a = run_on_sim(badet.pipeline.ReferenceDetector(dets), seq)
     b = run_on_sim(Scaled(dets), seq)
     assert a["stats"]["keypoint_tracks"] == b["stats"]["keypoint_tracks"] > 0
+    # The same tracks; the boxes to the rounding of the float features (relative 1e-7, scaled and
+    # normalised again) through OBA's featuremetric refinement, which works in float.
     for sa, sb in zip(a["stages"], b["stages"]):
         for fa, fb in zip(sa, sb):
-            np.testing.assert_allclose(fa["boxes"], fb["boxes"], rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(fa["boxes"], fb["boxes"], rtol=1e-5, atol=1e-5)

@@ -35,6 +35,12 @@ struct TrackletTrackOptions {
   /// raw matches (RANSAC then sees every mutual match).
   MatchOptions match{};
   bool top_k_after_ransac = true;
+  /// With top_k_after_ransac: the top k ranks first the inliers that continue a track (one or
+  /// both of their cells already in an accepted match of an earlier pair), by how many of their
+  /// cells do, then by similarity. The k only bounds the problem's size; spending it on cells the
+  /// tracklet already follows lengthens tracks instead of starting new 2-frame pieces at every
+  /// pair (docs/features.md, "Track continuation").
+  bool continue_tracks = true;
   MatchFilterOptions filter{};
   /// When positive, RANSAC's threshold is max(filter.ransac.threshold, threshold_cells times the
   /// smaller cell size of the pair): the cell centres quantise positions by half a cell.
@@ -115,6 +121,7 @@ class TrackletTrackBuilder {
     const int n = static_cast<int>(frames.size());
     graph_.clear();
     px_.resize(frames.size());
+    on_track_.resize(frames.size());
     for (int f = 0; f < n; ++f) {
       const auto& fr = frames[static_cast<std::size_t>(f)];
       const std::string name = "frames[" + std::to_string(f) + "]";
@@ -127,6 +134,7 @@ class TrackletTrackBuilder {
       auto& px = px_[static_cast<std::size_t>(f)];
       px.resize(static_cast<std::size_t>(fr.grid.size()));
       for (int c = 0; c < fr.grid.size(); ++c) px[static_cast<std::size_t>(c)] = fr.grid.cell_center(c);
+      on_track_[static_cast<std::size_t>(f)].assign(static_cast<std::size_t>(fr.grid.size()), 0);
       graph_.add_frame(fr.grid.size());
     }
     TrackletTracks out;
@@ -156,12 +164,16 @@ class TrackletTrackBuilder {
   /// For callers that match pairs as frames arrive (badet::Pipeline keeps only recent features).
   /// `valid_a` / `valid_b`, when not empty, hold one flag per cell: cells flagged 0 (known to be
   /// off the object) take no part in matching, so a valid cell's nearest neighbour is the most
-  /// similar valid cell. Throws
-  /// std::invalid_argument like run() on features that do not fit their grids, or masks of the
-  /// wrong length.
+  /// similar valid cell. `on_track_a` / `on_track_b`, when not empty, hold one flag per cell
+  /// saying it is in an accepted match of an earlier pair (TrackletTrackOptions::continue_tracks
+  /// ranks by them); the accepted matches' cells are flagged on return, so a caller passes each
+  /// frame's flags to every pair it is in. Throws
+  /// std::invalid_argument like run() on features that do not fit their grids, or masks or flags
+  /// of the wrong length.
   FramePairStats match_frames(const RoiFrame& fa, const RoiFrame& fb, const PinholeCamera<double>& camera,
                               std::vector<FeatureMatch>& accepted, std::span<const std::uint8_t> valid_a = {},
-                              std::span<const std::uint8_t> valid_b = {}) {
+                              std::span<const std::uint8_t> valid_b = {}, std::span<std::uint8_t> on_track_a = {},
+                              std::span<std::uint8_t> on_track_b = {}) {
     constexpr std::string_view where = "TrackletTrackBuilder::match_frames";
     camera.validate(where);
     const RoiFrame* f2[2] = {&fa, &fb};
@@ -182,7 +194,12 @@ class TrackletTrackBuilder {
                            "valid_a must be empty or have one flag per cell of fa");
     badet::detail::require(valid_b.empty() || static_cast<int>(valid_b.size()) == fb.grid.size(), where,
                            "valid_b must be empty or have one flag per cell of fb");
-    FramePairStats ps = match_frames(fa, fb, camera, accepted, pair_px_[0], pair_px_[1], valid_a, valid_b);
+    badet::detail::require(on_track_a.empty() || static_cast<int>(on_track_a.size()) == fa.grid.size(), where,
+                           "on_track_a must be empty or have one flag per cell of fa");
+    badet::detail::require(on_track_b.empty() || static_cast<int>(on_track_b.size()) == fb.grid.size(), where,
+                           "on_track_b must be empty or have one flag per cell of fb");
+    FramePairStats ps =
+        match_frames(fa, fb, camera, accepted, pair_px_[0], pair_px_[1], valid_a, valid_b, on_track_a, on_track_b);
     ps.frame_a = 0;
     ps.frame_b = 1;
     return ps;
@@ -197,8 +214,9 @@ class TrackletTrackBuilder {
 
   void match_pair(std::span<const RoiFrame> frames, int a, int b, const PinholeCamera<double>& camera,
                   TrackletTrackStats& st) {
-    FramePairStats ps = match_frames(frames[static_cast<std::size_t>(a)], frames[static_cast<std::size_t>(b)], camera,
-                                     accepted_, px_[static_cast<std::size_t>(a)], px_[static_cast<std::size_t>(b)]);
+    const auto ua = static_cast<std::size_t>(a), ub = static_cast<std::size_t>(b);
+    FramePairStats ps = match_frames(frames[ua], frames[ub], camera, accepted_, px_[ua], px_[ub], {}, {}, on_track_[ua],
+                                     on_track_[ub]);
     ps.frame_a = a;
     ps.frame_b = b;
     for (const auto& m : accepted_) graph_.add_edge(a, m.cell_a, b, m.cell_b, m.similarity, m.offset);
@@ -211,8 +229,9 @@ class TrackletTrackBuilder {
 
   FramePairStats match_frames(const RoiFrame& fa, const RoiFrame& fb, const PinholeCamera<double>& camera,
                               std::vector<FeatureMatch>& accepted, std::span<const Eigen::Vector2d> px_a,
-                              std::span<const Eigen::Vector2d> px_b, std::span<const std::uint8_t> valid_a = {},
-                              std::span<const std::uint8_t> valid_b = {}) {
+                              std::span<const Eigen::Vector2d> px_b, std::span<const std::uint8_t> valid_a,
+                              std::span<const std::uint8_t> valid_b, std::span<std::uint8_t> on_track_a,
+                              std::span<std::uint8_t> on_track_b) {
     // Cells flagged off the object take no part in matching at all: the similarities, nearest
     // neighbours and softmax are those of the valid cells only (cell_a / cell_b mapped back).
     const FeatureMatrix& A = valid_rows(*fa.features, valid_a, sub_[0], index_[0]);
@@ -231,9 +250,21 @@ class TrackletTrackBuilder {
     const auto r = filter_matches_essential(matches_, px_a, px_b, camera, filter);
     accepted = r.inliers;
     if (opt_.top_k_after_ransac && opt_.match.k > 0 && static_cast<int>(accepted.size()) > opt_.match.k) {
-      std::stable_sort(accepted.begin(), accepted.end(),
-                       [](const FeatureMatch& x, const FeatureMatch& y) { return x.similarity > y.similarity; });
+      // How many of a match's cells are on a track already (0 without continue_tracks or flags).
+      const auto continued = [&](const FeatureMatch& m) {
+        if (!opt_.continue_tracks) return 0;
+        return (on_track_a.empty() ? 0 : int{on_track_a[static_cast<std::size_t>(m.cell_a)] != 0}) +
+               (on_track_b.empty() ? 0 : int{on_track_b[static_cast<std::size_t>(m.cell_b)] != 0});
+      };
+      std::stable_sort(accepted.begin(), accepted.end(), [&](const FeatureMatch& x, const FeatureMatch& y) {
+        const int cx = continued(x), cy = continued(y);
+        return cx != cy ? cx > cy : x.similarity > y.similarity;
+      });
       accepted.resize(static_cast<std::size_t>(opt_.match.k));
+    }
+    for (const auto& m : accepted) {
+      if (!on_track_a.empty()) on_track_a[static_cast<std::size_t>(m.cell_a)] = 1;
+      if (!on_track_b.empty()) on_track_b[static_cast<std::size_t>(m.cell_b)] = 1;
     }
     // Only the kept matches need offsets; RANSAC runs on the cell centres.
     if (opt_.subcell && opt_.match.mutual) subcell_offsets(*fa.features, *fb.features, fa.grid, fb.grid, accepted);
@@ -268,6 +299,7 @@ class TrackletTrackBuilder {
   FeatureTrackBuilder graph_;
   std::vector<FeatureMatch> matches_;
   std::vector<std::vector<Eigen::Vector2d>> px_;
+  std::vector<std::vector<std::uint8_t>> on_track_;  ///< run(): per frame, cells in an accepted match
   std::array<std::vector<Eigen::Vector2d>, 2> pair_px_;
   std::vector<FeatureMatch> accepted_;
 };

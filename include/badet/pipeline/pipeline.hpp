@@ -417,11 +417,12 @@ class Pipeline {
       if (reported[k].turned) turn_tracklet(s);
       s.frames.push_back({frame.index, t.detection, d, t.box, t.box, f.grid});
       const int entry = static_cast<int>(s.frames.size()) - 1;
-      s.recent.push_back({entry, std::move(f), {}});
+      s.recent.push_back({entry, std::move(f), {}, {}});
+      s.recent.back().on_track.assign(static_cast<std::size_t>(s.recent.back().roi.grid.size()), 0);
       if (options_.mask_to_box) box_mask(dets, t.detection, s.recent.back().roi.grid, s.recent.back().on_box);
-      const auto& cur = s.recent.back();
+      auto& cur = s.recent.back();
       // Pairs (entry - 1, entry) and (entry - tau, entry) (paper Sec. 4.4 "Dense feature matching").
-      for (const auto& prev : s.recent) {
+      for (auto& prev : s.recent) {
         const int gap = entry - prev.entry;
         if (gap == 1 || (gap == options_.tracks.tau && options_.tracks.tau > 1)) match_pair(s, prev, cur);
       }
@@ -531,6 +532,7 @@ class Pipeline {
     int entry;
     RoiFeatures roi;
     std::vector<std::uint8_t> on_box;  ///< per cell; empty when mask_to_box is off
+    std::vector<std::uint8_t> on_track;  ///< per cell: in an accepted match (TrackletTrackOptions::continue_tracks)
   };
   struct TrackState {
     int id{-1};
@@ -573,10 +575,11 @@ class Pipeline {
     return s.features[static_cast<std::size_t>(entry)];
   }
 
-  void match_pair(TrackState& s, const RecentFeatures& a, const RecentFeatures& b) {
+  void match_pair(TrackState& s, RecentFeatures& a, RecentFeatures& b) {
     const features::RoiFrame fa{a.entry, a.roi.grid, &a.roi.features};
     const features::RoiFrame fb{b.entry, b.roi.grid, &b.roi.features};
-    const features::FramePairStats st = pair_matcher_.match_frames(fa, fb, camera_, accepted_, a.on_box, b.on_box);
+    const features::FramePairStats st =
+        pair_matcher_.match_frames(fa, fb, camera_, accepted_, a.on_box, b.on_box, a.on_track, b.on_track);
     ++stats_.frame_pairs;
     stats_.matches += st.matches;
     stats_.inliers += st.inliers;

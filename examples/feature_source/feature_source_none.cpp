@@ -1,4 +1,4 @@
-#include "learned_features.hpp"
+#include "feature_source.hpp"
 
 #include "badet/common/error.hpp"
 
@@ -7,8 +7,8 @@ namespace badet::examples {
 bool learned_features_available() { return false; }
 
 RoiFeatureFunction learned_roi_features(const std::string&) {
-  detail::require(false, "badet_demo --features learned",
-                  "this badet_demo was built without libtorch (install Debian's libtorch-dev and reconfigure)");
+  detail::require(false, "--features learned",
+                  "this program was built without libtorch (install Debian's libtorch-dev and reconfigure with GCC)");
   return {};
 }
 
