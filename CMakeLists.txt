@@ -77,6 +77,9 @@ if(TARGET torch AND BADET_TORCH_COMPILES_CXX20)
   set_target_properties(badet_torch PROPERTIES EXPORT_NAME torch)
   target_link_libraries(badet_torch INTERFACE badet torch)
 endif()
+# The committed extractor (python/examples/train_roi_features.py), the default of badet's own
+# programs that use badet::torch (BADET_EXTRACTOR_FILE in tests/ and examples/).
+set(BADET_EXTRACTOR_FILE "${PROJECT_SOURCE_DIR}/python/badet/data/roi_features.torchscript.pt")
 if(TARGET badet_torch)
   set(BADET_TORCH_BACKEND 1)
 else()

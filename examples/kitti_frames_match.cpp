@@ -42,11 +42,14 @@
 #include "badet/features/descriptor.hpp"
 #include "badet/features/matching.hpp"
 #include "badet/features/tracklet_tracks.hpp"
+#include "example_common.hpp"
 #include "feature_source.hpp"
 
 namespace fs = std::filesystem;
 namespace bf = badet::features;
 using Clock = std::chrono::steady_clock;
+using badet::examples::median;
+using badet::examples::number_or_null;
 
 namespace {
 
@@ -61,16 +64,6 @@ bool load_grey(const fs::path& file, badet::ImageF& out) {
   stbi_image_free(data);
   return true;
 }
-
-double median(std::vector<double> v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(v.begin(), v.end());
-  const std::size_t m = v.size() / 2;
-  return v.size() % 2 == 1 ? v[m] : 0.5 * (v[m - 1] + v[m]);
-}
-
-/// A JSON number, or null for NaN (JSON has no NaN).
-nlohmann::json number_or_null(double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); }
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 

@@ -22,14 +22,15 @@ fi
 # Extra Debian packages a caller needs (CI: clang), space-separated.
 read -r -a extra_packages <<< "${BADET_EXTRA_APT_PACKAGES:-}"
 apt_packages+=("${extra_packages[@]}")
-missing=()
-for p in "${apt_packages[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-done
-missing_torch=()
-for p in "${torch_packages[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing_torch+=("$p")
-done
+# The packages among "$@" that are not installed, one per line.
+not_installed() {
+  local p
+  for p in "$@"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || echo "$p"
+  done
+}
+mapfile -t missing < <(not_installed "${apt_packages[@]}")
+mapfile -t missing_torch < <(not_installed "${torch_packages[@]}")
 if ((${#missing[@]} + ${#missing_torch[@]})); then
   say "installing Debian packages: ${missing[*]} ${missing_torch[*]}"
   SUDO=""

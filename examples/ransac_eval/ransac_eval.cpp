@@ -124,7 +124,6 @@ double gt_error(const Pair& p, const Eigen::Matrix3d& M, bool homography) {
   return mean(e);
 }
 
-
 // badet's error on a pair is the mean over `seeds` sampler seeds (opt.seed, opt.seed + 1, ...): one
 // seed's result on a pair with several near-equal optima is a draw, not a property of the method.
 // Inliers, iterations and time are the first seed's.
