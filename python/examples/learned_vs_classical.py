@@ -15,21 +15,11 @@ import json
 import sys
 import time
 
-import numpy as np
 import torch
 
 import badet
 from badet import learned
 from train_roi_features import make_log  # this folder's training script
-
-CLASS_CODES = {"car": 0, "van": 1, "truck": 2, "pedestrian": 3, "cyclist": 4, "other": 5}
-
-
-def detect_dicts(seed, frames):
-    return [{"boxes3d": d["boxes"], "boxes2d": d["box2d"], "scores": d["scores"], "sigma": d["sigma"],
-             "classes": np.array([CLASS_CODES[c] for c in d["cls"]], dtype=np.int64)}
-            for d in badet.sim.simulate_detections(seed, num_frames=frames)]
-
 
 class Timed(learned.LearnedDetector):
     """LearnedDetector that adds the time of its roi_features (the network alone) to ``seconds``."""
@@ -44,7 +34,7 @@ class Timed(learned.LearnedDetector):
 
 
 def run_learned(seed, frames, extractor, options, chunk=25):
-    dets = detect_dicts(seed, frames)
+    dets = badet.sim.pipeline_detections(seed, num_frames=frames)
     first = badet.sim.generate_sequence(seed, frames=[0])
     K = first["camera"]["K"]
     p = badet.Pipeline(Timed(dets, extractor), camera=(K[0][0], K[1][1], K[0][2], K[1][2]), online=False,

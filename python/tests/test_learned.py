@@ -17,7 +17,6 @@ import badet  # noqa: E402
 from badet import learned  # noqa: E402
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
-CLASS_CODES = {"car": 0, "van": 1, "truck": 2, "pedestrian": 3, "cyclist": 4, "other": 5}
 
 
 def load_example(name):
@@ -133,9 +132,7 @@ def test_bad_input_gives_clear_errors(frame, tmp_path):
 def test_learned_detector_runs_the_pipeline():
     seed, frames = 3, 40
     seq = badet.sim.generate_sequence(seed, num_frames=frames)
-    dets = [{"boxes3d": d["boxes"], "boxes2d": d["box2d"], "scores": d["scores"], "sigma": d["sigma"],
-             "classes": np.array([CLASS_CODES[c] for c in d["cls"]], dtype=np.int64)}
-            for d in badet.sim.simulate_detections(seed, num_frames=frames)]
+    dets = badet.sim.pipeline_detections(seed, num_frames=frames)
     K = seq["camera"]["K"]
     lengths = {}
     for continue_tracks in (True, False):

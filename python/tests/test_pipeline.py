@@ -214,22 +214,12 @@ def test_roi_features_dict_with_pooled_boxes():
         run(NoFeaturesKey())
 
 
-CLASS_CODES = {"car": 0, "van": 1, "truck": 2, "pedestrian": 3, "cyclist": 4, "other": 5}
-
-
-def sim_detect_dicts(seed, frames):
-    """badet.sim.simulate_detections as the dicts a detector's detect() returns."""
-    return [{"boxes3d": d["boxes"], "boxes2d": d["box2d"], "scores": d["scores"], "sigma": d["sigma"],
-             "classes": np.array([CLASS_CODES[c] for c in d["cls"]], dtype=np.int64)}
-            for d in badet.sim.simulate_detections(seed, num_frames=frames)]
-
-
 SIM_SEED, SIM_FRAMES = 3, 40
 
 
 @pytest.fixture(scope="module")
 def sim_sequence():
-    return badet.sim.generate_sequence(SIM_SEED, num_frames=SIM_FRAMES), sim_detect_dicts(SIM_SEED, SIM_FRAMES)
+    return badet.sim.generate_sequence(SIM_SEED, num_frames=SIM_FRAMES), badet.sim.pipeline_detections(SIM_SEED, num_frames=SIM_FRAMES)
 
 
 def run_on_sim(detector, seq, **options):
@@ -282,7 +272,7 @@ def test_featuremetric_refinement_through_python_equals_the_cpp_one(sim_sequence
 
 
 def test_reference_detector_needs_images_and_valid_boxes():
-    dets = sim_detect_dicts(0, 2)
+    dets = badet.sim.pipeline_detections(0, num_frames=2)
     with pytest.raises(ValueError, match="needs the frame's image"):
         p = badet.Pipeline(badet.pipeline.ReferenceDetector(dets), camera=CAMERA)
         p.push()

@@ -62,6 +62,20 @@ def test_detections():
     assert set(d[0]["gt_id"][d[0]["gt_id"] >= 0]) <= set(gt["id"])
 
 
+def test_pipeline_detections_are_the_detections_as_detect_dicts():
+    raw = sim.simulate_detections(5, frames=[0, 1, 2], num_frames=10)
+    dicts = sim.pipeline_detections(5, frames=[0, 1, 2], num_frames=10)
+    assert len(dicts) == len(raw)
+    for d, r in zip(dicts, raw):
+        assert set(d) == {"boxes3d", "boxes2d", "scores", "sigma", "classes"}
+        assert np.array_equal(d["boxes3d"], r["boxes"])
+        assert np.array_equal(d["boxes2d"], r["box2d"])
+        assert d["classes"].dtype == np.int64
+        assert [sim.CLASS_NAMES[c] for c in d["classes"]] == list(r["cls"])
+    with pytest.raises(ValueError):
+        sim.pipeline_detections(5, no_such_option=1)
+
+
 def test_bad_options():
     with pytest.raises(ValueError, match="unknown option 'no_such'"):
         sim.generate_sequence(0, no_such=1)
