@@ -24,6 +24,11 @@ if(BADET_BUILD_TESTS)
     add_test(NAME example_badet_demo_learned COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --features learned)
     set_tests_properties(example_badet_demo_learned PROPERTIES PASS_REGULAR_EXPRESSION
                          "RoI features +[0-9.]+ +\\(learned network, libtorch\\)" FAIL_REGULAR_EXPRESSION "error: ")
+    # On another grid (the extractor's features_on_grid), with the tracks of the solved tracklets.
+    add_test(NAME example_badet_demo_learned_grid
+             COMMAND badet_demo --seeds 0-0 --frames 40 --quiet --features learned --grid-rows 8 --grid-cols 10)
+    set_tests_properties(example_badet_demo_learned_grid PROPERTIES PASS_REGULAR_EXPRESSION
+                         "in the tracklets OBA solved: [1-9][0-9]* tracks, mean [1-9]" FAIL_REGULAR_EXPRESSION "error: ")
   endif()
   # The two figures are written (the bird's-eye view needs a refined tracklet in the first seed).
   add_test(NAME example_badet_demo_pictures

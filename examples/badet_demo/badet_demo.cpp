@@ -56,13 +56,14 @@ template <class Source>
 struct DemoDetector {
   badet::ReferenceDetector<Source> reference;
   const badet::examples::RoiFeatureFunction* learned{nullptr};
+  int learned_rows{0}, learned_cols{0};  ///< the learned features' grid (0 x 0: the extractor's own)
 
   badet::FrameDetections detect(const badet::PipelineFrame& f) { return reference.detect(f); }
   void roi_features(const badet::PipelineFrame& f, std::span<const badet::Box2D<double>> boxes,
                     std::vector<badet::RoiFeatures>& out) {
     if (learned != nullptr) {
       badet::detail::require(f.image != nullptr, "DemoDetector::roi_features", "the learned features need the image");
-      (*learned)(*f.image, boxes, out, 0, 0);
+      (*learned)(*f.image, boxes, out, learned_rows, learned_cols);
     } else {
       reference.roi_features(f, boxes, out);
     }
@@ -577,8 +578,8 @@ int main(int argc, char** argv) {
   app.add_option("--extractor", extractor_file,
                  "with --features learned: the TorchScript extractor (default: the committed "
                  "python/badet/data/roi_features.torchscript.pt)");
-  app.add_option("--grid-rows", ref_options.rows, "RoI grid rows of the reference features")->check(CLI::Range(2, 128));
-  app.add_option("--grid-cols", ref_options.cols, "RoI grid columns")->check(CLI::Range(2, 128));
+  app.add_option("--grid-rows", ref_options.rows, "RoI grid rows of both feature sources")->check(CLI::Range(2, 128));
+  app.add_option("--grid-cols", ref_options.cols, "RoI grid columns of both feature sources")->check(CLI::Range(2, 128));
   app.add_option("--tau", options.tracks.tau, "also match tracklet entries k and k + tau")->check(CLI::Range(1, 100));
   // OBA variants, for measuring the choices behind the defaults (docs/pipeline.md).
   std::string loss_name = "cauchy";
@@ -692,6 +693,10 @@ int main(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::IsMember({"full", "persistent", "constant", "depth-scale"}));
   CLI11_PARSE(app, argc, argv);
+  // The learned features on the reference grid only when one is asked for: the extractor's own
+  // grid otherwise (its forward, which the torch tests compare with Python).
+  const bool grid_given = app.count("--grid-rows") + app.count("--grid-cols") > 0;
+  const int learned_rows = grid_given ? ref_options.rows : 0, learned_cols = grid_given ? ref_options.cols : 0;
   options.rescore.rule = *badet::parse_rescore_rule(rescore);  // CLI11 checked the name
   if (confidence == "none") options.confidence = badet::ConfidenceModel::none();
   if (!dump_boxes.empty() && confidence != "none") {
@@ -732,6 +737,11 @@ int main(int argc, char** argv) {
     std::array<std::vector<badet::eval::MotSequence>, kStages> mot;
     badet::PipelineStats total;
     double render_s = 0, track_length_sum = 0;
+    // The tracks of the tracklets OBA solved (the paper optimises only objects seen in >= 10
+    // frames): summed over tracks, and per object (the paper's "average keypoint tracklet length
+    // for each object", Table 6).
+    long solved_tracks = 0, solved_objects = 0;
+    double solved_length_sum = 0, solved_object_mean_sum = 0;
     long sequences = 0;
     std::vector<PictureTrack> picture;
     constexpr std::size_t kBands = 3;
@@ -787,7 +797,8 @@ int main(int argc, char** argv) {
                                              const badet::PinholeCamera<double>& c) { convergence.add(f, o, c); };
       }
       DemoDetector<decltype(source)> detector{badet::ReferenceDetector(source, ref_options),
-                                              learned_features ? &*learned_features : nullptr};
+                                              learned_features ? &*learned_features : nullptr, learned_rows,
+                                              learned_cols};
       badet::Pipeline pipeline(detector, scene.camera, seq_options);
       std::vector<badet::SE3<double>> poses;
       badet::eval::MotSequence truth;
@@ -970,6 +981,13 @@ int main(int argc, char** argv) {
           }
         }
       }
+      for (const auto& t : result.tracklets) {
+        if (t.status != badet::oba::ObaStatus::refined || t.keypoint_tracks == 0) continue;
+        solved_tracks += t.keypoint_tracks;
+        solved_length_sum += t.mean_track_length * static_cast<double>(t.keypoint_tracks);
+        ++solved_objects;
+        solved_object_mean_sum += t.mean_track_length;
+      }
       const auto& st = result.stats;
       total.frames += st.frames;
       total.detections += st.detections;
@@ -1098,8 +1116,13 @@ int main(int argc, char** argv) {
                 "essential matrix %ld, the fundamental matrix %ld, none %ld\n",
                 per_pair(total.ransac_runs), per_pair(total.ransac_iterations), per_pair(total.ransac_refinements),
                 total.pairs_by_model[1], total.pairs_by_model[2], total.pairs_by_model[0]);
-    std::printf("keypoint tracks %ld, mean keypoint-track length %.2f frames\n", total.keypoint_tracks,
-                total.mean_keypoint_track_length);
+    const double solved_mean = solved_tracks > 0 ? solved_length_sum / static_cast<double>(solved_tracks) : 0;
+    const double solved_object_mean =
+        solved_objects > 0 ? solved_object_mean_sum / static_cast<double>(solved_objects) : 0;
+    std::printf("keypoint tracks %ld, mean keypoint-track length %.2f frames; in the tracklets OBA solved: %ld tracks, "
+                "mean %.2f frames, per-tracklet mean %.2f frames\n",
+                total.keypoint_tracks, total.mean_keypoint_track_length, solved_tracks, solved_mean,
+                solved_object_mean);
     if (check_observations) {
       std::printf("\nOBA observations against the ground-truth boxes (--check-observations)\n");
       std::printf("band           observations  off the box  error px: median  p90 | cells: median  >1 cell | mean "
@@ -1176,6 +1199,9 @@ int main(int argc, char** argv) {
                      {"pairs_none", total.pairs_by_model[0]}};
       j["keypoint_tracks"] = total.keypoint_tracks;
       j["mean_keypoint_track_length"] = total.mean_keypoint_track_length;
+      j["solved_keypoint_tracks"] = solved_tracks;
+      j["solved_mean_keypoint_track_length"] = solved_mean;
+      j["solved_per_tracklet_mean_keypoint_track_length"] = solved_object_mean;
       j["features"] = features_kind;
       if (check_observations) {
         j["observation_check"] = nlohmann::json::array();
