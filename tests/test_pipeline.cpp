@@ -277,6 +277,49 @@ TEST_CASE("the acceptance test keeps the tracked boxes of the tracklets it rejec
   }
 }
 
+TEST_CASE("a tracklet is matched once OBA can take it, with the tracks matching on arrival gives") {
+  constexpr int kFrames = 24;
+  badet::PipelineOptions defaults;
+  const int min_frames = defaults.oba.min_frames;
+  const int tau = defaults.tracks.tau;
+  REQUIRE(min_frames > tau);  // short tracklets then have both kinds of pair
+  // Without OBA every tracklet is matched as its entries arrive.
+  badet::PipelineOptions no_oba;
+  no_oba.refine = false;
+  const SimRun on_arrival = run_sim(3, kFrames, false, no_oba);
+  const SimRun deferred = run_sim(3, kFrames, false, defaults);
+  const auto& a = on_arrival.result;
+  const auto& d = deferred.result;
+  REQUIRE(a.tracklets.size() == d.tracklets.size());
+  const auto pairs_of = [&](std::size_t entries) {
+    const long n = static_cast<long>(entries);
+    return std::max(0L, n - 1) + (tau > 1 ? std::max(0L, n - tau) : 0L);
+  };
+  long pairs_all = 0, pairs_long = 0, short_with_tracks = 0, long_tracklets = 0;
+  for (std::size_t k = 0; k < a.tracklets.size(); ++k) {
+    const auto& ta = a.tracklets[k];
+    const auto& td = d.tracklets[k];
+    REQUIRE(ta.id == td.id);
+    REQUIRE(ta.frames.size() == td.frames.size());
+    pairs_all += pairs_of(ta.frames.size());
+    if (static_cast<int>(ta.frames.size()) >= min_frames) {
+      ++long_tracklets;
+      pairs_long += pairs_of(ta.frames.size());
+      CHECK(td.keypoint_tracks == ta.keypoint_tracks);
+      CHECK(td.mean_track_length == ta.mean_track_length);
+    } else {
+      CHECK(td.keypoint_tracks == 0);
+      CHECK(td.status == badet::oba::ObaStatus::too_few_frames);
+      if (ta.keypoint_tracks > 0) ++short_with_tracks;
+    }
+  }
+  REQUIRE(long_tracklets > 0);
+  CHECK(short_with_tracks > 0);  // the two runs differ where they should
+  CHECK(a.stats.frame_pairs == pairs_all);
+  CHECK(d.stats.frame_pairs == pairs_long);
+  CHECK(d.stats.frame_pairs < a.stats.frame_pairs);
+}
+
 /// The ray from the camera centre through pixel px and its span in `box` (brute force, for the
 /// cell-mask tests).
 namespace {

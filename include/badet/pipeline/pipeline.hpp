@@ -420,20 +420,8 @@ class Pipeline {
       s.recent.push_back({entry, std::move(f), {}, {}});
       s.recent.back().on_track.assign(static_cast<std::size_t>(s.recent.back().roi.grid.size()), 0);
       if (options_.mask_to_box) box_mask(dets, t.detection, s.recent.back().roi.grid, s.recent.back().on_box);
-      auto& cur = s.recent.back();
-      // Pairs (entry - 1, entry) and (entry - tau, entry) (paper Sec. 4.4 "Dense feature matching").
-      for (auto& prev : s.recent) {
-        const int gap = entry - prev.entry;
-        if (gap == 1 || (gap == options_.tracks.tau && options_.tracks.tau > 1)) match_pair(s, prev, cur);
-      }
       if (options_.oba.featuremetric.enabled) s.features.emplace_back();
-      while (!s.recent.empty() && s.recent.front().entry <= entry - options_.tracks.tau) {
-        // The featuremetric refinement reads every entry's features; matching only the last tau.
-        if (options_.oba.featuremetric.enabled) {
-          s.features[static_cast<std::size_t>(s.recent.front().entry)] = std::move(s.recent.front().roi.features);
-        }
-        s.recent.pop_front();
-      }
+      match_pending(s);
     }
     stats_.matching_s += seconds_since(t0);
 
@@ -537,7 +525,10 @@ class Pipeline {
   struct TrackState {
     int id{-1};
     std::vector<TrackletFrame> frames;
-    std::deque<RecentFeatures> recent;  ///< the last tau entries' features
+    /// The features matching still needs: the last tau entries', and every entry's while the
+    /// tracklet is shorter than match_min_entries().
+    std::deque<RecentFeatures> recent;
+    int matched_entries{0};  ///< entries [0, matched_entries) have been matched
     /// With the featuremetric refinement: per entry, its RoI features once they left `recent`.
     std::vector<features::FeatureMatrix> features;
     std::vector<Edge> edges;
@@ -573,6 +564,38 @@ class Pipeline {
       if (r.entry == entry) return r.roi.features;
     }
     return s.features[static_cast<std::size_t>(entry)];
+  }
+
+  /// The fewest entries a tracklet needs before its frame pairs are matched: with OBA on, OBA's
+  /// min_frames, since no OBA (offline or in an online window, which is never longer than its
+  /// tracklet) solves a shorter tracklet and its matches would serve no one. Most tracklets
+  /// never get that long (false positives, far objects the detector finds only now and then),
+  /// so this skips a large share of the pipeline's matching without changing any box.
+  int match_min_entries() const { return options_.refine ? std::max(2, options_.oba.min_frames) : 2; }
+
+  /// Matches the pairs (entry - 1, entry) and (entry - tau, entry) (paper Sec. 4.4 "Dense
+  /// feature matching") of every entry not yet matched, once the tracklet has
+  /// match_min_entries() entries, in the order the entries arrived, so that the track
+  /// continuation flags (on_track) are what matching each entry on arrival would set. Then drops
+  /// the features matching no longer needs (the featuremetric refinement keeps them all).
+  void match_pending(TrackState& s) {
+    const int n = static_cast<int>(s.frames.size());
+    if (n < match_min_entries()) return;
+    const int tau = options_.tracks.tau;
+    for (auto& cur : s.recent) {
+      if (cur.entry < s.matched_entries) continue;
+      for (auto& prev : s.recent) {
+        const int gap = cur.entry - prev.entry;
+        if (gap == 1 || (gap == tau && tau > 1)) match_pair(s, prev, cur);
+      }
+    }
+    s.matched_entries = n;
+    while (!s.recent.empty() && s.recent.front().entry <= n - 1 - tau) {
+      if (options_.oba.featuremetric.enabled) {
+        s.features[static_cast<std::size_t>(s.recent.front().entry)] = std::move(s.recent.front().roi.features);
+      }
+      s.recent.pop_front();
+    }
   }
 
   void match_pair(TrackState& s, RecentFeatures& a, RecentFeatures& b) {
