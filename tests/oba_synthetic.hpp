@@ -39,6 +39,8 @@ struct SyntheticOptions {
   /// Share of the frames the detector misses (never the first or the last): they are left out
   /// of the tracklet, whose frames carry their time stamps (0.1 s per frame).
   double miss_probability{0};
+  double max_speed{8};  ///< the car's speed is uniform in [0, max_speed] m/s (0: a parked car)
+  double min_ego_speed{0};  ///< the ego's speed is uniform in [min_ego_speed, 10] m/s
 };
 
 /// A tracklet with its ground truth.
@@ -66,8 +68,8 @@ inline SyntheticTracklet make_synthetic_tracklet(const SyntheticOptions& o) {
   double heading = 0, speed = 0, ego_speed = 0;
   for (int attempt = 0; attempt < 100; ++attempt) {
     heading = 2.0 * std::numbers::pi * U(rng) - std::numbers::pi;
-    speed = 8.0 * U(rng);
-    ego_speed = 10.0 * U(rng);
+    speed = o.max_speed * U(rng);
+    ego_speed = o.min_ego_speed + (10.0 - o.min_ego_speed) * U(rng);
     if (z0 + (-speed * std::sin(heading) - ego_speed) * dt * (T - 1) >= 5.0) break;
     speed = 0;
     ego_speed = 0;

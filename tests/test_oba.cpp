@@ -11,6 +11,7 @@
 #include <doctest/doctest.h>
 
 #include "badet/autodiff/jet.hpp"
+#include "badet/oba/motion_test.hpp"
 #include "badet/oba/solver.hpp"
 #include "oba_synthetic.hpp"
 #include "oba_state_util.hpp"
@@ -72,6 +73,16 @@ void check_derivatives(ObaOptions options, unsigned seed) {
   }
 }
 
+// A parked car's tracklet options (the static-object tests).
+SyntheticOptions parked_car(unsigned seed, int frames, int keypoints) {
+  SyntheticOptions so;
+  so.num_frames = frames;
+  so.num_keypoints = keypoints;
+  so.seed = seed;
+  so.max_speed = 0;
+  return so;
+}
+
 double mean_center_error(const std::vector<badet::Box3D<double>>& boxes, const SyntheticTracklet& tr) {
   double e = 0;
   for (std::size_t t = 0; t < boxes.size(); ++t) e += (boxes[t].center - tr.truth[t].center).norm();
@@ -97,6 +108,87 @@ TEST_CASE("OBA gradient and Gauss-Newton Hessian match finite differences") {
     o.loss = badet::solver::Loss::huber(0.5);
     check_derivatives(o, 6);
   }
+  SUBCASE("yaw-only, static object prior") {
+    o.motion = MotionModel::static_object;
+    check_derivatives(o, 7);
+  }
+}
+
+TEST_CASE("a parked car: the static prior reduces the depth error of a shared detection bias") {
+  // The detector puts every frame of the car 6 % too far along its ray (a per-object bias no
+  // temporal average removes). With constant velocity the scaled trajectory explains the
+  // keypoints as well as the true one (docs/oba.md, "Gauge") and the bias stays; standing still,
+  // the scaled trajectory moves with the ego, against the static prior, and the keypoints
+  // triangulate the true scale. The box's centre still follows the biased depth priors in part
+  // (the object frame may move against its keypoints), so the bias is reduced, not removed, and
+  // reduced more the tighter the static prior holds (velocity_sigma 5 cm per frame, 5 mm).
+  const int cases = badet::test::num_cases(6);
+  double e_cv = 0, e_static = 0, e_tight = 0;
+  int better = 0;
+  for (int c = 0; c < cases; ++c) {
+    SyntheticOptions so = parked_car(static_cast<unsigned>(300 + c), 30, 40);
+    so.min_ego_speed = 8;  // 8-10 m/s: a baseline of 23-29 m over the 30 frames
+    so.min_depth = 40;     // and the car stays ahead of the camera
+    so.max_depth = 60;
+    so.noise_scale = 0.3;
+    so.pixel_noise = 0.3;
+    auto tr = make_synthetic_tracklet(so);
+    for (auto& f : tr.frames) f.detection.center *= 1.06;
+    const ObaOptions cv;
+    ObaOptions still = cv;
+    still.motion = MotionModel::static_object;
+    ObaOptions tight = still;
+    tight.velocity_sigma = 0.005;
+    tight.yaw_rate_sigma = 0.001;
+    const auto r_cv = ObaSolver(cv).solve(tr.frames, tr.observations, tr.camera);
+    const auto r_static = ObaSolver(still).solve(tr.frames, tr.observations, tr.camera);
+    const auto r_tight = ObaSolver(tight).solve(tr.frames, tr.observations, tr.camera);
+    REQUIRE(r_cv.refined);
+    REQUIRE(r_static.refined);
+    REQUIRE(r_tight.refined);
+    const double a = mean_center_error(r_cv.boxes, tr), b = mean_center_error(r_static.boxes, tr),
+                 d = mean_center_error(r_tight.boxes, tr);
+    MESSAGE("case " << c << ": centre error constant velocity " << a << " m, static " << b << " m, tight " << d << " m");
+    e_cv += a;
+    e_static += b;
+    e_tight += d;
+    better += b < a ? 1 : 0;
+  }
+  CHECK(better >= cases - 1);
+  CHECK(e_static < 0.9 * e_cv);
+  CHECK(e_tight < 0.8 * e_cv);
+}
+
+TEST_CASE("the static-object test: small for a parked car, large for a moving one") {
+  int parked_static = 0, moving_static = 0;
+  const int cases = 10;
+  for (int c = 0; c < cases; ++c) {
+    SyntheticOptions so = parked_car(static_cast<unsigned>(400 + c), 15, 10);
+    const auto parked = make_synthetic_tracklet(so);
+    const auto s_parked = static_object_statistic(parked.frames, ObaOptions{});
+    REQUIRE(s_parked.has_value());
+    parked_static += *s_parked <= kStaticObjectChi2 ? 1 : 0;
+    so.max_speed = 8;
+    so.seed = static_cast<unsigned>(500 + c);
+    auto moving = make_synthetic_tracklet(so);
+    // At least 3 m/s: slower cars over 1.5 s at these noise levels need not be told apart.
+    const Eigen::Vector3d d = *moving.frames.back().T_world_cam * moving.truth.back().center -
+                              *moving.frames.front().T_world_cam * moving.truth.front().center;
+    if (d.norm() < 3.0 * 1.4) continue;
+    const auto s_moving = static_object_statistic(moving.frames, ObaOptions{});
+    REQUIRE(s_moving.has_value());
+    moving_static += *s_moving <= kStaticObjectChi2 ? 1 : 0;
+  }
+  // The 99 % quantile: a parked car is taken as moving in about 1 case of 100.
+  CHECK(parked_static >= cases - 1);
+  CHECK(moving_static == 0);
+  // Without ego poses or with two frames there is nothing to test.
+  SyntheticOptions so;
+  so.with_ego_poses = false;
+  CHECK_FALSE(static_object_statistic(make_synthetic_tracklet(so).frames, ObaOptions{}).has_value());
+  so.with_ego_poses = true;
+  so.num_frames = 2;
+  CHECK_FALSE(static_object_statistic(make_synthetic_tracklet(so).frames, ObaOptions{}).has_value());
 }
 
 TEST_CASE("OBA recovers a noise-free tracklet exactly") {

@@ -57,6 +57,9 @@ TEST_CASE("native OBA and Ceres reach the same final cost") {
     missed.miss_probability = 0.3;
     missed.num_frames = 24;  // leaves >= min_frames (10) frames
     compare(o, missed);
+    ObaOptions still = o;  // a static object: first differences in the motion priors
+    still.motion = MotionModel::static_object;
+    compare(still, missed);
     ObaOptions paper = o;  // origin start, no keypoint prior
     paper.keypoint_init = KeypointInit::origin;
     paper.keypoint_prior = false;

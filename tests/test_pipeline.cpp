@@ -494,15 +494,20 @@ TEST_CASE("the OBA input observer sees each tracklet's problem as OBA solves it"
   long calls = 0, same = 0;
   badet::PipelineOptions watch;
   watch.keep_observations = true;
-  std::vector<std::vector<badet::Box3D<double>>> solved;  // the observer's own solves, in call order
+  // The observer's own solves, in call order, with each motion prior the pipeline may keep.
+  std::vector<std::vector<badet::Box3D<double>>> solved, solved_static;
+  badet::oba::ObaOptions still = watch.oba;
+  still.motion = badet::oba::MotionModel::static_object;
   watch.oba_input_observer = [&](std::span<const badet::oba::FrameInput> frames,
                                  std::span<const badet::oba::Observation> obs, const badet::PinholeCamera<double>& cam) {
     ++calls;
-    try {
-      const auto r = badet::oba::ObaSolver(watch.oba).solve(frames, obs, cam);
-      solved.push_back(r.refined ? r.boxes : std::vector<badet::Box3D<double>>{});
-    } catch (const std::invalid_argument&) {
-      solved.emplace_back();
+    for (auto* out : {&solved, &solved_static}) {
+      try {
+        const auto r = badet::oba::ObaSolver(out == &solved ? watch.oba : still).solve(frames, obs, cam);
+        out->push_back(r.refined ? r.boxes : std::vector<badet::Box3D<double>>{});
+      } catch (const std::invalid_argument&) {
+        out->emplace_back();
+      }
     }
   };
   const SimRun run = run_sim(3, kFrames, false, watch);
@@ -514,9 +519,10 @@ TEST_CASE("the OBA input observer sees each tracklet's problem as OBA solves it"
   for (std::size_t k = 0; k < solved.size(); ++k) {
     const auto& t = run.result.tracklets[k];
     if (!t.accepted || t.status != badet::oba::ObaStatus::refined) continue;
-    REQUIRE(solved[k].size() == t.frames.size());
+    const auto& boxes = t.motion == badet::oba::MotionModel::static_object ? solved_static[k] : solved[k];
+    REQUIRE(boxes.size() == t.frames.size());
     bool equal = true;
-    for (std::size_t e = 0; e < t.frames.size(); ++e) equal = equal && (solved[k][e].center - t.frames[e].refined.center).norm() < 1e-12;
+    for (std::size_t e = 0; e < t.frames.size(); ++e) equal = equal && (boxes[e].center - t.frames[e].refined.center).norm() < 1e-12;
     same += equal ? 1 : 0;
     CHECK(equal);
   }

@@ -633,6 +633,10 @@ int main(int argc, char** argv) {
   bool no_featuremetric = false;
   app.add_flag("--no-featuremetric", no_featuremetric,
                "OBA's reprojection solution alone (no featuremetric refinement on the RoI features, paper Eq. 9)");
+  bool no_static_test = false;
+  app.add_flag("--no-static-test", no_static_test,
+               "solve every tracklet with the constant-velocity prior (default: tracklets whose detections stand still "
+               "with the static one)");
   bool no_upright = false;
   app.add_flag("--no-upright", no_upright, "RANSAC with the 5-point essential matrix (default: 3-point upright)");
   app.add_option("--lo-inner-samples", options.tracks.filter.ransac.lo_inner_samples,
@@ -712,6 +716,7 @@ int main(int argc, char** argv) {
   options.tracks.subcell = !no_subcell;
   options.tracks.continue_tracks = !no_continuation;
   options.oba.featuremetric.enabled = !no_featuremetric;
+  options.static_test = !no_static_test;
   options.tracks.filter.upright = !no_upright;
   options.tracks.filter.ransac.final_refinement = !no_final_refinement;
   options.tracks.filter.fundamental_fallback = !no_fundamental;
@@ -1009,6 +1014,7 @@ int main(int argc, char** argv) {
       total.refined_tracklets += st.refined_tracklets;
       total.rejected_tracklets += st.rejected_tracklets;
       total.featuremetric_tracklets += st.featuremetric_tracklets;
+      total.static_tracklets += st.static_tracklets;
       total.keypoint_tracks += st.keypoint_tracks;
       track_length_sum += st.mean_keypoint_track_length * static_cast<double>(st.keypoint_tracks);
       ++sequences;
@@ -1052,6 +1058,22 @@ int main(int argc, char** argv) {
                   100 * r.overall.ap[0], 100 * r.overall.aph[0], 100 * r.overall.ap[1], b70, b50, mota, motp);
     }
     std::printf("(bands [0, 30), [30, 50), [50, inf) m)\n");
+    // The 40-point AP adds a point only where the recall reaches k / 40: a band with a few per
+    // cent recall at IoU 0.7 (the far one) has an AP70 of one or two precisions, so its figure
+    // moves in steps; the counts say how far a band is from its next step.
+    std::printf("\ntrue positives at IoU 0.7 by band (recall); the 40-point AP needs a recall of k / 40 for its k-th point\n");
+    std::printf("%-17s %-17s %-17s %s\n", "stage", "[0, 30)", "[30, 50)", "[50, inf)");
+    for (std::size_t s = 0; s < kStages; ++s) {
+      char cells[3][32];
+      for (std::size_t b = 0; b < 3; ++b) {
+        const auto& br = res[s].bands[b];
+        std::snprintf(cells[b], sizeof cells[b], "%d (%.3f)", br.tp[0],
+                      br.num_gt > 0 ? br.tp[0] / static_cast<double>(br.num_gt) : 0.0);
+      }
+      std::printf("%-17s %-17s %-17s %s\n", badet::to_string(static_cast<PipelineStage>(s)), cells[0], cells[1], cells[2]);
+    }
+    std::printf("%-17s %-17d %-17d %d\n", "ground truths", res[0].bands[0].num_gt, res[0].bands[1].num_gt,
+                res[0].bands[2].num_gt);
     std::printf("\npose errors of matched boxes: first stage / + tracking / + OBA\n");
     std::printf("%-11s %22s %22s %22s %22s\n", "band", "|dz| m", "|dz|/z", "|dx| m", "|dyaw| rad");
     const auto& p0 = res[0];
@@ -1108,9 +1130,10 @@ int main(int argc, char** argv) {
     auto per_pair = [&](long v) {
       return total.frame_pairs > 0 ? static_cast<double>(v) / static_cast<double>(total.frame_pairs) : 0.0;
     };
-    std::printf("\ntracklets %ld, solved by OBA %ld (rejected by the acceptance test %ld, featuremetric %ld); frame pairs "
-                "%ld, matches %ld, RANSAC inliers %ld\n",
+    std::printf("\ntracklets %ld, solved by OBA %ld (rejected by the acceptance test %ld, featuremetric %ld, accepted as "
+                "standing objects %ld); frame pairs %ld, matches %ld, RANSAC inliers %ld\n",
                 total.tracklets, total.refined_tracklets, total.rejected_tracklets, total.featuremetric_tracklets,
+                total.static_tracklets,
                 total.frame_pairs, total.matches, total.inliers);
     std::printf("RANSAC per frame pair: %.2f runs, %.1f samples, %.2f local optimisations; pairs accepted by the "
                 "essential matrix %ld, the fundamental matrix %ld, none %ld\n",
@@ -1187,6 +1210,7 @@ int main(int argc, char** argv) {
       j["tracklets"] = total.tracklets;
       j["refined_tracklets"] = total.refined_tracklets;
       j["rejected_tracklets"] = total.rejected_tracklets;
+      j["static_tracklets"] = total.static_tracklets;
       j["featuremetric_tracklets"] = total.featuremetric_tracklets;
       j["frame_pairs"] = total.frame_pairs;
       j["matches"] = total.matches;

@@ -186,7 +186,7 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
                                               "acceptance_chi2", "mask_occluded", "cell_quantisation_weights",
                                               "subcell", "constant_yaw_rate", "online", "upright",
                                               "rescore", "rescore_half_window", "oba_function_tolerance",
-                                              "confidence", "featuremetric", "continue_tracks"};
+                                              "confidence", "featuremetric", "continue_tracks", "static_test"};
   badet::PipelineOptions o;
   for (auto item : d) {
     const auto name = py::str(item.first).cast<std::string>();
@@ -242,6 +242,8 @@ badet::PipelineOptions pipeline_options(const py::dict& d) {
       o.tracks.continue_tracks = get_as<bool>(v, name);
     } else if (name == "constant_yaw_rate") {
       o.oba.constant_yaw_rate = get_as<bool>(v, name);
+    } else if (name == "static_test") {
+      o.static_test = get_as<bool>(v, name);
     } else if (name == "upright") {
       o.tracks.filter.upright = get_as<bool>(v, name);
     } else if (name == "rescore") {
@@ -309,6 +311,7 @@ py::dict stats_dict(const badet::PipelineStats& s) {
   d["refined_tracklets"] = s.refined_tracklets;
   d["rejected_tracklets"] = s.rejected_tracklets;
   d["featuremetric_tracklets"] = s.featuremetric_tracklets;
+  d["static_tracklets"] = s.static_tracklets;
   d["keypoint_tracks"] = s.keypoint_tracks;
   d["mean_keypoint_track_length"] = s.mean_keypoint_track_length;
   return d;
@@ -401,6 +404,7 @@ py::dict pipeline_result_dict(const PipelineResult& r) {
     td["prior_chi2"] = t.prior_chi2;
     td["accepted"] = t.accepted;
     td["featuremetric"] = t.featuremetric;
+    td["static"] = t.motion == badet::oba::MotionModel::static_object;
     tracklets.append(td);
   }
   d["tracklets"] = tracklets;
@@ -428,7 +432,8 @@ void bind_pipeline(py::module_& m) {
            "min_track_length, continue_tracks (the top k ranks the matches that continue a track first; default true), refine, online_delay, online_window, max_gap, tracker (dict), oba_min_frames, "
            "oba_max_iterations, oba_function_tolerance (default 1e-2), pixel_sigma, acceptance_chi2, featuremetric (refine "
            "OBA's solution on the RoI features, paper Eq. 9; default false), mask_occluded, cell_quantisation_weights, subcell, "
-           "constant_yaw_rate, online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
+           "constant_yaw_rate, static_test (solve the tracklets whose detections stand still with OBA's static prior; "
+           "default true), online (false: push() returns nothing and skips the online refinement), upright (RANSAC "
            "with the 3-point upright essential matrix; false: 5-point), rescore ('max' the paper's, 'mean', 'none'), "
            "rescore_half_window (frames either side sharing the mean score; negative: the whole tracklet), confidence "
            "('default': the score of the boxes from the OBA stage on is the fitted box confidence; 'none': the "

@@ -251,6 +251,24 @@ def test_python_reference_detector_equals_the_cpp_one(sim_sequence):
     assert boxes > 0
 
 
+def test_static_test_solves_standing_objects_with_the_static_prior(sim_sequence):
+    # static_test=True (the default): the tracklets whose detections stand still are solved with
+    # OBA's static prior, the same ones as in the C++ pipeline; off, none is, and boxes differ.
+    seq, dets = sim_sequence
+    py = run_on_sim(badet.pipeline.ReferenceDetector(dets), seq)
+    cpp = badet.batch.run_sim_pipelines([SIM_SEED], num_threads=1, sequence_options={"num_frames": SIM_FRAMES},
+                                        evaluate=False)[0]
+    off = run_on_sim(badet.pipeline.ReferenceDetector(dets), seq, static_test=False)
+    n = py["stats"]["static_tracklets"]
+    assert n == cpp["stats"]["static_tracklets"] == sum(t["static"] and t["accepted"] for t in py["tracklets"]) > 0
+    assert off["stats"]["static_tracklets"] == 0 and not any(t["static"] for t in off["tracklets"])
+    oba = py["stage_names"].index("+ OBA")
+    moved = sum(not np.allclose(fa["boxes"], fb["boxes"]) for fa, fb in zip(py["stages"][oba], off["stages"][oba]))
+    assert moved > 0
+    with pytest.raises(ValueError, match="static_test"):
+        run_on_sim(badet.pipeline.ReferenceDetector(dets), seq, static_test="yes")
+
+
 def test_featuremetric_refinement_through_python_equals_the_cpp_one(sim_sequence):
     # featuremetric=True (the default): OBA's solution refined on the RoI features the Python
     # detector gave, the same boxes as the C++ pipeline with the option, other boxes than without.

@@ -211,24 +211,26 @@ class CeresOba {
           size_.data());
     }
     if (pb.velocity_prior) {
-      for (std::size_t t = 1; t + 1 < T; ++t) {
+      for (std::size_t j = 0; j < pb.velocity_coeffs.size(); ++j) {
+        const auto f = static_cast<std::size_t>(pb.velocity_first[j]);
         auto* v = new Velocity;
         for (std::size_t k = 0; k < 3; ++k) {
-          v->R[k] = pb.T_world_cam[t - 1 + k].rotation_matrix();
-          v->t[k] = pb.T_world_cam[t - 1 + k].translation();
+          v->R[k] = pb.T_world_cam[f + k].rotation_matrix();
+          v->t[k] = pb.T_world_cam[f + k].translation();
         }
         v->w = pb.w_velocity;
-        v->coeff = pb.velocity_coeffs[t - 1];
-        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<Velocity, 3, 4, 4, 4>(v), nullptr, poses_[t - 1].data(),
-                                   poses_[t].data(), poses_[t + 1].data());
+        v->coeff = pb.velocity_coeffs[j];
+        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<Velocity, 3, 4, 4, 4>(v), nullptr, poses_[f].data(),
+                                   poses_[f + 1].data(), poses_[f + 2].data());
       }
     }
     if (pb.yaw_rate_prior) {
-      for (std::size_t t = 1; t + 1 < T; ++t) {
-        auto* y = new YawRate{{pb.world_yaw[t - 1], pb.world_yaw[t], pb.world_yaw[t + 1]}, pb.velocity_coeffs[t - 1],
+      for (std::size_t j = 0; j < pb.velocity_coeffs.size(); ++j) {
+        const auto f = static_cast<std::size_t>(pb.velocity_first[j]);
+        auto* y = new YawRate{{pb.world_yaw[f], pb.world_yaw[f + 1], pb.world_yaw[f + 2]}, pb.velocity_coeffs[j],
                               pb.w_yaw_rate};
-        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<YawRate, 1, 4, 4, 4>(y), nullptr, poses_[t - 1].data(),
-                                   poses_[t].data(), poses_[t + 1].data());
+        problem_->AddResidualBlock(new ceres::AutoDiffCostFunction<YawRate, 1, 4, 4, 4>(y), nullptr, poses_[f].data(),
+                                   poses_[f + 1].data(), poses_[f + 2].data());
       }
     }
     for (int i = 0; i < pb.num_points(); ++i) {

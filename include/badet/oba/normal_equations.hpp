@@ -292,12 +292,13 @@ struct NormalEquations {
     }
     // Constant velocity of the world-frame centre.
     if (pb.velocity_prior) {
-      for (int t = 1; t + 1 < T; ++t) {
+      for (std::size_t j = 0; j < pb.velocity_coeffs.size(); ++j) {
+        const int f = pb.velocity_first[j];
         Eigen::Vector3d r = Eigen::Vector3d::Zero();
         Mat3D J[3];
         for (int k = 0; k < 3; ++k) {
-          const auto u = static_cast<std::size_t>(t - 1 + k);
-          const double c = pb.velocity_coeffs[static_cast<std::size_t>(t - 1)][k];
+          const auto u = static_cast<std::size_t>(f + k);
+          const double c = pb.velocity_coeffs[j][k];
           const Eigen::Matrix3d R_wc = pb.T_world_cam[u].rotation_matrix();
           r += c * pb.w_velocity * (pb.T_world_cam[u] * t_cam_obj_[u]);
           if constexpr (Jac) {
@@ -310,9 +311,9 @@ struct NormalEquations {
         cost += 0.5 * r.squaredNorm();
         if constexpr (Jac) {
           for (int a = 0; a < 3; ++a) {
-            ga.template segment<D>(D * (t - 1 + a)).noalias() += J[a].transpose() * r;
+            ga.template segment<D>(D * (f + a)).noalias() += J[a].transpose() * r;
             for (int b = 0; b < 3; ++b) {
-              A.template block<D, D>(D * (t - 1 + a), D * (t - 1 + b)).noalias() += J[a].transpose() * J[b];
+              A.template block<D, D>(D * (f + a), D * (f + b)).noalias() += J[a].transpose() * J[b];
             }
           }
         }
@@ -322,9 +323,10 @@ struct NormalEquations {
     // difference (a + b + c = 0), wrapped per difference.
     if constexpr (D == 4) {
       if (pb.yaw_rate_prior) {
-        for (int t = 1; t + 1 < T; ++t) {
-          const auto u = static_cast<std::size_t>(t);
-          const Eigen::Vector3d& k = pb.velocity_coeffs[u - 1];
+        for (std::size_t j = 0; j < pb.velocity_coeffs.size(); ++j) {
+          const int f = pb.velocity_first[j];
+          const auto u = static_cast<std::size_t>(f + 1);
+          const Eigen::Vector3d& k = pb.velocity_coeffs[j];
           const double psi[3] = {x.yaw[u - 1][3] + pb.world_yaw[u - 1], x.yaw[u][3] + pb.world_yaw[u],
                                  x.yaw[u + 1][3] + pb.world_yaw[u + 1]};
           const double r =
@@ -334,8 +336,8 @@ struct NormalEquations {
           if constexpr (Jac) {
             for (int a = 0; a < 3; ++a) {
               const double ja = pb.w_yaw_rate * k[a];
-              ga[D * (t - 1 + a) + 3] += ja * r;
-              for (int b = 0; b < 3; ++b) A(D * (t - 1 + a) + 3, D * (t - 1 + b) + 3) += ja * pb.w_yaw_rate * k[b];
+              ga[D * (f + a) + 3] += ja * r;
+              for (int b = 0; b < 3; ++b) A(D * (f + a) + 3, D * (f + b) + 3) += ja * pb.w_yaw_rate * k[b];
             }
           }
         }

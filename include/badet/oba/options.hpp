@@ -49,6 +49,12 @@ enum class PoseModel {
 };
 
 /// Where the keypoints start.
+/// The motion prior on the world-frame box (ObaOptions::motion; needs T_world_cam in every frame).
+enum class MotionModel {
+  constant_velocity,  ///< second differences of centre and yaw: any motion at constant velocity
+  static_object,      ///< first differences: the object stands still in the world
+};
+
 enum class KeypointInit {
   origin,    ///< at the object origin, as in the paper
   ray_cast,  ///< where the ray of the first observation meets the initial box (closest point of
@@ -146,6 +152,12 @@ struct ObaOptions {
   double yaw_sigma_a{0.1}, yaw_sigma_b{0.002};
   double tilt_sigma{0.02};           ///< roll / pitch prior (se3 only), radians
   bool constant_velocity{true};      ///< used when every frame has T_world_cam
+  /// Which motion the velocity and yaw-rate priors describe. `static_object` replaces the second
+  /// differences by the first, c[t+1] - c[t] (velocity_sigma) and yaw[t+1] - yaw[t]
+  /// (yaw_rate_sigma), for an object that stands still in the world (a parked car): its scale is
+  /// then fixed by the ego motion, which reprojection with constant velocity leaves free
+  /// (docs/oba.md, "Gauge"). The pipeline picks it per tracklet (PipelineOptions::static_test).
+  MotionModel motion{MotionModel::constant_velocity};
   /// Std dev of the second difference c[t-1] - 2 c[t] + c[t+1] of the world centre at the
   /// tracklet's typical frame spacing, metres; unequal spacings use divided differences (solver.hpp).
   double velocity_sigma{0.05};

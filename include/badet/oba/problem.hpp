@@ -92,9 +92,12 @@ struct ObaProblem {
   std::vector<SE3<double>> T_world_cam;  ///< empty without ego poses
   bool velocity_prior{false};
   double w_velocity{1};
-  /// Per frame triple (t - 1, t, t + 1), t = 1 .. T - 2: the coefficients of the whitened
-  /// second divided difference, (1, -2, 1) for equal spacing (see velocity_coefficients).
+  /// Per motion residual j, the frame triple (f, f + 1, f + 2), f = velocity_first[j], and its
+  /// coefficients: the whitened second divided difference, (1, -2, 1) for equal spacing, for
+  /// constant velocity (f = 0 .. T - 3); a first difference, (-1, 1, 0) and for the last pair
+  /// (0, -1, 1), for a static object (T - 1 residuals). See velocity_coefficients.
   std::vector<Eigen::Vector3d> velocity_coeffs;
+  std::vector<int> velocity_first;
   /// Constant yaw rate (yaw_only): w_yaw_rate times the second divided difference (the
   /// velocity_coeffs) of yaw_t + world_yaw[t], world_yaw[t] the yaw of T_world_cam[t]
   /// (YawPose::from_se3; 0 without ego poses).
@@ -136,9 +139,20 @@ struct ObaProblem {
   ///   2 h0^2 / (h1 + h2) ((c_c - c_b) / h2 - (c_b - c_a) / h1),
   /// with h0 the median gap (the frame period). Equal gaps give c_a - 2 c_b + c_c; a tracklet with
   /// missed frames keeps a prior that is right for motion at constant velocity.
-  void velocity_coefficients(std::span<const FrameInput> frames, bool timed) {
-    velocity_coeffs.assign(frames.size() > 2 ? frames.size() - 2 : 0, Eigen::Vector3d(1, -2, 1));
-    if (!timed || frames.size() < 3) return;
+  /// A static object's residual is the first difference whatever the gap: it does not move.
+  void velocity_coefficients(std::span<const FrameInput> frames, bool timed, MotionModel motion) {
+    const std::size_t n = frames.size();
+    velocity_coeffs.assign(n > 2 ? n - 2 : 0, Eigen::Vector3d(1, -2, 1));
+    velocity_first.resize(velocity_coeffs.size());
+    for (std::size_t j = 0; j < velocity_first.size(); ++j) velocity_first[j] = static_cast<int>(j);
+    if (n < 3) return;
+    if (motion == MotionModel::static_object) {
+      velocity_coeffs.assign(n - 2, Eigen::Vector3d(-1, 1, 0));
+      velocity_coeffs.emplace_back(0, -1, 1);
+      velocity_first.push_back(static_cast<int>(n) - 3);
+      return;
+    }
+    if (!timed) return;
     std::vector<double> gaps;
     for (std::size_t t = 1; t < frames.size(); ++t) gaps.push_back(*frames[t].time - *frames[t - 1].time);
     std::vector<double> sorted = gaps;
@@ -225,7 +239,7 @@ struct ObaProblem {
     size0 = size_sum.cwiseQuotient(size_w);
     velocity_prior = options.constant_velocity && first_has_pose && num_frames >= 3;
     w_velocity = 1.0 / options.velocity_sigma;
-    velocity_coefficients(frames, first_has_time);
+    velocity_coefficients(frames, first_has_time, options.motion);
     yaw_rate_prior = options.constant_yaw_rate && options.pose_model == PoseModel::yaw_only && num_frames >= 3;
     w_yaw_rate = 1.0 / options.yaw_rate_sigma;
     world_yaw.assign(static_cast<std::size_t>(num_frames), 0.0);

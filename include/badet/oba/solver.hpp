@@ -8,7 +8,8 @@
 //                 (se3: diag(w_tilt, w_yaw, w_tilt) Log(R_y(yaw_det,t)^T R_t))
 //   size prior    w_s,t .* (s - s_det,t) per frame
 //   velocity      w_v (a c_w[t-1] + b c_w[t] + c c_w[t+1]), c_w[t] = T_world_cam[t] t_t,      (optional)
-//                 (a, b, c) = (1, -2, 1) at equal frame spacing (ObaProblem::velocity_coefficients)
+//                 (a, b, c) = (1, -2, 1) at equal frame spacing (ObaProblem::velocity_coefficients);
+//                 a static object (MotionModel::static_object): first differences, (-1, 1, 0)
 //   yaw rate      w_w (a d[t-1] + c d[t+1]), d[u] = wrap(psi_u - psi_t), psi = yaw + world yaw      (yaw_only)
 //   keypoint      w_P (P_i - P_i0), P_i0 the start or 0 (a weak prior against drift)  (default on)
 //   inside box    w_in max(0, |P_ik| - s_k / 2) per axis                            (optional)
@@ -379,8 +380,9 @@ class ObaSolver {
     }
     s.initial_cost = cost;
     s.final_cost = cost;
-    s.num_residuals = (pb.featuremetric ? pb.channels : 2) * pb.num_observations() + (D == 4 ? 7 : 9) * T + (pb.velocity_prior ? 3 * (T - 2) : 0) +
-                      (pb.yaw_rate_prior ? T - 2 : 0) + (pb.inside_box ? 3 * M : 0) + (pb.w_point > 0 ? 3 * M : 0);
+    const int V = static_cast<int>(pb.velocity_coeffs.size());
+    s.num_residuals = (pb.featuremetric ? pb.channels : 2) * pb.num_observations() + (D == 4 ? 7 : 9) * T + (pb.velocity_prior ? 3 * V : 0) +
+                      (pb.yaw_rate_prior ? V : 0) + (pb.inside_box ? 3 * M : 0) + (pb.w_point > 0 ? 3 * M : 0);
     const double gradient_norm = equations_.scale<D>(pb, true, options_.solver);
     Steps<D> steps{*this};
     const solver::LoopResult loop =

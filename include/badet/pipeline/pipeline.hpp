@@ -26,6 +26,7 @@
 #include "badet/features/tracks.hpp"
 #include "badet/geometry/camera.hpp"
 #include "badet/geometry/ray_box.hpp"
+#include "badet/oba/motion_test.hpp"
 #include "badet/oba/solver.hpp"
 #include "badet/pipeline/confidence.hpp"
 #include "badet/pipeline/detector.hpp"
@@ -108,6 +109,11 @@ inline tracking::TrackerOptions without_history(tracking::TrackerOptions o) {
   o.record_history = false;
   return o;
 }
+/// OBA's options with another motion prior (the static test's second solver).
+inline oba::ObaOptions with_motion(oba::ObaOptions o, oba::MotionModel motion) {
+  o.motion = motion;
+  return o;
+}
 }  // namespace detail
 
 /// The pipeline's tracker: ImmortalTracker's settings with the association gate at GIoU > 0
@@ -160,6 +166,12 @@ struct PipelineOptions {
   /// the detection and its sigma; chi-square with 7 degrees of freedom for a consistent solution)
   /// is at most this. 18.48 is the chi2(7) 99% quantile; 0 accepts every solution.
   double acceptance_chi2 = 18.48;
+  /// Solve a tracklet whose detections are consistent with a standing object (the
+  /// likelihood-ratio test of oba/motion_test.hpp at its chi2(3) 99 % quantile) with OBA's static
+  /// prior (oba::MotionModel::static_object), where the ego motion fixes the object's scale; a
+  /// static solution that fails the acceptance test is solved again with `oba.motion`. Needs ego
+  /// poses; false: every tracklet is solved with `oba.motion`.
+  bool static_test = true;
   /// The score of every box from the OBA stage on (confidence.hpp): the probability that the
   /// box overlaps its object by IoU >= 0.7, from its first-stage score and the OBA evidence.
   /// ConfidenceModel::none() keeps the first-stage score.
@@ -233,6 +245,9 @@ struct TrackletRecord {
   double prior_chi2{0};   ///< mean squared whitened prior residual per frame of the OBA solution
   bool accepted{false};   ///< the OBA boxes passed the acceptance test and replaced the tracked ones
   bool featuremetric{false};  ///< the boxes are the featuremetric refinement's (ObaOptions::featuremetric)
+  /// The motion prior of the solution kept: static_object when the static test took the tracklet
+  /// for a standing object and its static solution passed the acceptance test.
+  oba::MotionModel motion{oba::MotionModel::constant_velocity};
   std::vector<oba::Observation> kept_observations;  ///< when PipelineOptions::keep_observations
 };
 
@@ -258,6 +273,7 @@ struct PipelineStats {
   long refined_tracklets{0};
   long rejected_tracklets{0};  ///< solved by OBA but failing the acceptance test (tracked boxes kept)
   long featuremetric_tracklets{0};  ///< refined tracklets whose boxes are the featuremetric refinement's
+  long static_tracklets{0};  ///< accepted tracklets solved as standing objects (PipelineOptions::static_test)
   long keypoint_tracks{0};
   double mean_keypoint_track_length{0};  ///< over the kept feature tracks of refined-or-not tracklets
 
@@ -342,6 +358,7 @@ class Pipeline {
         options_(options),
         tracker_(detail::without_history(options.tracker)),
         oba_(options.oba),
+        oba_static_(detail::with_motion(options.oba, oba::MotionModel::static_object)),
         pair_matcher_(options.tracks) {
     std::string why;
     const bool valid = options.is_valid(&why);
@@ -619,9 +636,9 @@ class Pipeline {
   }
 
   /// Mean over frames of the squared whitened prior residual of `boxes` against the priors of
-  /// the problem OBA just solved (its detections and weights 1 / sigma, oba/problem.hpp).
-  double prior_chi2(std::span<const Box3D<double>> boxes) const {
-    const auto& priors = oba_.problem().priors;
+  /// the problem `solver` just solved (its detections and weights 1 / sigma, oba/problem.hpp).
+  static double prior_chi2(const oba::ObaSolver& solver, std::span<const Box3D<double>> boxes) {
+    const auto& priors = solver.problem().priors;
     double sum = 0;
     for (std::size_t t = 0; t < priors.size(); ++t) {
       const auto& p = priors[t];
@@ -704,14 +721,31 @@ class Pipeline {
       options_.oba_input_observer(oba_frames_, observations_, camera_);
       observer_s = seconds_since(t_observer);
     }
+    const auto solve = [&](oba::ObaSolver& solver, oba::ObaResult& r) {
+      try {
+        r = solver.solve(oba_frames_, observations_, camera_);
+      } catch (const std::invalid_argument&) {
+        // A tracklet OBA cannot take (a detection at the camera, a keypoint that cannot be
+        // initialised) keeps its tracked boxes.
+        r.status = oba::ObaStatus::solver_failed;
+        r.refined = false;
+      }
+      rec.prior_chi2 = r.refined ? prior_chi2(solver, r.boxes) : 0.0;
+      rec.accepted = r.refined && (options_.acceptance_chi2 == 0 || rec.prior_chi2 <= options_.acceptance_chi2);
+    };
     oba::ObaResult r;
-    try {
-      r = oba_.solve(oba_frames_, observations_, camera_);
-    } catch (const std::invalid_argument&) {
-      // A tracklet OBA cannot take (a detection at the camera, a keypoint that cannot be
-      // initialised) keeps its tracked boxes.
-      r.status = oba::ObaStatus::solver_failed;
-      r.refined = false;
+    bool solved = false;
+    if (options_.static_test && options_.oba.motion != oba::MotionModel::static_object) {
+      const auto statistic = oba::static_object_statistic(oba_frames_, options_.oba);
+      if (statistic && *statistic <= oba::kStaticObjectChi2) {
+        solve(oba_static_, r);
+        solved = rec.accepted;
+        if (solved) rec.motion = oba::MotionModel::static_object;
+      }
+    }
+    if (!solved) {
+      solve(oba_, r);
+      rec.motion = options_.oba.motion;
     }
     rec.status = r.status;
     if (r.refined) {
@@ -721,9 +755,8 @@ class Pipeline {
       rec.final_cost = r.summary.final_cost;
       rec.featuremetric = r.featuremetric;
       if (count && r.featuremetric) ++stats_.featuremetric_tracklets;
-      rec.prior_chi2 = prior_chi2(r.boxes);
-      rec.accepted = options_.acceptance_chi2 == 0 || rec.prior_chi2 <= options_.acceptance_chi2;
       if (rec.accepted) {
+        if (count && rec.motion == oba::MotionModel::static_object) ++stats_.static_tracklets;
         for (std::size_t e = 0; e < rec.frames.size(); ++e) rec.frames[e].refined = r.boxes[e];
       } else if (count) {
         ++stats_.rejected_tracklets;
@@ -798,6 +831,7 @@ class Pipeline {
   PipelineOptions options_;
   tracking::Tracker<double> tracker_;
   oba::ObaSolver oba_;
+  oba::ObaSolver oba_static_;  ///< the same options with MotionModel::static_object (static_test)
   features::TrackletTrackBuilder pair_matcher_;
   features::FeatureTrackBuilder builder_;
   PipelineStats stats_;
