@@ -48,13 +48,13 @@ enum class PoseModel {
   se3,       ///< full SE3 (right perturbation), with a weak prior on roll and pitch
 };
 
-/// Where the keypoints start.
 /// The motion prior on the world-frame box (ObaOptions::motion; needs T_world_cam in every frame).
 enum class MotionModel {
   constant_velocity,  ///< second differences of centre and yaw: any motion at constant velocity
   static_object,      ///< first differences: the object stands still in the world
 };
 
+/// Where the keypoints start.
 enum class KeypointInit {
   origin,    ///< at the object origin, as in the paper
   ray_cast,  ///< where the ray of the first observation meets the initial box (closest point of
